@@ -1,0 +1,32 @@
+# The README's two commands: `make demo` and `make test`. Both set up .venv/ first.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DEMO_OUT ?= out/demo
+
+.PHONY: setup demo test test-heavy bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python 3.11+ is required")'
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	touch $(STAMP)
+
+demo: setup
+	$(BIN)/agpf report --out $(DEMO_OUT)
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+test-heavy: setup
+	$(BIN)/python -m pytest -q -m slow
+
+bench: setup
+	$(BIN)/agpf bench global
+
+clean:
+	rm -rf $(VENV) out build *.egg-info .pytest_cache

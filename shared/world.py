@@ -1,0 +1,266 @@
+"""World model: the world file of DESIGN.md section 3, validated, with obstacle poses over time.
+
+Frame ENU (x east, y north, z up), metres, seconds. Shapes: `box` (size, yaw about
+z), `cylinder` (vertical axis), `sphere`. An obstacle with `motion` moves along its
+waypoints (x, y at its own z) at constant speed from `start_s`; with `loop` the
+waypoints form a closed polygon driven round forever, without it the obstacle
+stops at the last waypoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import numpy as np
+
+from shared.errors import WorldError
+
+SHAPES = ("box", "cylinder", "sphere")
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Constant-speed motion along a polyline of (x, y) waypoints."""
+
+    waypoints_xy: np.ndarray  # (K, 2)
+    speed_mps: float
+    start_s: float = 0.0
+    loop: bool = False
+
+    def _legs(self) -> tuple[np.ndarray, np.ndarray]:
+        pts = self.waypoints_xy
+        if self.loop:
+            pts = np.vstack([pts, pts[:1]])
+        seg = np.diff(pts, axis=0)
+        return pts, np.hypot(seg[:, 0], seg[:, 1])
+
+    def offset_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x, y) position and velocity at time `t_s`."""
+        pts, lengths = self._legs()
+        total = float(lengths.sum())
+        s = max(0.0, t_s - self.start_s) * self.speed_mps
+        if total <= 0.0:
+            return pts[0].copy(), np.zeros(2)
+        moving = True
+        if self.loop:
+            s = s % total
+        elif s >= total:
+            s, moving = total, False
+        cum = np.concatenate([[0.0], np.cumsum(lengths)])
+        leg = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(lengths) - 1))
+        while lengths[leg] <= 0.0 and leg + 1 < len(lengths):
+            leg += 1
+        direction = (pts[leg + 1] - pts[leg]) / max(lengths[leg], 1e-12)
+        position = pts[leg] + direction * (s - cum[leg])
+        started = t_s >= self.start_s
+        velocity = direction * self.speed_mps if (moving and started) else np.zeros(2)
+        return position, velocity
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle of the world; `center` is its pose at t = 0 (or its motion's start)."""
+
+    id: str
+    shape: str
+    center: np.ndarray  # (3,) m, ENU
+    size: np.ndarray | None = None  # box (sx, sy, sz) m
+    yaw_deg: float = 0.0  # box yaw about z
+    radius: float = 0.0  # cylinder, sphere
+    height: float = 0.0  # cylinder
+    known: bool = True
+    motion: Motion | None = None
+
+    @property
+    def is_moving(self) -> bool:
+        return self.motion is not None
+
+    def center_at(self, t_s: float) -> np.ndarray:
+        """Centre at time `t_s` (the motion replaces x, y; z stays)."""
+        if self.motion is None:
+            return self.center.copy()
+        xy, _ = self.motion.offset_at(t_s)
+        return np.array([xy[0], xy[1], self.center[2]])
+
+    def velocity_at(self, t_s: float) -> np.ndarray:
+        """Velocity (m/s, ENU) at time `t_s`."""
+        if self.motion is None:
+            return np.zeros(3)
+        _, v = self.motion.offset_at(t_s)
+        return np.array([v[0], v[1], 0.0])
+
+    @property
+    def z_range(self) -> tuple[float, float]:
+        """Bottom and top z (m)."""
+        if self.shape == "box":
+            half = self.size[2] / 2
+        elif self.shape == "cylinder":
+            half = self.height / 2
+        else:
+            half = self.radius
+        return float(self.center[2] - half), float(self.center[2] + half)
+
+    def section_sdf(self, x: np.ndarray, y: np.ndarray, z: float, t_s: float = 0.0) -> np.ndarray:
+        """Signed 2-D distance (m) from points (x, y) to the obstacle's cross-section at height z.
+
+        Negative inside. `inf` everywhere when the plane z does not cut the obstacle.
+        """
+        bottom, top = self.z_range
+        if not bottom <= z <= top:
+            return np.full(np.broadcast(x, y).shape, np.inf)
+        c = self.center_at(t_s)
+        dx, dy = x - c[0], y - c[1]
+        if self.shape == "box":
+            yaw = math.radians(self.yaw_deg)
+            u = math.cos(yaw) * dx + math.sin(yaw) * dy
+            v = -math.sin(yaw) * dx + math.cos(yaw) * dy
+            qu = np.abs(u) - self.size[0] / 2
+            qv = np.abs(v) - self.size[1] / 2
+            outside = np.hypot(np.maximum(qu, 0), np.maximum(qv, 0))
+            inside = np.minimum(np.maximum(qu, qv), 0)
+            return outside + inside
+        r = self.radius if self.shape == "cylinder" else math.sqrt(max(self.radius**2 - (z - c[2]) ** 2, 0.0))
+        return np.hypot(dx, dy) - r
+
+    def section_radius_bound(self) -> float:
+        """Radius (m) of a vertical cylinder about the centre that contains the obstacle."""
+        if self.shape == "box":
+            return float(math.hypot(self.size[0], self.size[1]) / 2)
+        return float(self.radius)
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world: bounds, flight altitude, start, goal and obstacles."""
+
+    name: str
+    bounds_min: np.ndarray  # (2,) m
+    bounds_max: np.ndarray  # (2,) m
+    altitude_m: float
+    start: np.ndarray  # (3,) m
+    goal: np.ndarray  # (3,) m
+    obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
+    description: str = ""
+
+    @property
+    def known_static(self) -> tuple[Obstacle, ...]:
+        """The global map: known obstacles that do not move."""
+        return tuple(o for o in self.obstacles if o.known and not o.is_moving)
+
+    def contains_xy(self, xy) -> bool:
+        xy = np.asarray(xy, dtype=float)[:2]
+        return bool(np.all(xy >= self.bounds_min) and np.all(xy <= self.bounds_max))
+
+
+# ---------------------------------------------------------------- loading
+
+
+@cache
+def world_schema() -> dict:
+    """The JSON Schema of world files, shipped in the package."""
+    text = resources.files("shared").joinpath("schemas/world.schema.json").read_text()
+    return json.loads(text)
+
+
+def builtin_world_names() -> list[str]:
+    """Names of the built-in worlds (`agpf scenarios`)."""
+    folder = resources.files("shared").joinpath("worlds")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
+
+
+def _field_path(path) -> str:
+    out = "world"
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else f".{part}"
+    return out
+
+
+def _schema_error_message(err: jsonschema.ValidationError) -> tuple[str, str]:
+    where = _field_path(err.absolute_path)
+    if "propertyNames" in err.schema_path:
+        shape = err.parent.instance.get("shape") if err.parent is not None else None
+        return where, f"unexpected field {err.instance!r}" + (f" for shape {shape!r}" if shape else "")
+    if err.validator == "required":
+        missing = err.message.split("'")[1] if "'" in err.message else err.message
+        return where, f"missing required field {missing!r}"
+    return where, err.message
+
+
+def parse_world(doc: Any, source: str = "world") -> World:
+    """Validate a decoded world document and build the World. Raises WorldError."""
+    validator = jsonschema.Draft202012Validator(world_schema())
+    error = jsonschema.exceptions.best_match(validator.iter_errors(doc))
+    if error is not None:
+        where, problem = _schema_error_message(error)
+        raise WorldError(where, problem)
+
+    bmin = np.array(doc["bounds"]["min"], dtype=float)
+    bmax = np.array(doc["bounds"]["max"], dtype=float)
+    for axis, name in enumerate("xy"):
+        if not bmin[axis] < bmax[axis]:
+            raise WorldError("world.bounds", f"min {name} ({bmin[axis]}) must be below max {name} ({bmax[axis]})")
+    numbers = [*bmin, *bmax, doc["altitude"], *doc["start"], *doc["goal"]]
+    if not all(math.isfinite(v) for v in numbers):
+        raise WorldError("world", "bounds, altitude, start and goal must be finite numbers")
+
+    obstacles = []
+    seen: set[str] = set()
+    for i, o in enumerate(doc["obstacles"]):
+        where = f"world.obstacles[{i}]"
+        if o["id"] in seen:
+            raise WorldError(f"{where}.id", f"duplicate id {o['id']!r}")
+        seen.add(o["id"])
+        values = [*o["center"], *o.get("size", []), o.get("yaw_deg", 0.0), o.get("radius", 0.0), o.get("height", 0.0)]
+        if not all(math.isfinite(v) for v in values):
+            raise WorldError(where, "numbers must be finite")
+        motion = None
+        if "motion" in o:
+            m = o["motion"]
+            wps = np.array(m["waypoints"], dtype=float)
+            if not np.all(np.isfinite(wps)) or not math.isfinite(m["speed"]):
+                raise WorldError(f"{where}.motion", "numbers must be finite")
+            motion = Motion(wps, float(m["speed"]), float(m.get("start_s", 0.0)), bool(m.get("loop", False)))
+        obstacles.append(Obstacle(
+            id=o["id"], shape=o["shape"], center=np.array(o["center"], dtype=float),
+            size=np.array(o["size"], dtype=float) if "size" in o else None,
+            yaw_deg=float(o.get("yaw_deg", 0.0)), radius=float(o.get("radius", 0.0)),
+            height=float(o.get("height", 0.0)), known=bool(o.get("known", True)), motion=motion))
+
+    world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
+                  start=np.array(doc["start"], dtype=float), goal=np.array(doc["goal"], dtype=float),
+                  obstacles=tuple(obstacles), description=doc.get("description", ""))
+    for name in ("start", "goal"):
+        if not world.contains_xy(getattr(world, name)):
+            raise WorldError(f"world.{name}", f"{list(doc[name])} lies outside the bounds "
+                                              f"{list(doc['bounds']['min'])}..{list(doc['bounds']['max'])}")
+    return world
+
+
+def load_world(path_or_name: str | Path) -> World:
+    """Load a world from a file path or a built-in world's name. Raises WorldError."""
+    text_name = str(path_or_name)
+    if text_name in builtin_world_names():
+        text = resources.files("shared").joinpath(f"worlds/{text_name}.json").read_text()
+        source = text_name
+    else:
+        path = Path(path_or_name)
+        if not path.is_file():
+            raise WorldError("--world", f"{text_name!r} is neither a file nor a built-in world "
+                                        f"({', '.join(builtin_world_names())})")
+        try:
+            text = path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise WorldError("--world", f"cannot read {text_name!r}: {exc}") from None
+        source = str(path)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise WorldError("world", f"{source}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    return parse_world(doc, source)
