@@ -15,6 +15,9 @@ import numpy as np
 from shared.world import Obstacle
 
 
+_EPS_M = 1e-9  # a face exactly on a cell boundary does not spill into the next cell
+
+
 @dataclass(frozen=True)
 class Grid:
     """Occupied cells (the obstacles themselves) and the inflated ones A* must avoid."""
@@ -55,7 +58,7 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
     """Rasterise obstacles' cross-sections at `altitude_m` (poses at `t_s`).
 
     A cell is occupied when its centre lies within half a cell of the section
-    (signed distance < cell/2) and inflated when within `inflate_m` more: the
+    (signed distance < cell/2; a face on a cell boundary stays out) and inflated when within `inflate_m` more: the
     paper's gray protective cells (section 4.2).
     """
     origin = np.asarray(bounds_min, dtype=float)[:2]
@@ -76,6 +79,6 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
         xs = origin[0] + (np.arange(ix0, ix1) + 0.5) * cell_m
         ys = origin[1] + (np.arange(iy0, iy1) + 0.5) * cell_m
         sdf = obstacle.section_sdf(xs[None, :], ys[:, None], altitude_m, t_s)
-        occupied[iy0:iy1, ix0:ix1] |= sdf < 0.5 * cell_m
-        inflated[iy0:iy1, ix0:ix1] |= sdf < reach
+        occupied[iy0:iy1, ix0:ix1] |= sdf < 0.5 * cell_m - _EPS_M
+        inflated[iy0:iy1, ix0:ix1] |= sdf < reach - _EPS_M
     return Grid(origin=origin, cell_m=cell_m, occupied=occupied, inflated=inflated, inflate_m=inflate_m)

@@ -176,3 +176,16 @@ def plan(algo: str, world_or_map: World | KnownMap, start=None, goal=None,
         return PLANNERS[algo](known, start_xy, goal_xy, params)
     except NoPath:
         return Result(algo, False, "no_path", start_xy[None, :].copy())
+
+
+def warm_up() -> None:
+    """Load every compiled kernel (from numba's on-disk cache) on a tiny map, so timings measure planning only."""
+    from shared.world import parse_world
+
+    world = parse_world({"name": "warm-up", "bounds": {"min": [0, 0], "max": [3, 3]}, "altitude": 1.0,
+                         "start": [0.2, 0.2, 1], "goal": [2.8, 2.8, 1],
+                         "obstacles": [{"id": "c", "shape": "cylinder", "center": [1.5, 1.5, 1], "radius": 0.2,
+                                        "height": 2}]})
+    known = KnownMap.build(world)
+    for algo in ALGOS:
+        plan(algo, known)

@@ -22,13 +22,26 @@ REASONS = ("reached", "local_minimum", "collision", "max_steps")
 
 
 @njit(cache=True)
+def first_unpassed(x, y, wps, p):
+    """p, or p + 1 once the rollout is level with or past waypoint p along the path."""
+    if p >= wps.shape[0] - 1:
+        return p
+    along = (x - wps[p, 0]) * (wps[p + 1, 0] - wps[p, 0]) + (y - wps[p, 1]) * (wps[p + 1, 1] - wps[p, 1])
+    return p + 1 if along >= 0.0 else p
+
+
+@njit(cache=True)
 def waypoint_attraction(x, y, wps, p, K_A, d_A):
-    """Eq. 9 summed over waypoints j >= p within d_A; waypoint p alone when none is."""
+    """Eq. 9 summed over the waypoints not yet passed (from `first_unpassed`) within d_A.
+
+    When none is in range, the first of them attracts alone (AGPF.md section 2).
+    """
+    q = first_unpassed(x, y, wps, p)
     fx = 0.0
     fy = 0.0
     d2 = d_A * d_A
     found = False
-    for j in range(p, wps.shape[0]):
+    for j in range(q, wps.shape[0]):
         rx = wps[j, 0] - x
         ry = wps[j, 1] - y
         if rx * rx + ry * ry <= d2:
@@ -36,8 +49,8 @@ def waypoint_attraction(x, y, wps, p, K_A, d_A):
             fy += K_A * ry
             found = True
     if not found:
-        fx = K_A * (wps[p, 0] - x)
-        fy = K_A * (wps[p, 1] - y)
+        fx = K_A * (wps[q, 0] - x)
+        fy = K_A * (wps[q, 1] - y)
     return fx, fy
 
 
@@ -155,7 +168,10 @@ def reference_rollout(mode: int, start_xy, goal_xy, waypoints, points3d: np.ndar
             att = P.K_G * (goal - x)
         else:
             p = int(advance_progress(x[0], x[1], wps, p, P.progress_window))
-            rho = wps[p:] - x
+            q = p
+            if p < len(wps) - 1 and np.dot(x - wps[p], wps[p + 1] - wps[p]) >= 0.0:
+                q = p + 1
+            rho = wps[q:] - x
             near = np.sum(rho**2, axis=1) <= P.d_A**2
             att = P.K_A * (rho[near].sum(axis=0) if near.any() else rho[0])
         diff = x - pts_xy

@@ -1,0 +1,178 @@
+"""The `agpf` command line (DESIGN.md section 2).
+
+Every command prints one JSON object on stdout as its last line; logs go to
+stderr. Exit 0 = success, 1 = ran but the plan failed, 2 = bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from shared.errors import InputError
+from shared.params import PlannerParams
+from shared.planners import ALGOS
+
+log = logging.getLogger("agpf")
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line usage (exit 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors become one JSON line and exit 2 as well
+        raise UsageError(message)
+
+
+def emit(result: dict) -> None:
+    """Print the result as one JSON line on stdout."""
+    print(json.dumps(result, allow_nan=False, default=_jsonable), flush=True)
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def finite_or_none(value: float):
+    return value if value is not None and math.isfinite(value) else None
+
+
+def parse_xy(text: str, name: str) -> np.ndarray:
+    try:
+        parts = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(name, f"expected x,y in metres, got {text!r}") from None
+    if len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
+        raise InputError(name, f"expected x,y in metres, got {text!r}")
+    return np.array(parts[:2])
+
+
+# ---------------------------------------------------------------- commands
+
+
+def cmd_plan(args) -> int:
+    from shared.geometry import Clearance
+    from shared.metrics import path_metrics
+    from shared.planners import KnownMap, plan, warm_up
+    from shared.world import load_world
+
+    world = load_world(args.world)
+    params = PlannerParams().with_settings(args.set or [])
+    start = parse_xy(args.start, "--start") if args.start else world.start[:2]
+    goal = parse_xy(args.goal, "--goal") if args.goal else world.goal[:2]
+    warm_up()
+    t0 = time.perf_counter()
+    known = KnownMap.build(world, params)
+    t1 = time.perf_counter()
+    result = plan(args.algo, known, start, goal, params)
+    t2 = time.perf_counter()
+    metrics = path_metrics(result.path, Clearance(world.known_static), world.altitude_m)
+    out = {"algo": result.algo, "success": result.success, "reason": result.reason,
+           "length_m": result.length_m, "plan_time_s": t2 - t1, "map_time_s": t1 - t0,
+           "n_waypoints": int(len(result.path)),
+           "metrics": {k: finite_or_none(v) for k, v in metrics.as_dict().items()}}
+    log.info("%s on %s: %s, %.3f m in %.2f ms (map prepared in %.2f ms)", result.algo, world.name, result.reason,
+             result.length_m, 1e3 * (t2 - t1), 1e3 * (t1 - t0))
+    if args.plot:
+        from agpf.plotting import plot_plan
+        plot_plan(known, result, Path(args.plot))
+        log.info("plot written to %s", args.plot)
+    if args.out:
+        Path(args.out).write_text(json.dumps({**out, "waypoints": result.path.tolist()}, indent=1) + "\n")
+        log.info("result written to %s", args.out)
+    emit(out)
+    return EXIT_OK if result.success else EXIT_FAILED
+
+
+def cmd_scenarios(args) -> int:
+    from shared.world import builtin_world_names, load_world
+
+    items = []
+    for name in builtin_world_names():
+        w = load_world(name)
+        items.append({"name": name, "description": w.description, "obstacles": len(w.obstacles),
+                      "unknown": sum(not o.known for o in w.obstacles),
+                      "moving": sum(o.is_moving for o in w.obstacles)})
+        print(f"{name:8s} {w.description}", file=sys.stderr)
+    emit({"scenarios": items})
+    return EXIT_OK
+
+
+def cmd_report(args) -> int:
+    from agpf.report import write_report
+
+    summary = write_report(Path(args.out), runs=args.runs)
+    emit(summary)
+    return EXIT_OK if summary["paper_outcomes_reproduced"] else EXIT_FAILED
+
+
+def cmd_bench(args) -> int:
+    from agpf.bench import bench_global
+
+    if args.what != "global":
+        raise InputError("bench", f"unknown benchmark {args.what!r}; available: global")
+    emit(bench_global(runs=args.runs, seed=args.seed))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="agpf", description="A-Star-Guided Potential Field planning for UAVs.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logs on stderr")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("plan", help="plan a global path on a world")
+    p.add_argument("--world", required=True, help="world file path or built-in name (see `agpf scenarios`)")
+    p.add_argument("--algo", required=True, choices=ALGOS)
+    p.add_argument("--start", help="x,y (m); default: the world's start")
+    p.add_argument("--goal", help="x,y (m); default: the world's goal")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a coefficient, e.g. K_A=20")
+    p.add_argument("--out", help="write the result with its waypoints to this JSON file")
+    p.add_argument("--plot", help="draw the plan over the map into this PNG file")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("scenarios", help="list the built-in worlds")
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("report", help="reproduce the paper's Fig. 21-23 and Table 2")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--runs", type=int, default=5, help="timing runs per planner and map (median)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("bench", help="benchmarks that print figures")
+    p.add_argument("what", choices=["global"])
+    p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
+    p.add_argument("--seed", type=int, default=7, help="seed of the generated 100 m world")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        args = build_parser().parse_args(argv)
+        if args.verbose:
+            logging.getLogger().setLevel(logging.DEBUG)
+        return args.func(args)
+    except (UsageError, InputError) as exc:
+        field = getattr(exc, "field", "usage")
+        print(f"agpf: error: {exc}", file=sys.stderr)
+        emit({"error": str(exc), "field": field})
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

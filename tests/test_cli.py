@@ -1,0 +1,75 @@
+"""The command line as users and tools call it (DESIGN.md section 2)."""
+
+import json
+
+import pytest
+
+from tests.conftest import run_cli
+
+PLAN_KEYS = {"algo", "success", "reason", "length_m", "plan_time_s", "n_waypoints", "metrics"}
+METRIC_KEYS = {"jerk_p50", "jerk_p95", "jerk_max", "max_heading_change_deg_per_m", "min_clearance_m"}
+
+
+def test_plan_success_writes_result_waypoints_and_plot(tmp_path):
+    """A successful plan exits 0 with the result JSON; --out adds waypoints; --plot writes a PNG."""
+    out, png = tmp_path / "r.json", tmp_path / "r.png"
+    code, result, _ = run_cli("plan", "--world", "map2", "--algo", "agpf", "--out", out, "--plot", png)
+    assert code == 0
+    assert PLAN_KEYS <= set(result) and set(result["metrics"]) == METRIC_KEYS
+    assert result["success"] and result["reason"] == "reached" and result["algo"] == "agpf"
+    saved = json.loads(out.read_text())
+    assert saved["waypoints"][0] == [0.0, 0.0] and saved["waypoints"][-1] == [10.0, 10.0]
+    assert len(saved["waypoints"]) == result["n_waypoints"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_failure_exits_1():
+    """A plan that runs but fails (APF's local minimum on map1) exits 1 and says why."""
+    code, result, _ = run_cli("plan", "--world", "map1", "--algo", "apf")
+    assert code == 1
+    assert result["success"] is False and result["reason"] == "local_minimum"
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--world", "nowhere.json", "--algo", "agpf"], "--world"),
+    (["--world", "map1", "--algo", "agpf", "--set", "K_Q=1"], "K_Q"),
+    (["--world", "map1", "--algo", "agpf", "--start", "5.4,4.6"], "start"),
+    (["--world", "map1", "--algo", "agpf", "--goal", "40,4"], "goal"),
+    (["--world", "map1", "--algo", "agpf", "--goal", "a,b"], "--goal"),
+    (["--world", "map1", "--algo", "dstar"], "usage"),
+])
+def test_bad_input_exits_2_with_one_line(args, field):
+    """Bad input exits 2 with a one-line error naming the field, and no traceback."""
+    code, result, err = run_cli("plan", *args)
+    assert code == 2
+    assert result["field"] == field
+    assert "Traceback" not in err
+    assert len([line for line in err.splitlines() if line.startswith("agpf: error:")]) == 1
+
+
+def test_malformed_world_file(tmp_path):
+    """A world file with a bad field is rejected naming it."""
+    bad = tmp_path / "w.json"
+    bad.write_text(json.dumps({"name": "w", "bounds": {"min": [0, 0], "max": [5, 5]}, "altitude": 2,
+                               "start": [0, 0, 2], "goal": [4, 4, 2],
+                               "obstacles": [{"id": "x", "shape": "box", "center": [2, 2, 1], "size": [1, -1, 2]}]}))
+    code, result, err = run_cli("plan", "--world", bad, "--algo", "astar")
+    assert code == 2 and result["field"] == "world.obstacles[0].size[1]"
+    assert "Traceback" not in err
+
+
+def test_scenarios_lists_builtin_worlds():
+    code, result, _ = run_cli("scenarios")
+    assert code == 0
+    assert {"map1", "map2"} <= {s["name"] for s in result["scenarios"]}
+
+
+def test_report_reproduces_the_paper(tmp_path):
+    """`agpf report` writes Fig. 21-23 and Table 2 and finds the paper's outcomes reproduced."""
+    code, result, _ = run_cli("report", "--out", tmp_path, "--runs", "1")
+    assert code == 0 and result["paper_outcomes_reproduced"]
+    for name in ("fig21_paths.png", "fig22_jerk.png", "fig23_dA_sweep.png", "table2.md", "table2.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = json.loads((tmp_path / "table2.json").read_text())
+    assert len(rows) == 8 and all(r["success"] == r["paper_success"] for r in rows)
+    assert "| map2 | AGPF | reached |" in (tmp_path / "table2.md").read_text()
