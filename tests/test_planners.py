@@ -142,3 +142,14 @@ def test_d_A_sweep_without_repulsion(known_maps, name):
     assert deviation[0] < 0.05
     assert deviation[0] < deviation[1] < deviation[2]
     assert p95[0] > p95[1] > p95[2]
+
+
+def test_collision_and_max_steps_are_reported():
+    """An APF whose attraction overwhelms the repulsion drives into a thin wall (collision); a tiny step
+    budget ends in max_steps; both return the partial path from the start."""
+    world = _world([{"id": "w", "shape": "box", "center": [5, 5, 3], "size": [0.3, 6, 6], "yaw_deg": 45}])
+    crash = plan("apf", world, params=PlannerParams(K_G=1000.0))
+    assert (crash.success, crash.reason) == (False, "collision")
+    assert np.allclose(crash.path[0], [1, 1]) and 3.0 < crash.path[-1][0] < 6.0
+    short = plan("agpf", world, params=PlannerParams(max_steps_factor=0.1))
+    assert (short.success, short.reason) == (False, "max_steps")
