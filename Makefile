@@ -23,7 +23,7 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 test-heavy: setup
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -m slow || [ $$? -eq 5 ]  # 5 = no slow tests yet
 
 bench: setup
 	$(BIN)/agpf bench global
