@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from shared.generate import random_world
-from shared.planners import KnownMap, _check_query, _max_steps, _search_mask, astar_path, path_length, plan, warm_up
+from shared.planners import KnownMap, astar_path, path_length, plan, search_problem, step_budget, warm_up
 from shared.params import PlannerParams
 from shared.rollout import AGPF, reference_rollout, rollout
 from shared.world import load_world
@@ -41,10 +41,7 @@ def _pyastar(known: KnownMap, runs: int):
         import pyastar2d
     except ImportError:
         return None
-    world = known.world
-    s = _check_query(known, "start", world.start[:2])
-    g = _check_query(known, "goal", world.goal[:2])
-    blocked = _search_mask(known, [s, g])
+    blocked, s, g = search_problem(known, known.world.start[:2], known.world.goal[:2])
     weights = np.where(blocked, np.inf, 1.0).astype(np.float32)
     # pyastar2d indexes (row, col) = (iy, ix)
     path, timing = _timeit(lambda: pyastar2d.astar_path(weights, (s[1], s[0]), (g[1], g[0]), allow_diagonal=True),
@@ -60,7 +57,7 @@ def bench_case(name: str, known: KnownMap, params: PlannerParams, runs: int) -> 
     octile = KnownMap(world, grid=known.grid, cloud=known.cloud, params=replace(known.params, heuristic="octile"))
     (wps_oct, expanded_oct), t_oct = _timeit(lambda: astar_path(octile, start, goal), runs)
     result, t_agpf = _timeit(lambda: plan("agpf", known, params=params), runs)
-    steps = _max_steps(params, path_length(wps))
+    steps = step_budget(params, path_length(wps))
     grid = known.grid
 
     def ours():

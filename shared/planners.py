@@ -105,11 +105,16 @@ def _search_mask(known: KnownMap, cells: list[tuple[int, int]]) -> np.ndarray:
     return blocked
 
 
-def astar_path(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, int]:
-    """A* waypoints (cell centres, the first and last replaced by start and goal). Raises NoPath."""
+def search_problem(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
+    """The grid A* searches (blocked cells) and the start and goal cells; raises the typed query errors."""
     s = _check_query(known, "start", start_xy)
     g = _check_query(known, "goal", goal_xy)
-    blocked = _search_mask(known, [s, g])
+    return _search_mask(known, [s, g]), s, g
+
+
+def astar_path(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, int]:
+    """A* waypoints (cell centres, the first and last replaced by start and goal). Raises NoPath."""
+    blocked, s, g = search_problem(known, start_xy, goal_xy)
     cells, _, expanded = astar(blocked, s, g, known.params.heuristic)
     wps = known.grid.centres(cells)
     wps[0] = start_xy
@@ -119,7 +124,8 @@ def astar_path(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, int]:
     return wps, expanded
 
 
-def _max_steps(params: PlannerParams, reference_m: float) -> int:
+def step_budget(params: PlannerParams, reference_m: float) -> int:
+    """The rollout's step limit: max_steps_factor x the reference length / delta_m."""
     return int(math.ceil(params.max_steps_factor * max(reference_m, params.delta_m) / params.delta_m)) + 10
 
 
@@ -132,7 +138,7 @@ def plan_apf(known: KnownMap, start_xy, goal_xy, params: PlannerParams) -> Resul
     """APF (paper section 2.2): attraction to the goal plus the full repulsion (Eq. 7)."""
     _check_query(known, "start", start_xy)
     _check_query(known, "goal", goal_xy)
-    steps = _max_steps(params, float(np.hypot(*(goal_xy - start_xy))))
+    steps = step_budget(params, float(np.hypot(*(goal_xy - start_xy))))
     path, reason = rollout(APF, start_xy, goal_xy, None, known.cloud, known.grid.occupied, known.grid.origin,
                            known.grid.cell_m, params, steps)
     return Result("apf", reason == "reached", reason, path)
@@ -140,7 +146,7 @@ def plan_apf(known: KnownMap, start_xy, goal_xy, params: PlannerParams) -> Resul
 
 def _guided(algo: str, mode: int, known: KnownMap, start_xy, goal_xy, params: PlannerParams) -> Result:
     wps, expanded = astar_path(known, start_xy, goal_xy)
-    steps = _max_steps(params, path_length(wps))
+    steps = step_budget(params, path_length(wps))
     path, reason = rollout(mode, start_xy, goal_xy, wps, known.cloud, known.grid.occupied, known.grid.origin,
                            known.grid.cell_m, params, steps)
     return Result(algo, reason == "reached", reason, path, wps, expanded)

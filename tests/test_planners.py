@@ -7,7 +7,7 @@ from shared.errors import InsideObstacle, OutsideMap, ParameterError
 from shared.geometry import Clearance
 from shared.metrics import path_metrics
 from shared.params import PlannerParams
-from shared.planners import ALGOS, KnownMap, _max_steps, path_length, plan
+from shared.planners import ALGOS, KnownMap, path_length, plan, step_budget
 from shared.rollout import AGPF, reference_rollout, rollout
 from shared.world import parse_world
 
@@ -51,7 +51,7 @@ def test_optimised_rollout_matches_the_straightforward_one(known_maps):
     agpf = plan("agpf", known)
     wps = agpf.astar_path
     w, g = known.world, known.grid
-    steps = _max_steps(params, path_length(wps))
+    steps = step_budget(params, path_length(wps))
     ours, reason = rollout(AGPF, w.start[:2], w.goal[:2], wps, known.cloud, g.occupied, g.origin, g.cell_m,
                            params, steps)
     ref, ref_reason = reference_rollout(AGPF, w.start[:2], w.goal[:2], wps, known.cloud.points3d(), g.occupied,
