@@ -1,0 +1,7 @@
+"""`python -m agpf` runs the command line."""
+
+import sys
+
+from agpf.cli import main
+
+sys.exit(main())
