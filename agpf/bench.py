@@ -9,13 +9,12 @@ rollout that sums every obstacle point at every step in NumPy.
 from __future__ import annotations
 
 import logging
-import statistics
 import sys
-import time
 from dataclasses import replace
 
 import numpy as np
 
+from agpf.timing import timed
 from shared.generate import random_world
 from shared.planners import KnownMap, astar_path, path_length, plan, search_problem, step_budget, warm_up
 from shared.params import PlannerParams
@@ -27,15 +26,6 @@ log = logging.getLogger("agpf.bench")
 REFERENCE_STEP_CAP = 400  # on the large world the reference runs this many steps; its per-step cost is compared
 
 
-def _timeit(fn, runs: int):
-    times, value = [], None
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        value = fn()
-        times.append(time.perf_counter() - t0)
-    return value, {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "runs": runs}
-
-
 def _pyastar(known: KnownMap, runs: int):
     try:
         import pyastar2d
@@ -44,7 +34,7 @@ def _pyastar(known: KnownMap, runs: int):
     blocked, s, g = search_problem(known, known.world.start[:2], known.world.goal[:2])
     weights = np.where(blocked, np.inf, 1.0).astype(np.float32)
     # pyastar2d indexes (row, col) = (iy, ix)
-    path, timing = _timeit(lambda: pyastar2d.astar_path(weights, (s[1], s[0]), (g[1], g[0]), allow_diagonal=True),
+    path, timing = timed(lambda: pyastar2d.astar_path(weights, (s[1], s[0]), (g[1], g[0]), allow_diagonal=True),
                            runs)
     length = path_length(path[:, ::-1].astype(float) * known.grid.cell_m) if path is not None else float("nan")
     return {**timing, "length_m": length}
@@ -53,21 +43,21 @@ def _pyastar(known: KnownMap, runs: int):
 def bench_case(name: str, known: KnownMap, params: PlannerParams, runs: int) -> dict:
     world = known.world
     start, goal = world.start[:2], world.goal[:2]
-    (wps, expanded), t_astar = _timeit(lambda: astar_path(known, start, goal), runs)
+    (wps, expanded), t_astar = timed(lambda: astar_path(known, start, goal), runs)
     octile = KnownMap(world, grid=known.grid, cloud=known.cloud, params=replace(known.params, heuristic="octile"))
-    (wps_oct, expanded_oct), t_oct = _timeit(lambda: astar_path(octile, start, goal), runs)
-    result, t_agpf = _timeit(lambda: plan("agpf", known, params=params), runs)
+    (wps_oct, expanded_oct), t_oct = timed(lambda: astar_path(octile, start, goal), runs)
+    result, t_agpf = timed(lambda: plan("agpf", known, params=params), runs)
     steps = step_budget(params, path_length(wps))
     grid = known.grid
 
     def ours():
         return rollout(AGPF, start, goal, wps, known.cloud, grid.occupied, grid.origin, grid.cell_m, params, steps)
 
-    (path, reason), t_roll = _timeit(ours, runs)
+    (path, reason), t_roll = timed(ours, runs)
     points = known.cloud.points3d()
     cap = steps if known.cloud.n_points * steps < 3e9 else REFERENCE_STEP_CAP
     ref_runs = 1 if cap == REFERENCE_STEP_CAP else min(runs, 3)
-    (ref_path, ref_reason), t_ref = _timeit(
+    (ref_path, ref_reason), t_ref = timed(
         lambda: reference_rollout(AGPF, start, goal, wps, points, grid.occupied, grid.origin, grid.cell_m, params, cap),
         ref_runs)
     n = min(len(ref_path), len(path))
@@ -98,7 +88,7 @@ def bench_global(runs: int = 5, seed: int = 7) -> dict:
         cases.append(bench_case(name, KnownMap.build(load_world(name), params), params, runs))
         log.info("benchmarked %s", name)
     world = random_world(seed)
-    (known, t_map) = _timeit(lambda: KnownMap.build(world, params), 3)
+    (known, t_map) = timed(lambda: KnownMap.build(world, params), 3)
     big = bench_case(f"random{seed} 100 m", known, params, runs)
     big["map_build"] = t_map
     cases.append(big)

@@ -5,12 +5,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
+from agpf.timing import timed
 from agpf.plotting import COLORS, LABELS, draw_endpoints, draw_map, draw_path, plt, save
 from shared.geometry import Clearance
 from shared.metrics import jerk_samples, path_metrics
@@ -31,17 +30,6 @@ PAPER_SUCCESS = {m: {a: v[0] is not None for a, v in row.items()} for m, row in 
 D_A_SWEEP = (0.2, 0.5, 1.0, 2.0, 3.0)  # m
 
 
-def timed_plan(algo, known, params, runs):
-    """The plan and the median / min / max of its wall time over `runs` runs (s)."""
-    times = []
-    result = None
-    for _ in range(max(runs, 1)):
-        t0 = time.perf_counter()
-        result = plan(algo, known, params=params)
-        times.append(time.perf_counter() - t0)
-    return result, statistics.median(times), min(times), max(times)
-
-
 def write_report(out: Path, runs: int = 5) -> dict:
     """Run every planner on map1 and map2, write the figures and tables into `out`; return a summary."""
     out.mkdir(parents=True, exist_ok=True)
@@ -53,7 +41,8 @@ def write_report(out: Path, runs: int = 5) -> dict:
         known = KnownMap.build(world, params)
         clearance = Clearance(world.known_static)
         for algo in ALGOS:
-            result, med, lo, hi = timed_plan(algo, known, params, runs)
+            result, t = timed(lambda: plan(algo, known, params=params), runs)
+            med, lo, hi = t["median_s"], t["min_s"], t["max_s"]
             results[name, algo] = (known, result)
             m = path_metrics(result.path, clearance, world.altitude_m)
             paper_len, paper_time = PAPER_TABLE2[name][algo]

@@ -58,8 +58,9 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
     """Rasterise obstacles' cross-sections at `altitude_m` (poses at `t_s`).
 
     A cell is occupied when its centre lies within half a cell of the section
-    (signed distance < cell/2; a face on a cell boundary stays out) and inflated when within `inflate_m` more: the
-    paper's gray protective cells (section 4.2).
+    (signed distance < cell/2; a face on a cell boundary stays out) and
+    inflated when within `inflate_m` more: the paper's gray protective cells
+    (section 4.2).
     """
     origin = np.asarray(bounds_min, dtype=float)[:2]
     span = np.asarray(bounds_max, dtype=float)[:2] - origin

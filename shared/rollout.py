@@ -168,9 +168,7 @@ def reference_rollout(mode: int, start_xy, goal_xy, waypoints, points3d: np.ndar
             att = P.K_G * (goal - x)
         else:
             p = int(advance_progress(x[0], x[1], wps, p, P.progress_window))
-            q = p
-            if p < len(wps) - 1 and np.dot(x - wps[p], wps[p + 1] - wps[p]) >= 0.0:
-                q = p + 1
+            q = int(first_unpassed(x[0], x[1], wps, p))
             rho = wps[q:] - x
             near = np.sum(rho**2, axis=1) <= P.d_A**2
             att = P.K_A * (rho[near].sum(axis=0) if near.any() else rho[0])
