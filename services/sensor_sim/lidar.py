@@ -1,0 +1,206 @@
+"""LiDAR and track simulation core (AGPF.md section 3.1, paper Table 3): pure, clock-free.
+
+A 2-D scanning LiDAR at the vehicle's pose casts horizontal rays at its
+altitude. Every shape of the world is a vertical extrusion or a sphere, so a
+horizontal ray meets the 3-D solid exactly where it meets the solid's
+cross-section at that height: the narrow phase is analytic (ray vs circle, ray
+vs rotated rectangle), exact to floating point. FCL's dynamic AABB tree culls
+what lies beyond the range first (a sphere of radius R_L around the sensor).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+
+from shared.errors import ParameterError
+from shared.geometry import fcl_object
+from shared.world import World
+
+
+@dataclass(frozen=True)
+class LidarParams:
+    """The simulated LiDAR; defaults are the paper's Table 3."""
+
+    range_m: float = 5.0  # R_L, maximum range; no return beyond it
+    n_beams: int = 360  # beams per scan
+    angle_min_deg: float = -180.0  # first beam, relative to the vehicle's heading
+    angle_increment_deg: float = 1.0  # horizontal resolution
+    range_resolution_m: float = 0.1  # ranges are quantised to this step
+    rate_hz: float = 10.0  # scans per second
+    noise_std_m: float = 0.0  # Gaussian range noise (off by default, as in the paper)
+    dropout: float = 0.0  # probability that a beam returns nothing (off by default)
+    track_noise_std_m: float = 0.0  # noise on track positions (m) and velocities (m/s)
+
+    def validate(self) -> "LidarParams":
+        for name in ("range_m", "angle_increment_deg", "range_resolution_m", "rate_hz"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
+        if self.n_beams < 1:
+            raise ParameterError("n_beams", f"must be >= 1, got {self.n_beams}")
+        for name in ("noise_std_m", "track_noise_std_m"):
+            if not getattr(self, name) >= 0:
+                raise ParameterError(name, f"must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.dropout < 1:
+            raise ParameterError("dropout", f"must be in [0, 1), got {self.dropout}")
+        return self
+
+    def beam_angles_rad(self) -> np.ndarray:
+        """Beam angles relative to the heading (rad)."""
+        return np.radians(self.angle_min_deg + self.angle_increment_deg * np.arange(self.n_beams))
+
+
+@dataclass(frozen=True)
+class Track:
+    """A moving obstacle as the vehicle knows it (the paper's assumption): position and velocity."""
+
+    id: str
+    position: np.ndarray  # (2,) m, ENU
+    velocity: np.ndarray  # (2,) m/s, ENU
+    radius_m: float  # radius of its cross-section bound
+
+
+def ray_circle(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
+    """Distance along unit rays (dx, dy) from (ox, oy) to a circle; 0 from inside; inf on a miss."""
+    fx, fy = ox - cx, oy - cy
+    c = fx * fx + fy * fy - r * r
+    if c <= 0.0:
+        return np.zeros_like(dx)
+    b = fx * dx + fy * dy
+    disc = b * b - c
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    return np.where((disc >= 0.0) & (t >= 0.0), t, np.inf)
+
+
+def ray_box(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, cx: float, cy: float, hx: float, hy: float,
+            yaw_rad: float) -> np.ndarray:
+    """Distance along unit rays to a rectangle of half sizes (hx, hy) rotated by yaw (slab method)."""
+    cs, sn = math.cos(yaw_rad), math.sin(yaw_rad)
+    px, py = cs * (ox - cx) + sn * (oy - cy), -sn * (ox - cx) + cs * (oy - cy)
+    if abs(px) <= hx and abs(py) <= hy:
+        return np.zeros_like(dx)
+    ux, uy = cs * dx + sn * dy, -sn * dx + cs * dy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1x, t2x = (-hx - px) / ux, (hx - px) / ux
+        t1y, t2y = (-hy - py) / uy, (hy - py) / uy
+    # a ray parallel to a slab: inside it for all t, or never
+    in_x = abs(px) <= hx
+    in_y = abs(py) <= hy
+    tminx = np.where(ux == 0.0, -np.inf if in_x else np.inf, np.minimum(t1x, t2x))
+    tmaxx = np.where(ux == 0.0, np.inf if in_x else -np.inf, np.maximum(t1x, t2x))
+    tminy = np.where(uy == 0.0, -np.inf if in_y else np.inf, np.minimum(t1y, t2y))
+    tmaxy = np.where(uy == 0.0, np.inf if in_y else -np.inf, np.maximum(t1y, t2y))
+    t_in = np.maximum(tminx, tminy)
+    t_out = np.minimum(tmaxx, tmaxy)
+    return np.where((t_in <= t_out) & (t_in >= 0.0), t_in, np.inf)
+
+
+class LidarSim:
+    """Scans and tracks of one world at any time t (moving obstacles at their pose at t)."""
+
+    def __init__(self, world: World, params: LidarParams | None = None):
+        self.world = world
+        self.params = (params or LidarParams()).validate()
+        self._obstacles = world.obstacles
+        self._objects = [fcl_object(o, 0.0) for o in self._obstacles]
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        if self._objects:
+            self._manager.registerObjects(self._objects)
+        self._manager.setup()
+        self._moving = [i for i, o in enumerate(self._obstacles) if o.is_moving]
+        self._probe = fcl.CollisionObject(fcl.Sphere(self.params.range_m), fcl.Transform())
+        self._centres = np.array([o.center_at(0.0) for o in self._obstacles]).reshape(-1, 3)
+        self._t_posed = 0.0
+        self._angles = self.params.beam_angles_rad()
+
+    def _pose_at(self, t_s: float) -> None:
+        if t_s == self._t_posed or not self._moving:
+            return
+        for i in self._moving:
+            self._centres[i] = self._obstacles[i].center_at(t_s)
+            self._objects[i].setTranslation(self._centres[i])
+            self._manager.update(self._objects[i])
+        self._t_posed = t_s
+
+    def candidates(self, t_s: float, position) -> list[int]:
+        """Indices of obstacles whose bounding boxes reach within R_L of the sensor (FCL broad phase)."""
+        self._pose_at(t_s)
+        self._probe.setTranslation(np.asarray(position, dtype=float))
+        found: list[np.ndarray] = []
+
+        def collect(o1, o2, _data):
+            found.append(o1.getTranslation())
+            found.append(o2.getTranslation())
+            return False
+
+        self._manager.collide(self._probe, fcl.CollisionData(), collect)
+        if not found:
+            return []
+        # the callback hands back fresh wrappers: identify objects by their centre (a superset is harmless)
+        out = set()
+        for c in found:
+            out.update(np.flatnonzero(np.all(np.abs(self._centres - c) < 1e-9, axis=1)).tolist())
+        return sorted(out)
+
+    def true_ranges(self, t_s: float, position, yaw_rad: float = 0.0) -> np.ndarray:
+        """Exact range of every beam (m) before quantisation and noise; inf = no return within R_L."""
+        x, y, z = (float(v) for v in position)
+        world_angles = self._angles + yaw_rad
+        dx, dy = np.cos(world_angles), np.sin(world_angles)
+        ranges = np.full(self.params.n_beams, np.inf)
+        for i in self.candidates(t_s, (x, y, z)):
+            o = self._obstacles[i]
+            bottom, top = o.z_range
+            if not bottom <= z <= top:
+                continue
+            c = self._centres[i]
+            if o.shape == "box":
+                hit = ray_box(x, y, dx, dy, c[0], c[1], o.size[0] / 2, o.size[1] / 2, math.radians(o.yaw_deg))
+            else:
+                r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - (z - c[2]) ** 2, 0.0))
+                hit = ray_circle(x, y, dx, dy, c[0], c[1], r)
+            np.minimum(ranges, hit, out=ranges)
+        ranges[ranges > self.params.range_m] = np.inf
+        return ranges
+
+    def scan(self, t_s: float, position, yaw_rad: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+        """One scan: ranges quantised to the range resolution, with optional noise and dropout (needs rng)."""
+        P = self.params
+        ranges = self.true_ranges(t_s, position, yaw_rad)
+        if rng is not None and P.noise_std_m > 0:
+            ranges = ranges + rng.normal(0.0, P.noise_std_m, ranges.shape)
+        if rng is not None and P.dropout > 0:
+            ranges[rng.random(ranges.shape) < P.dropout] = np.inf
+        finite = np.isfinite(ranges)
+        ranges[finite] = np.maximum(np.round(ranges[finite] / P.range_resolution_m) * P.range_resolution_m, 0.0)
+        ranges[ranges > P.range_m] = np.inf
+        return ranges
+
+    def tracks(self, t_s: float, position, rng: np.random.Generator | None = None) -> list[Track]:
+        """Moving obstacles whose cross-section comes within R_L of the vehicle: position and velocity."""
+        P = self.params
+        xy = np.asarray(position, dtype=float)[:2]
+        out = []
+        for i in self._moving:
+            o = self._obstacles[i]
+            c = o.center_at(t_s)[:2]
+            v = o.velocity_at(t_s)[:2]
+            radius = o.section_radius_bound()
+            if np.hypot(*(c - xy)) - radius > P.range_m:
+                continue
+            if rng is not None and P.track_noise_std_m > 0:
+                c = c + rng.normal(0.0, P.track_noise_std_m, 2)
+                v = v + rng.normal(0.0, P.track_noise_std_m, 2)
+            out.append(Track(o.id, c, v, radius))
+        return out
+
+
+def scan_points(ranges: np.ndarray, angles_rad: np.ndarray, position, yaw_rad: float = 0.0) -> np.ndarray:
+    """World (x, y) of every finite return (Eq. 17: x_o = x_v + x_i)."""
+    ok = np.isfinite(ranges)
+    a = angles_rad[ok] + yaw_rad
+    r = ranges[ok]
+    return np.column_stack([position[0] + r * np.cos(a), position[1] + r * np.sin(a)])
