@@ -120,6 +120,33 @@ def cmd_report(args) -> int:
     return EXIT_OK if summary["paper_outcomes_reproduced"] else EXIT_FAILED
 
 
+def cmd_sim(args) -> int:
+    from agpf.simulate import Settings, run_sim
+    from shared.planners import warm_up
+    from shared.world import load_world
+
+    world = load_world(args.world)
+    settings = Settings.from_list(args.set)
+    warm_up()
+    run = run_sim(world, args.planner, settings)
+    res = run.result
+    log.info("%s on %s: %s%s in %.1f s sim (%.2f s wall, x%.0f real time); min clearance %s m; modes %s",
+             args.planner, world.name, "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
+             ", COLLIDED" if res["collided"] else "", res["sim_time_s"], res["wall_s"],
+             res["sim_time_s"] / max(res["wall_s"], 1e-9),
+             "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["modes"])
+    if args.plot:
+        from agpf.plotting import plot_sim
+        plot_sim(world, run, Path(args.plot))
+        log.info("plot written to %s", args.plot)
+    if args.out:
+        full = {**res, "trajectory": run.trajectory.tolist(), "mode_changes": run.mode_changes}
+        Path(args.out).write_text(json.dumps(full, default=_jsonable) + "\n")
+        log.info("result written to %s", args.out)
+    emit(res)
+    return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
+
+
 def cmd_bench(args) -> int:
     from agpf.bench import bench_global
 
@@ -151,6 +178,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--runs", type=int, default=5, help="timing runs per planner and map (median)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("sim", help="fly a world's mission closed-loop in one process (simulated time)")
+    p.add_argument("--world", required=True, help="world file path or built-in name (see `agpf scenarios`)")
+    p.add_argument("--planner", default="agpf", choices=["agpf", "apf"], help="local planner (default agpf)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="local-planner coefficient (e.g. K_V=0.5), or sim./quad./lidar./global. prefixed "
+                        "(e.g. sim.plan_rate_hz=2, quad.MPC_XY_P=0.95)")
+    p.add_argument("--out", help="write the result with the trajectory and mode changes to this JSON file")
+    p.add_argument("--plot", help="draw the flight (paper Fig. 27-32 style) into this PNG file")
+    p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global"])

@@ -78,3 +78,115 @@ def save(fig, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+MODE_COLORS = {"FOLLOW_GLOBAL": "#2ca02c", "AVOID_STATIC": "#d62728", "AVOID_DYNAMIC": "#9467bd",
+               "RETURN": "#ff7f0e", "HOLD": "0.5", "GOAL_REACHED": "gold"}
+
+
+def _section_patch(o, alt: float, center, **style):
+    if o.shape == "box":
+        yaw = math.radians(o.yaw_deg)
+        hx, hy = o.size[0] / 2, o.size[1] / 2
+        corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        return Polygon(corners @ rot.T + center[:2], closed=True, **style)
+    r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - (alt - center[2]) ** 2, 0.0))
+    return Circle(center[:2], r, **style)
+
+
+def plot_sim(world, run, path: Path) -> None:
+    """A closed-loop flight in the paper's Fig. 27-32 style (`agpf sim --plot`).
+
+    Left: the map (known obstacles gray, unknown red, moving ones at a few
+    times), the global path, the flown trajectory coloured by mode, local A*
+    waypoints and local targets with their times. Right: with moving obstacles,
+    the vehicle-obstacle distance against the collision threshold and U_DO at the
+    vehicle; otherwise the distance to the global path over time.
+    """
+    res = run.result
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
+    alt = world.altitude_m
+    for o in world.obstacles:
+        if o.is_moving:
+            continue
+        ax.add_patch(_section_patch(o, alt, o.center, color="0.35" if o.known else "#e45756",
+                                    alpha=1.0 if o.known else 0.85))
+    traj = run.trajectory
+    t_end = traj[-1, 0] if len(traj) else 0.0
+    for o in world.obstacles:
+        if not o.is_moving:
+            continue
+        times = np.linspace(0.0, t_end, 7)
+        track = np.array([o.center_at(t) for t in np.linspace(0.0, t_end, 200)])
+        ax.plot(track[:, 0], track[:, 1], ":", color="#9467bd", lw=1)
+        for t in times:
+            c = o.center_at(t)
+            ax.add_patch(_section_patch(o, alt, c, fill=False, ec="#9467bd", lw=1))
+            ax.annotate(f"{t:.0f}s", c[:2], fontsize=6, color="#9467bd", ha="center", va="center")
+    gp = run.global_path
+    ax.plot(gp[:, 0], gp[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7, label="global path (AGPF)")
+    for i, (t, mode, case, target, astar_wps, local_path) in enumerate(run.snapshots):
+        if len(astar_wps):
+            ax.plot(astar_wps[:, 0], astar_wps[:, 1], ".", color="#e45756", ms=2,
+                    label="local A* waypoints" if i == 0 else None)
+        ax.plot(*target, "*", color=MODE_COLORS.get(mode, "k"), mec="k", mew=0.4, ms=9,
+                label="local target" if i == 0 else None)
+        ax.annotate(f"{t:.0f}s" + (f" C{case}" if case else ""), target, fontsize=6, xytext=(3, 3),
+                    textcoords="offset points")
+    if len(traj) > 1:
+        modes_at = _modes_at(run.mode_changes, traj[:, 0])
+        for mode in MODE_COLORS:
+            sel = np.array([m == mode for m in modes_at])
+            if sel.any():
+                xy = np.where(sel[:, None], traj[:, 1:3], np.nan)
+                ax.plot(xy[:, 0], xy[:, 1], "-", color=MODE_COLORS[mode], lw=2.2, label=f"flown: {mode}")
+    draw_endpoints(ax, world.start, world.goal)
+    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
+    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    verdict = ("reached the goal" if res["reached_goal"] else "did not reach the goal") + \
+        (", COLLIDED" if res["collided"] else ", no collision")
+    ax.set_title(f"{world.name}: {res['planner'].upper()} local planning — {verdict}", fontsize=10)
+    ax.legend(loc="upper left", fontsize=7)
+
+    d = run.distance_series
+    thr = res["collision_threshold_m"]
+    if any(o.is_moving for o in world.obstacles) and len(d):
+        ax2.plot(d[:, 0], d[:, 2], "-", color="#9467bd", label="vehicle to moving obstacle")
+        ax2.axhline(thr, color="#d62728", ls="--", label=f"collision threshold ({thr:g} m)")
+        ax2.set_ylabel("distance to the obstacle's surface (m)")
+        ax2.set_ylim(0, min(float(np.nanmax(d[:, 2][np.isfinite(d[:, 2])], initial=5.0)), 6.0))
+        u = run.u_series
+        if len(u) and np.isfinite(u[:, 1]).any():
+            ax3 = ax2.twinx()
+            ax3.plot(u[:, 0], u[:, 1], "-", color="0.5", lw=1, label="U_DO at the vehicle (Eq. 18)")
+            ax3.axhline(0.0, color="0.7", lw=0.8)
+            ax3.set_ylim(-1.1, 1.1)
+            ax3.set_ylabel("U_DO")
+            ax3.legend(loc="upper right", fontsize=7)
+        ax2.set_title("vehicle-obstacle distance (Fig. 30b/32b style)", fontsize=10)
+    else:
+        from agpf.simulate import distance_to_polyline
+        off = distance_to_polyline(traj[:, 1:3], gp) if len(traj) else np.zeros(0)
+        ax2.plot(traj[:, 0], off, "-", color="k", label="distance to the global path")
+        ax2.plot(d[:, 0], d[:, 1], "-", color="#e45756", lw=1, label="clearance to obstacles")
+        ax2.axhline(thr, color="#d62728", ls="--", label=f"collision threshold ({thr:g} m)")
+        ax2.set_ylabel("m")
+        ax2.set_title("offset from the global path and clearance", fontsize=10)
+    for t, mode in run.mode_changes:
+        ax2.axvline(t, color=MODE_COLORS.get(mode, "k"), lw=0.8, alpha=0.6)
+    ax2.set_xlabel("time (s)")
+    ax2.legend(loc="upper left", fontsize=7)
+    save(fig, path)
+
+
+def _modes_at(mode_changes, times) -> list[str]:
+    out, k = [], 0
+    for t in times:
+        while k + 1 < len(mode_changes) and mode_changes[k + 1][0] <= t:
+            k += 1
+        out.append(mode_changes[k][1] if mode_changes else "")
+    return out

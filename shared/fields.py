@@ -157,7 +157,18 @@ def build_cloud(obstacles, altitude_m: float, d_O: float, l_O: float, spacing_m:
         a, b = prof_start[q], prof_start[q + 1]
         prof_cum[a:b] = np.cumsum(weights[a:b])
 
-    # bucket the columns on a d_O grid
+    return _bucketed(xy, profile, prof_start, dz_signed, dz2, prof_cum, l_O, d_O)
+
+
+def cloud_from_points(xy: np.ndarray, l_O: float, d_O: float) -> ColumnCloud:
+    """A cloud of 2-D points at the vehicle's altitude (LiDAR returns): one column of dz = 0 each."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    profile = np.zeros(len(xy), np.int64)
+    return _bucketed(xy, profile, np.array([0, 1], np.int64), np.zeros(1), np.zeros(1), np.ones(1), l_O, d_O)
+
+
+def _bucketed(xy, profile, prof_start, dz_signed, dz2, prof_cum, l_O, d_O) -> ColumnCloud:
+    """Bucket the columns on a d_O grid for the neighbour query."""
     bucket_m = max(d_O, 1e-3)
     origin = xy.min(axis=0) - bucket_m if len(xy) else np.zeros(2)
     span = (xy.max(axis=0) - origin) if len(xy) else np.zeros(2)

@@ -56,6 +56,34 @@ class Clearance:
         return min((self.point((p[0], p[1], altitude_m)) for p in points), default=math.inf)
 
 
+class WorldClearance:
+    """Clearance to a world's obstacles at any time: static ones through the broad phase, moving ones posed at t."""
+
+    def __init__(self, obstacles):
+        self.static = Clearance([o for o in obstacles if not o.is_moving])
+        self._moving = [(o, fcl_object(o, 0.0)) for o in obstacles if o.is_moving]
+        self._probe = fcl.CollisionObject(fcl.Sphere(1e-6), fcl.Transform())
+
+    @property
+    def has_moving(self) -> bool:
+        return bool(self._moving)
+
+    def moving(self, xyz, t_s: float) -> float:
+        """Distance (m) to the nearest moving obstacle's surface at time t (inf without any)."""
+        best = math.inf
+        self._probe.setTranslation(np.asarray(xyz, dtype=float))
+        for o, obj in self._moving:
+            obj.setTranslation(o.center_at(t_s))
+            result = fcl.DistanceResult()
+            d = fcl.distance(self._probe, obj, fcl.DistanceRequest(), result)
+            best = min(best, max(float(d), 0.0))
+        return best
+
+    def point(self, xyz, t_s: float) -> float:
+        """Distance (m) to the nearest obstacle surface, static or moving, at time t."""
+        return min(self.static.point(xyz), self.moving(xyz, t_s))
+
+
 def resample_polyline(xy: np.ndarray, spacing_m: float, keep_end: bool = True) -> np.ndarray:
     """Points at uniform arc length `spacing_m` along a polyline.
 

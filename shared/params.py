@@ -58,20 +58,29 @@ class PlannerParams:
                 name, value = item.split("=", 1)
                 pairs[name.strip()] = value.strip()
             settings = pairs
-        fields = {f.name: f for f in dataclasses.fields(self)}
-        changes = {}
-        for name, raw in settings.items():
-            if name not in fields:
-                raise ParameterError(name, f"unknown coefficient; known: {', '.join(fields)}")
-            kind = type(getattr(self, name))
-            try:
-                value = kind(raw) if kind is not int else int(float(raw))
-            except ValueError:
-                raise ParameterError(name, f"expected a {kind.__name__}, got {raw!r}") from None
-            if kind is float and value != value:
-                raise ParameterError(name, "must be a number, got NaN")
-            changes[name] = value
-        return dataclasses.replace(self, **changes).validate()
+        return replace_from_strings(self, settings)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def replace_from_strings(params, settings: dict[str, str], prefix: str = ""):
+    """A validated copy of a parameter dataclass with `{NAME: "VALUE"}` applied, parsed by each field's type.
+
+    Unknown names and unparsable values raise ParameterError naming `prefix + NAME`.
+    """
+    fields = {f.name for f in dataclasses.fields(params)}
+    changes = {}
+    for name, raw in settings.items():
+        where = f"{prefix}{name}"
+        if name not in fields:
+            raise ParameterError(where, f"unknown parameter; known: {', '.join(sorted(fields))}")
+        kind = type(getattr(params, name))
+        try:
+            value = kind(raw) if kind is not int else int(float(raw))
+        except ValueError:
+            raise ParameterError(where, f"expected a {kind.__name__}, got {raw!r}") from None
+        if kind is float and value != value:
+            raise ParameterError(where, "must be a number, got NaN")
+        changes[name] = value
+    return dataclasses.replace(params, **changes).validate()

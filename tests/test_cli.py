@@ -73,3 +73,27 @@ def test_report_reproduces_the_paper(tmp_path):
     rows = json.loads((tmp_path / "table2.json").read_text())
     assert len(rows) == 8 and all(r["success"] == r["paper_success"] for r in rows)
     assert "| map2 | AGPF | reached |" in (tmp_path / "table2.md").read_text()
+
+
+SIM_KEYS = {"reached_goal", "collided", "min_clearance_m", "min_dynamic_distance_m", "sim_time_s", "path_length_m",
+            "wall_s", "planner_cycle_ms", "modes"}
+
+
+def test_sim_writes_the_design_result_trajectory_and_plot(tmp_path):
+    """`agpf sim` prints DESIGN.md's result keys; --out adds the flown trajectory and mode changes."""
+    out, png = tmp_path / "run.json", tmp_path / "run.png"
+    code, result, err = run_cli("sim", "--world", "map3", "--out", out, "--plot", png)
+    assert code == 0, err
+    assert SIM_KEYS <= set(result)
+    assert result["reached_goal"] and not result["collided"]
+    assert set(result["planner_cycle_ms"]) == {"p50", "p99", "max"}
+    full = json.loads(out.read_text())
+    assert len(full["trajectory"][0]) == 4 and full["mode_changes"][0][1] == "FOLLOW_GLOBAL"
+    assert png.stat().st_size > 20_000
+
+
+def test_sim_failure_exits_1_and_bad_setting_exits_2():
+    code, result, _ = run_cli("sim", "--world", "dyn1", "--planner", "apf")
+    assert code == 1 and result["collided"]
+    code, result, err = run_cli("sim", "--world", "map3", "--set", "sim.plan_rate_hz=-2")
+    assert code == 2 and result["field"] == "sim.plan_rate_hz" and "Traceback" not in err

@@ -100,7 +100,7 @@ def test_coefficients_are_settable_and_validated(known_maps):
     """--set changes a coefficient by name; unknown names and bad values are rejected by name."""
     params = PlannerParams().with_settings(["K_A=5", "d_A=2.5", "stall_window=50"])
     assert (params.K_A, params.d_A, params.stall_window) == (5.0, 2.5, 50)
-    with pytest.raises(ParameterError, match="K_X: unknown coefficient"):
+    with pytest.raises(ParameterError, match="K_X: unknown parameter"):
         PlannerParams().with_settings(["K_X=1"])
     with pytest.raises(ParameterError, match="delta_m: must be > 0"):
         PlannerParams().with_settings(["delta_m=0"])

@@ -1,1 +1,1 @@
-"""Local planner service: AGPF local planning, AGPF.md section 3 (issue 3; not built yet)."""
+"""Local planner service: the AGPF local planner core is `core.py` (grid in `local_grid.py`); the Zenoh shell comes with issue 4."""

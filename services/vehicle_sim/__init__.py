@@ -1,1 +1,1 @@
-"""Vehicle service: MAVLink client and the internal PX4-like quadrotor (issues 3-4; not built yet)."""
+"""Vehicle service: the PX4-like quadrotor core is `quad.py`; the MAVLink client and internal autopilot come with issue 4."""
