@@ -77,7 +77,12 @@ def replace_from_strings(params, settings: dict[str, str], prefix: str = ""):
             raise ParameterError(where, f"unknown parameter; known: {', '.join(sorted(fields))}")
         kind = type(getattr(params, name))
         try:
-            value = kind(raw) if kind is not int else int(float(raw))
+            if kind is bool:
+                if str(raw).lower() not in ("1", "0", "true", "false", "yes", "no"):
+                    raise ValueError(raw)
+                value = str(raw).lower() in ("1", "true", "yes")
+            else:
+                value = kind(raw) if kind is not int else int(float(raw))
         except ValueError:
             raise ParameterError(where, f"expected a {kind.__name__}, got {raw!r}") from None
         if kind is float and value != value:

@@ -82,6 +82,7 @@ class LocalParams:
     goal_tol_m: float = 0.2  # GOAL_REACHED within this distance of the goal
     stale_s: float = 0.5  # HOLD when the scan or the state is older than this
     arc_samples: int = 181  # points on the half circle of Eq. 19
+    repel_known: bool = True  # [decision] repel from every return, known obstacles too (the paper: unknown ones)
     memory_s: float = 10.0  # unknown static returns are remembered this long (0 = the latest scan only)
     track_exclusion_m: float = 0.3  # returns within a track's radius + this are the moving obstacle, not remembered
 
@@ -293,7 +294,7 @@ class LocalPlanner:
         if self.planner == "apf":
             return self._apf(inputs, grid, hits)
         unknown_pts = np.vstack([hits[unknown], remembered])
-        cloud = cloud_from_points(unknown_pts, P.l_O, P.d_O)
+        cloud = cloud_from_points(np.vstack([hits, remembered]) if P.repel_known else unknown_pts, P.l_O, P.d_O)
         v_dir = v[:2] / math.hypot(*v[:2]) if math.hypot(*v[:2]) > 0.1 else np.zeros(2)
 
         # Scenario 3: a dynamic obstacle approaching (Eq. 18)
