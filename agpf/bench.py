@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import sys
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -143,3 +144,138 @@ def _print_table(cases: list[dict], targets: dict) -> None:
     print("\ntargets:", file=out)
     for k, v in targets.items():
         print(f"  {k:32s} {v if not isinstance(v, float) else f'{v:.2f}'}", file=out)
+
+
+# ---------------------------------------------------------------- closed loop
+
+
+def _stats(values, *pcts) -> dict:
+    a = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=float)
+    if len(a) == 0:
+        return {f"p{p}": None for p in pcts}
+    return {f"p{p}": float(np.percentile(a, p)) for p in pcts}
+
+
+def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -> dict:
+    """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios."""
+    from agpf.simulate import Settings, run_sim
+    from shared.generate import random_scenario_doc
+    from shared.world import parse_world
+
+    settings = Settings.from_list(settings_list)
+    warm_up()
+    run_sim(load_world("dyn1"), "agpf", settings)  # load the local kernels once
+    rows = {"agpf": [], "apf": []}
+    for i in range(n):
+        doc = random_scenario_doc(seed + i)
+        world = parse_world(doc)
+        for planner in rows:
+            run = run_sim(world, planner, settings)
+            res = run.result
+            rows[planner].append({
+                "seed": seed + i, "moving": any(o.is_moving for o in world.obstacles),
+                "reached": res["reached_goal"], "collided": res["collided"],
+                "min_clearance_m": res["min_clearance_m"],
+                "length_ratio": res["path_length_m"] / res["global_length_m"] if res["reached_goal"] else None,
+                "cycles_s": [c for _, c in run.cycles], "speed_x": res["sim_time_s"] / max(res["wall_s"], 1e-9)})
+        if (i + 1) % 10 == 0 or i + 1 == n:
+            done = rows["agpf"]
+            log.info("%d/%d scenarios: AGPF %d reached, %d collisions; APF %d reached, %d collisions", i + 1, n,
+                     sum(r["reached"] and not r["collided"] for r in done), sum(r["collided"] for r in done),
+                     sum(r["reached"] and not r["collided"] for r in rows["apf"]),
+                     sum(r["collided"] for r in rows["apf"]))
+    out = {"bench": "scenarios", "n": n, "seed": seed, "with_moving_obstacle": sum(r["moving"] for r in rows["agpf"]),
+           "settings": settings_list or []}
+    for planner, rs in rows.items():
+        cycles = np.concatenate([r["cycles_s"] for r in rs]) * 1e3
+        out[planner] = {
+            "success_rate": sum(r["reached"] and not r["collided"] for r in rs) / max(n, 1),
+            "reached": sum(r["reached"] for r in rs), "collisions": sum(r["collided"] for r in rs),
+            "min_clearance_m": {"min": min((r["min_clearance_m"] for r in rs), default=None),
+                                **_stats([r["min_clearance_m"] for r in rs], 5, 50)},
+            "flown_over_global_length": _stats([r["length_ratio"] for r in rs], 50, 95),
+            "planner_cycle_ms": {"p50": float(np.percentile(cycles, 50)), "p99": float(np.percentile(cycles, 99)),
+                                 "max": float(cycles.max())},
+            "sim_speed_x_real_time": _stats([r["speed_x"] for r in rs], 50),
+            "failed_seeds": [r["seed"] for r in rs if not r["reached"] or r["collided"]],
+        }
+    _print_scenarios(out)
+    return out
+
+
+def _print_scenarios(out: dict) -> None:
+    def f(v, fmt="{:.2f}"):
+        return "—" if v is None else fmt.format(v)
+    lines = [f"{out['n']} random scenarios from seed {out['seed']} ({out['with_moving_obstacle']} with a moving "
+             "obstacle)", f"{'':28s}{'AGPF':>12s}{'APF':>12s}"]
+    a, b = out["agpf"], out["apf"]
+    for label, va, vb in [
+        ("success (goal, no collision)", f(100 * a["success_rate"], "{:.1f} %"), f(100 * b["success_rate"], "{:.1f} %")),
+        ("collisions", str(a["collisions"]), str(b["collisions"])),
+        ("min clearance, worst (m)", f(a["min_clearance_m"]["min"]), f(b["min_clearance_m"]["min"])),
+        ("min clearance, median (m)", f(a["min_clearance_m"]["p50"]), f(b["min_clearance_m"]["p50"])),
+        ("flown / global length, p50", f(a["flown_over_global_length"]["p50"], "{:.3f}"),
+         f(b["flown_over_global_length"]["p50"], "{:.3f}")),
+        ("planner cycle p50 (ms)", f(a["planner_cycle_ms"]["p50"]), f(b["planner_cycle_ms"]["p50"])),
+        ("planner cycle p99 (ms)", f(a["planner_cycle_ms"]["p99"]), f(b["planner_cycle_ms"]["p99"])),
+    ]:
+        lines.append(f"{label:28s}{va:>12s}{vb:>12s}")
+    print("\n".join(lines), file=sys.stderr)
+
+
+def bench_local(runs: int = 5, seed: int = 7) -> dict:
+    """The local planner's cycle, one LiDAR scan on a 200-obstacle world, and the simulator's speed on map3."""
+    from agpf.simulate import run_sim
+    from services.sensor_sim.lidar import LidarSim
+    from shared.generate import random_scenario_doc
+    from shared.world import parse_world
+
+    warm_up()
+    run_sim(load_world("dyn1"), "agpf")  # load the local kernels once
+    cycles: dict[str, list[float]] = {}
+    worlds = [load_world(n) for n in ("map3", "map4", "dyn1", "dyn2")]
+    worlds += [parse_world(random_scenario_doc(seed + i)) for i in range(10)]
+    for world in worlds:
+        for mode, c in run_sim(world, "agpf").cycles:
+            cycles.setdefault(mode, []).append(c)
+    every = np.concatenate([np.asarray(v) for v in cycles.values()])
+
+    def pct(seconds):
+        a = np.asarray(seconds) * 1e3
+        return {"n": int(len(a)), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+                "max": float(np.max(a))}
+
+    world = random_world(seed, size_m=40.0, n_obstacles=200)
+    lidar = LidarSim(world)
+    rng = np.random.default_rng(seed)
+    spots = rng.uniform(world.bounds_min + 5, world.bounds_max - 5, (200, 2))
+    scan_s = []
+    for x, y in spots:
+        t0 = time.perf_counter()
+        lidar.scan(0.0, (x, y, world.altitude_m))
+        scan_s.append(time.perf_counter() - t0)
+    scan_ms = np.asarray(scan_s) * 1e3
+    speeds = []
+    for _ in range(runs):
+        res = run_sim(load_world("map3"), "agpf").result
+        speeds.append(res["sim_time_s"] / res["wall_s"])
+    out = {"bench": "local",
+           "planner_cycle_ms": {"all": pct(every), **{m: pct(v) for m, v in sorted(cycles.items())}},
+           "planner_cycle_target_p99_ms": 5.0,
+           "scan_200_obstacles_ms": {"p50": float(np.percentile(scan_ms, 50)), "p99": float(np.percentile(scan_ms, 99)),
+                                     "beams": lidar.params.n_beams, "obstacles": len(world.obstacles)},
+           "scan_target_ms": 2.0,
+           "sim_map3_x_real_time": {"median": float(np.median(speeds)), "min": float(np.min(speeds)), "runs": runs},
+           "sim_target_x": 50.0}
+    c = out["planner_cycle_ms"]["all"]
+    print(f"planner cycle over {c['n']} cycles (4 paper worlds + 10 random): p50 {c['p50']:.2f} ms, "
+          f"p99 {c['p99']:.2f} ms, max {c['max']:.2f} ms (target p99 <= 5 ms)", file=sys.stderr)
+    for m, v in out["planner_cycle_ms"].items():
+        if m != "all":
+            print(f"  {m:14s} n={v['n']:5d} p50 {v['p50']:.2f} ms  p99 {v['p99']:.2f} ms", file=sys.stderr)
+    s = out["scan_200_obstacles_ms"]
+    print(f"360-beam scan, 200-obstacle world: p50 {s['p50']:.2f} ms, p99 {s['p99']:.2f} ms (target <= 2 ms)",
+          file=sys.stderr)
+    print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time (median of {runs}; target >= x50)",
+          file=sys.stderr)
+    return out

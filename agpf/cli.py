@@ -148,11 +148,16 @@ def cmd_sim(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from agpf.bench import bench_global
+    from agpf.bench import bench_global, bench_local, bench_scenarios
 
-    if args.what != "global":
-        raise InputError("bench", f"unknown benchmark {args.what!r}; available: global")
-    emit(bench_global(runs=args.runs, seed=args.seed))
+    if args.what == "global":
+        emit(bench_global(runs=args.runs, seed=args.seed))
+    elif args.what == "local":
+        emit(bench_local(runs=args.runs, seed=args.seed))
+    else:
+        if args.n < 1:
+            raise InputError("--n", f"must be >= 1, got {args.n}")
+        emit(bench_scenarios(args.n, args.seed, args.set))
     return EXIT_OK
 
 
@@ -190,9 +195,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
-    p.add_argument("what", choices=["global"])
+    p.add_argument("what", choices=["global", "local", "scenarios"],
+                   help="global: planning speed; local: planner cycle, scan and sim speed; "
+                        "scenarios: AGPF vs APF on random closed-loop worlds")
     p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
-    p.add_argument("--seed", type=int, default=7, help="seed of the generated 100 m world")
+    p.add_argument("--seed", type=int, default=7, help="seed of the generated worlds")
+    p.add_argument("--n", type=int, default=50, help="scenarios: how many random worlds")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="scenarios: settings as for `agpf sim`")
     p.set_defaults(func=cmd_bench)
     return parser
 

@@ -91,6 +91,7 @@ class SimRun:
     snapshots: list  # plans worth drawing: (t, mode, case, target, local A*, local path)
     distance_series: np.ndarray  # (K, 3) t, clearance to static, to moving obstacles
     u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
+    cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
 
 
 def _percentiles_ms(samples: list[float]) -> dict:
@@ -175,6 +176,8 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
     tracks = ()
     current: LocalPlan | None = None
     cycle_s: list[float] = []
+    cycles: list = []
+    cross_track: list[float] = []
     modes: dict[str, float] = {}
     mode_changes: list = []
     snapshots: list = []
@@ -197,6 +200,7 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
             c0 = time.perf_counter()
             current = local.step(PlannerInputs(t, pos.copy(), st.velocity.copy(), t, scan, tracks))
             cycle_s.append(time.perf_counter() - c0)
+            cycles.append((current.mode, cycle_s[-1]))
             if not mode_changes or mode_changes[-1][1] != current.mode:
                 mode_changes.append([t, current.mode])
             if current.local_target is not None and (t - last_snapshot_t >= 1.0 or
@@ -220,6 +224,8 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         modes[current.mode] = modes.get(current.mode, 0.0) + dt_sp
         if reached or t >= limit:
             break
+        if len(current.local_path) >= 2 and current.mode not in ("HOLD", "GOAL_REACHED"):
+            cross_track.append(float(distance_to_polyline(pos[None, :2], current.local_path)[0]))
         quad.advance(current.setpoint_at(t), dt_sp)
         k += 1
     traj_a = np.array(traj)
@@ -237,8 +243,10 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         "cases": sorted(cases),
         "avoidances": episodes,
         "plan_rate_hz": sim.plan_rate_hz,
+        "cross_track_m": {key: (float(np.percentile(cross_track, q)) if cross_track else None)
+                          for key, q in (("p50", 50), ("p95", 95), ("max", 100))},
     }
     if not reached:
         result["reason"] = f"time limit {limit:.0f} s" if t >= limit else "stopped"
     return SimRun(result, traj_a, gplan.path, gplan.astar_path, mode_changes, snapshots, np.array(dists),
-                  np.array(us))
+                  np.array(us), cycles)

@@ -97,3 +97,14 @@ def test_sim_failure_exits_1_and_bad_setting_exits_2():
     assert code == 1 and result["collided"]
     code, result, err = run_cli("sim", "--world", "map3", "--set", "sim.plan_rate_hz=-2")
     assert code == 2 and result["field"] == "sim.plan_rate_hz" and "Traceback" not in err
+
+
+def test_bench_scenarios_runs_agpf_and_apf_side_by_side():
+    """The random suite prints both planners' figures; AGPF flies the sampled worlds without collision."""
+    code, result, err = run_cli("bench", "scenarios", "--n", "2", "--seed", "11")
+    assert code == 0, err
+    for planner in ("agpf", "apf"):
+        assert {"success_rate", "collisions", "min_clearance_m", "flown_over_global_length",
+                "planner_cycle_ms"} <= set(result[planner])
+    assert result["agpf"]["collisions"] == 0 and result["agpf"]["success_rate"] == 1.0
+    assert "success (goal, no collision)" in err

@@ -153,6 +153,7 @@ class LocalPlan:
     reason: str = ""  # why (e.g. the rollout's end, or why HOLD)
     cruise_mps: float = 1.0
     brake_mps2: float = 0.8
+    goal_xy: np.ndarray | None = None
     _profile: tuple = field(default=(), repr=False, compare=False)
 
     def setpoint_at(self, t_s: float) -> Setpoint:
@@ -166,10 +167,8 @@ class LocalPlan:
         travelled = min(max(t_s - self.t_s, 0.0) * self.cruise_mps, length)
         i = min(int(np.searchsorted(s, travelled)), len(s) - 1)
         speed = self.cruise_mps
-        if self.ends_at_goal:
-            speed = min(speed, math.sqrt(2.0 * self.brake_mps2 * max(length - travelled, 0.0)))
-        if travelled >= length and not self.ends_at_goal:
-            speed = self.cruise_mps  # the next plan continues from here
+        if self.goal_xy is not None:  # slow down into the goal whatever the mode
+            speed = min(speed, math.sqrt(2.0 * self.brake_mps2 * math.hypot(*(pts[i] - self.goal_xy))))
         vel = np.array([speed * tangents[i, 0], speed * tangents[i, 1], 0.0])
         normal = np.array([-tangents[i, 1], tangents[i, 0]])
         acc = speed * speed * curvature[i] * normal
@@ -617,5 +616,5 @@ class LocalPlanner:
         return LocalPlan(t_s=float(inputs.t_s), mode=mode, scenario=scenario, case=case, local_target=target,
                          local_astar=np.asarray(astar_wps, dtype=float), local_path=path, altitude_m=self.altitude_m,
                          ends_at_goal=bool(ends_at_goal), u_do=u_here, reason=why,
-                         cruise_mps=self.params.cruise_mps, brake_mps2=self.params.brake_mps2,
+                         cruise_mps=self.params.cruise_mps, brake_mps2=self.params.brake_mps2, goal_xy=self.goal,
                          _profile=_path_profile(path) if len(path) >= 2 else ())
