@@ -78,6 +78,8 @@ class LocalParams:
     known_margin_m: float = 0.25  # a return within this of a known obstacle belongs to it
     behind_margin_m: float = 0.5  # the Scenario 2 target lies at least this far past the blocked waypoints
     edge_margin_m: float = 0.3  # a return this close to R_L means the obstacle reaches the disc's edge (Case 2)
+    dyn_margin_m: float = 0.5  # a heading is safe when its predicted miss exceeds track radius + danger_m + this
+    dyn_horizon_s: float = 3.0  # how far ahead the constant-velocity prediction of a track looks
     dyn_react_m: float = 1.5  # react to a dynamic obstacle whose closest approach comes within radius + this
     goal_tol_m: float = 0.2  # GOAL_REACHED within this distance of the goal
     stale_s: float = 0.5  # HOLD when the scan or the state is older than this
@@ -299,11 +301,20 @@ class LocalPlanner:
         # Scenario 3: a dynamic obstacle approaching (Eq. 18)
         threat, u_here = self._dynamic_threat(xy, v, inputs.tracks)
         if threat is not None:
-            target = self._dynamic_target(xy, v, threat, grid)
-            if target is not None:
+            # [decision] a heading within c that the prediction shows safe; else a safe one beyond c
+            # (first the forward half plane, then any); only then the least unsafe
+            safe_c, unsafe_c = self._dynamic_targets(xy, v, threat, grid, P.c_deg)
+            order = safe_c
+            if not order:
+                order = self._dynamic_targets(xy, v, threat, grid, 90.0)[0] or \
+                    self._dynamic_targets(xy, v, threat, grid, None)[0]
+            for target in order + unsafe_c:
                 plan = self._via_astar(inputs, grid, cloud, v_dir, target, "AVOID_DYNAMIC", 3, 0, u_here)
                 if plan is not None:
                     return plan
+            plan = self._evade(inputs, grid, threat, u_here)
+            if plan is not None:
+                return plan
 
         # Scenario 2: unknown obstacle(s) on the global path ahead
         blocking = self._blocking_obstacles(xy, grid, unknown_pts)
@@ -519,25 +530,68 @@ class LocalPlanner:
         n = math.hypot(*ahead)
         return ahead / n if n > 1e-9 else np.array([1.0, 0.0])
 
-    def _dynamic_target(self, xy, v, track: Track, grid: LocalGrid) -> np.ndarray | None:
-        """Eq. 19-20: minimum of U_DO on the forward half circle of radius d_m, then the heading limit c."""
+    def _dynamic_targets(self, xy, v, track: Track, grid: LocalGrid, limit_deg: float | None) -> tuple[list, list]:
+        """Eq. 19-20: points of the forward half circle of radius d_m (the whole circle when `limit_deg` is
+        None) by increasing U_DO, each turned to within `limit_deg` of the heading, blocked ones left out.
+
+        Returns (safe, unsafe): safe ones in U_DO order, unsafe ones by decreasing predicted miss.
+        """
         P = self.params
         fwd = self._forward(xy, v)
         base = math.atan2(fwd[1], fwd[0])
-        angles = base + np.linspace(-math.pi / 2, math.pi / 2, P.arc_samples)
+        half = math.pi / 2 if limit_deg is not None else math.pi
+        angles = base + np.linspace(-half, half, P.arc_samples)
         pts = xy + P.d_m * np.column_stack([np.cos(angles), np.sin(angles)])
         u = P.K_DO * u_do(pts, track, v, P.d_DO)
-        for k, p in enumerate(pts):
-            if grid.is_blocked(p):
-                u[k] = np.inf
-        if not np.isfinite(u).any():
-            return None
-        target = pts[int(np.argmin(u))]
-        alpha = _angle_between(fwd, target - xy)
-        limit = math.radians(P.c_deg)
-        if abs(alpha) > limit:
-            target = xy + _rotate(target - xy, math.copysign(limit, alpha) - alpha)
-        return target
+        limit = math.radians(limit_deg) if limit_deg is not None else math.inf
+        safe_m = track.radius_m + P.danger_m + P.dyn_margin_m
+        candidates, seen = [], set()
+        for k in np.argsort(u, kind="stable"):
+            target = pts[k]
+            alpha = _angle_between(fwd, target - xy)
+            if abs(alpha) > limit:
+                target = xy + _rotate(target - xy, math.copysign(limit, alpha) - alpha)
+            key = round(math.degrees(_angle_between(fwd, target - xy)))
+            if key in seen or grid.is_blocked(target):
+                continue
+            seen.add(key)
+            candidates.append((target, self._predicted_miss(xy, target, track)))
+        # [decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
+        # safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss
+        safe = [c for c, miss in candidates if miss >= safe_m]
+        unsafe = [c for c, miss in sorted(candidates, key=lambda cm: -cm[1]) if miss < safe_m]
+        return safe[:6], unsafe[:6]
+
+    def _predicted_miss(self, xy, target, track: Track) -> float:
+        """Closest distance (m) to the track's centre within dyn_horizon_s when flying straight at cruise
+        towards `target` while the obstacle keeps its velocity."""
+        P = self.params
+        d = np.asarray(target, dtype=float) - xy
+        u = d / max(math.hypot(*d), 1e-12)
+        r0 = xy - track.position
+        w = P.cruise_mps * u - track.velocity
+        ww = float(w @ w)
+        t = min(max(-float(r0 @ w) / ww, 0.0), P.dyn_horizon_s) if ww > 1e-12 else 0.0
+        return float(math.hypot(*(r0 + w * t)))
+
+    def _evade(self, inputs, grid: LocalGrid, track: Track, u_here) -> LocalPlan | None:
+        """Last resort while a dynamic obstacle approaches: straight towards the free point of least U_DO
+        on the whole circle, stopping short of any danger cell (never HOLD in its way)."""
+        P = self.params
+        xy = np.asarray(inputs.position, dtype=float)[:2]
+        safe, unsafe = self._dynamic_targets(xy, np.asarray(inputs.velocity, dtype=float), track, grid, None)
+        for target in safe + unsafe:
+            n = max(int(P.local_path_length_m / P.delta_m), 2)
+            path = xy + np.linspace(0.0, 1.0, n)[:, None] * (target - xy) * (P.local_path_length_m / P.d_m)
+            cells = np.floor((path - grid.origin) / grid.cell_m).astype(np.int64)
+            ok = np.all((cells >= 0) & (cells < grid.size), axis=1)
+            ok[ok] = ~grid.danger[cells[ok, 1], cells[ok, 0]]
+            stop = int(np.argmin(ok)) if not ok.all() else len(path)
+            if stop >= 2:
+                self.mode = "AVOID_DYNAMIC"
+                return self._plan(inputs, "AVOID_DYNAMIC", 3, 0, target, np.zeros((0, 2)), path[:stop], False,
+                                  u_here, "evade")
+        return None
 
     def _rollout(self, xy, wps, cloud, grid: LocalGrid, v_dir, d_A: float) -> tuple[np.ndarray, str]:
         P = self.params
