@@ -18,15 +18,22 @@ $(STAMP): pyproject.toml
 
 demo: setup
 	$(BIN)/agpf report --out $(DEMO_OUT)
+	for w in map3 map4 dyn1 dyn2; do \
+	  $(BIN)/agpf sim --world $$w --plot $(DEMO_OUT)/sim_$$w.png --out $(DEMO_OUT)/sim_$$w.json > /dev/null || exit 1; \
+	done
+	$(BIN)/agpf sim --world dyn1 --planner apf --plot $(DEMO_OUT)/sim_dyn1_apf.png > /dev/null || true  # APF collides, as in the paper
+	@echo "figures and results in $(DEMO_OUT)/"
 
 test: setup
 	$(BIN)/python -m pytest -q
 
 test-heavy: setup
-	$(BIN)/python -m pytest -q -m slow || [ $$? -eq 5 ]  # 5 = no slow tests yet
+	$(BIN)/python -m pytest -q -m slow
 
 bench: setup
 	$(BIN)/agpf bench global
+	$(BIN)/agpf bench local
+	$(BIN)/agpf bench scenarios --n 50
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache

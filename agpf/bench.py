@@ -162,9 +162,10 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
     from shared.generate import random_scenario_doc
     from shared.world import parse_world
 
+    from agpf.simulate import warm_up as warm_up_loop
+
     settings = Settings.from_list(settings_list)
-    warm_up()
-    run_sim(load_world("dyn1"), "agpf", settings)  # load the local kernels once
+    warm_up_loop()
     rows = {"agpf": [], "apf": []}
     for i in range(n):
         doc = random_scenario_doc(seed + i)
@@ -230,8 +231,9 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     from shared.generate import random_scenario_doc
     from shared.world import parse_world
 
-    warm_up()
-    run_sim(load_world("dyn1"), "agpf")  # load the local kernels once
+    from agpf.simulate import warm_up as warm_up_loop
+
+    warm_up_loop()
     cycles: dict[str, list[float]] = {}
     worlds = [load_world(n) for n in ("map3", "map4", "dyn1", "dyn2")]
     worlds += [parse_world(random_scenario_doc(seed + i)) for i in range(10)]

@@ -121,8 +121,7 @@ def cmd_report(args) -> int:
 
 
 def cmd_sim(args) -> int:
-    from agpf.simulate import Settings, run_sim
-    from shared.planners import warm_up
+    from agpf.simulate import Settings, run_sim, warm_up
     from shared.world import load_world
 
     world = load_world(args.world)

@@ -250,3 +250,20 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         result["reason"] = f"time limit {limit:.0f} s" if t >= limit else "stopped"
     return SimRun(result, traj_a, gplan.path, gplan.astar_path, mode_changes, snapshots, np.array(dists),
                   np.array(us), cycles)
+
+
+def warm_up() -> None:
+    """Load every compiled kernel of the closed loop (numba's on-disk cache) so that timings measure work only."""
+    from shared.planners import warm_up as warm_up_global
+    from shared.world import parse_world
+
+    warm_up_global()
+    world = parse_world({"name": "warm-up", "bounds": {"min": [0, 0], "max": [8, 4]}, "altitude": 1.0,
+                         "start": [0.5, 2, 1], "goal": [7.5, 2, 1], "obstacles": [
+                             {"id": "u", "shape": "cylinder", "center": [3, 2, 1], "radius": 0.2, "height": 2,
+                              "known": False},
+                             {"id": "m", "shape": "sphere", "center": [7, 2, 1], "radius": 0.2, "known": False,
+                              "motion": {"waypoints": [[7, 2], [0, 2]], "speed": 1.0}}]})
+    settings = Settings()
+    settings.sim = SimParams(time_limit_s=3.0)
+    run_sim(world, "agpf", settings)

@@ -121,7 +121,7 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
         speed = float(rng.uniform(0.5, 1.0))
         lead = 7.0
         p0 = route[i] + lead * np.array([np.cos(come_from), np.sin(come_from)])
-        p1 = route[i] - lead * np.array([np.cos(come_from), np.sin(come_from)])
+        p1 = route[i] - 2 * size_m * np.array([np.cos(come_from), np.sin(come_from)])  # it leaves the map
         arrive_s = at / cruise_mps + 1.0  # the vehicle starts from hover
         obstacles.append({"id": "d0", "shape": "sphere", "center": [round(float(p0[0]), 2), round(float(p0[1]), 2), altitude_m],
                           "radius": round(float(rng.uniform(0.3, 0.5)), 2), "known": False,

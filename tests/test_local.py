@@ -162,3 +162,44 @@ def test_scenario_generator_is_seeded_and_keeps_a_way_round():
         for q in static[i + 1:]:
             assert _surface_gap(o, q) >= 1.6 - 1e-9
     assert any("motion" in o for o in random_scenario_doc(1, moving=True)["obstacles"])
+
+
+def test_same_inputs_give_the_same_plans():
+    """The planner is a pure state machine: one input sequence, two planners, identical outputs (replayable)."""
+    world = load_world("map3")
+    known = KnownMap.build(world)
+    gpath = plan("agpf", known).path
+    planners = []
+    for _ in range(2):
+        lp = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m)
+        lp.set_global_path(gpath)
+        planners.append(lp)
+    lidar = LidarSim(world)
+    for k in range(30):
+        t = 0.1 * k
+        xy = (0.05 * k, 0.15 * k)
+        pos = np.array([xy[0], xy[1], world.altitude_m])
+        inputs = PlannerInputs(t, pos, np.array([0.3, 0.9, 0.0]), t,
+                               Scan(t, lidar.scan(t, pos), lidar.params.beam_angles_rad(), pos), ())
+        a, b = (lp.step(inputs) for lp in planners)
+        assert a.mode == b.mode and a.case == b.case
+        assert np.array_equal(a.local_path, b.local_path) and np.array_equal(a.local_astar, b.local_astar)
+        sa, sb = a.setpoint_at(t + 0.05), b.setpoint_at(t + 0.05)
+        assert np.array_equal(sa.position, sb.position) and np.array_equal(sa.velocity, sb.velocity)
+
+
+def test_hold_brakes_to_a_stop_along_the_last_path():
+    """When the scan goes stale mid-flight the vehicle stops along the path it was flying (no overshoot)."""
+    doc = {"name": "t", "bounds": {"min": [-1, -1], "max": [11, 5]}, "altitude": 3, "start": [0, 2, 3],
+           "goal": [10, 2, 3], "obstacles": []}
+    world, lp = _planner_on(doc)
+    inp = _inputs(world, 0.0, (2.0, 2.0), (1.0, 0.0))
+    flying = lp.step(inp)
+    assert flying.mode == "FOLLOW_GLOBAL"
+    held = lp.step(PlannerInputs(1.0, inp.position, inp.velocity, 1.0, inp.scan, ()))
+    assert held.mode == "HOLD" and held.stop_at_end
+    assert np.allclose(held.local_path[0], [2.0, 2.0])
+    assert np.allclose(held.local_path[-1], flying.local_path[-1])  # no farther than the last free path
+    assert held.setpoint_at(1.0).velocity[0] > 0.5  # it does not slam to a stop...
+    end = held.setpoint_at(10.0)
+    assert np.allclose(end.velocity, 0.0, atol=1e-9) and np.allclose(end.position[:2], flying.local_path[-1])

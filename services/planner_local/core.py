@@ -56,7 +56,7 @@ class LocalParams:
     map_size_m: float = 11.0  # l_m, side of the local grid (> 2 R_L, Eq. 16)
     lidar_range_m: float = 5.0  # R_L: observed disc radius (Table 3)
     inflate_m: float = 0.5  # protective zone for A* (vehicle radius 0.3 m + 0.2 m)
-    danger_m: float = 0.3  # a rollout point closer than this to an obstacle is a collision
+    danger_m: float = 0.4  # a rollout point closer than this to an obstacle is a collision (radius 0.3 + 0.1)
     local_path_length_m: float = 0.8  # length of each local path (Table 4)
     K_O: float = 1.0  # repulsion coefficient (Table 4)
     l_O: float = 1.5  # repulsion shape (Table 4)
@@ -80,6 +80,7 @@ class LocalParams:
     edge_margin_m: float = 0.3  # a return this close to R_L means the obstacle reaches the disc's edge (Case 2)
     dyn_margin_m: float = 0.5  # a heading is safe when its predicted miss exceeds track radius + danger_m + this
     dyn_horizon_s: float = 3.0  # how far ahead the constant-velocity prediction of a track looks
+    dyn_min_speed_mps: float = 0.1  # a track slower than this is treated as a static obstacle
     dyn_react_m: float = 1.5  # react to a dynamic obstacle whose closest approach comes within radius + this
     goal_tol_m: float = 0.2  # GOAL_REACHED within this distance of the goal
     stale_s: float = 0.5  # HOLD when the scan or the state is older than this
@@ -156,32 +157,44 @@ class LocalPlan:
     cruise_mps: float = 1.0
     brake_mps2: float = 0.8
     goal_xy: np.ndarray | None = None
+    stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
     _profile: tuple = field(default=(), repr=False, compare=False)
 
     def setpoint_at(self, t_s: float) -> Setpoint:
-        """The setpoint at time t: the point cruise x (t - t_plan) along the local path, with feed-forward."""
+        """The setpoint at time t: the point reached along the local path at cruise speed since t_plan,
+        slowing at brake_mps2 into the goal (and, for a HOLD, to a stop at the path's end), with velocity and
+        acceleration feed-forward."""
         z = self.altitude_m
         path = self.local_path
-        if self.mode in ("HOLD", "GOAL_REACHED") or len(path) < 2:
+        if self.mode == "GOAL_REACHED" or len(path) < 2:
             return Setpoint(np.array([path[-1, 0], path[-1, 1], z]), np.zeros(3), np.zeros(3))
-        s, pts, tangents, curvature = self._profile
-        length = s[-1]
-        travelled = min(max(t_s - self.t_s, 0.0) * self.cruise_mps, length)
+        s, pts, tangents, curvature, v_limit = self._profile
+        travelled = self._travelled(max(t_s - self.t_s, 0.0))
         i = min(int(np.searchsorted(s, travelled)), len(s) - 1)
-        speed = self.cruise_mps
-        if self.goal_xy is not None:  # slow down into the goal whatever the mode
-            speed = min(speed, math.sqrt(2.0 * self.brake_mps2 * math.hypot(*(pts[i] - self.goal_xy))))
+        speed = float(np.interp(travelled, s, v_limit))
         vel = np.array([speed * tangents[i, 0], speed * tangents[i, 1], 0.0])
         normal = np.array([-tangents[i, 1], tangents[i, 0]])
         acc = speed * speed * curvature[i] * normal
         return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([acc[0], acc[1], 0.0]))
 
+    def _travelled(self, tau_s: float, dt_s: float = 0.02) -> float:
+        """Arc length covered tau_s after the plan, following the speed limit along the path."""
+        s, v_limit = self._profile[0], self._profile[4]
+        length = float(s[-1])
+        x = t = 0.0
+        while t < tau_s and x < length:
+            h = min(dt_s, tau_s - t)
+            x = min(x + max(float(np.interp(x, s, v_limit)), 0.05) * h, length)
+            t += h
+        return x
 
-def _path_profile(path: np.ndarray, spacing_m: float = 0.05) -> tuple:
-    """Arc length, points, unit tangents and signed curvature along a resampled path."""
+
+def _path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy, stop_at_end: bool,
+                  spacing_m: float = 0.05) -> tuple:
+    """Arc length, points, unit tangents, signed curvature and speed limit along a resampled path."""
     pts = resample_polyline(path, spacing_m)
     if len(pts) < 2:
-        return np.zeros(1), pts, np.array([[1.0, 0.0]]), np.zeros(1)
+        return np.zeros(1), pts, np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1)
     d = np.gradient(pts, axis=0)
     norm = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
     tangents = d / norm[:, None]
@@ -192,7 +205,12 @@ def _path_profile(path: np.ndarray, spacing_m: float = 0.05) -> tuple:
         curvature = np.convolve(np.pad(curvature, 2, mode="edge"), np.ones(5) / 5, mode="valid")
     else:
         curvature = np.zeros(len(pts))
-    return s, pts, tangents, curvature
+    v_limit = np.full(len(pts), float(cruise_mps))
+    if goal_xy is not None:  # slow down into the goal whatever the mode
+        v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.hypot(*(pts - goal_xy).T)))
+    if stop_at_end:
+        v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.maximum(s[-1] - s, 0.0)))
+    return s, pts, tangents, curvature, v_limit
 
 
 def _angle_between(a, b) -> float:
@@ -244,6 +262,7 @@ class LocalPlanner:
         self._memory = np.full(known_grid.shape, -np.inf, dtype=np.float64)  # expiry time of remembered returns
         self._latched_target = -1  # global-waypoint index of the Scenario 2 target, kept while avoiding
         self._hold_at: np.ndarray | None = None
+        self._last_plan: LocalPlan | None = None
         self.last_grid: LocalGrid | None = None
 
     # ---------------------------------------------------------------- global path
@@ -385,7 +404,8 @@ class LocalPlanner:
         old = np.column_stack([ix + x0, iy + y0])
         keep = np.ones(len(unknown_hits), dtype=bool)
         for tr in tracks:
-            keep &= np.hypot(*(unknown_hits - tr.position).T) > tr.radius_m + P.track_exclusion_m
+            if math.hypot(*tr.velocity) >= P.dyn_min_speed_mps:
+                keep &= np.hypot(*(unknown_hits - tr.position).T) > tr.radius_m + P.track_exclusion_m
         cells = np.floor((unknown_hits[keep] - g.origin) / g.cell_m).astype(np.int64)
         inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
         cells = cells[inside]
@@ -504,6 +524,8 @@ class LocalPlanner:
         best, best_u, best_key = None, None, math.inf
         still_active = set()
         for tr in tracks:
+            if math.hypot(*tr.velocity) < P.dyn_min_speed_mps:
+                continue  # a track standing still is a static obstacle (Scenario 1/2), remembered as such
             u = float(u_do(xy, tr, v, P.d_DO)[0])
             rho = xy - tr.position
             v_rel = tr.velocity - v[:2]
@@ -586,6 +608,8 @@ class LocalPlanner:
             cells = np.floor((path - grid.origin) / grid.cell_m).astype(np.int64)
             ok = np.all((cells >= 0) & (cells < grid.size), axis=1)
             ok[ok] = ~grid.danger[cells[ok, 1], cells[ok, 0]]
+            lead = int(np.argmax(ok)) if ok.any() else len(ok)  # leaving the danger zone it starts in is fine
+            ok[:lead] = True
             stop = int(np.argmin(ok)) if not ok.all() else len(path)
             if stop >= 2:
                 self.mode = "AVOID_DYNAMIC"
@@ -625,6 +649,8 @@ class LocalPlanner:
         disc = (xx - start[0]) ** 2 + (yy - start[1]) ** 2 <= r * r
         window = blocked[y0:y1, x0:x1]
         window[disc & ~grid.danger[y0:y1, x0:x1]] = False
+        if not grid.occupied[start[1], start[0]]:
+            blocked[start[1], start[0]] = False  # inside a danger zone, A* must still find the way out
         if blocked[goal[1], goal[0]]:
             return None
         try:
@@ -660,15 +686,36 @@ class LocalPlanner:
         return self._plan(inputs, "FOLLOW_GLOBAL", 0, 0, None, np.zeros((0, 2)), path, why == "reached", None, why)
 
     def _hold(self, inputs: PlannerInputs, why: str) -> LocalPlan:
-        if self._hold_at is None:
-            self._hold_at = np.asarray(inputs.position, dtype=float)[:2].copy()
+        """HOLD: brake to a stop along what is left of the last local path (it was free when planned), or
+        hold the position where the vehicle is.
+
+        [decision] A position setpoint where the vehicle stands makes it brake at
+        the controller's limit and overshoot ~0.3 m straight ahead, into whatever
+        made the planner stop.
+        """
         self.mode = "HOLD"
+        xy = np.asarray(inputs.position, dtype=float)[:2]
+        last = self._last_plan
+        if last is not None and len(last.local_path) >= 2 and last.mode != "GOAL_REACHED":
+            k = int(np.argmin(np.hypot(*(last.local_path - xy).T)))
+            rest = np.vstack([xy, last.local_path[k + 1:]])
+            if len(rest) >= 2 and float(np.hypot(*np.diff(rest, axis=0).T).sum()) > 0.02:
+                self._hold_at = None
+                return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), rest, False, None, why,
+                                  stop_at_end=True)
+        if self._hold_at is None:
+            self._hold_at = xy.copy()
         return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), self._hold_at[None, :], False, None, why)
 
-    def _plan(self, inputs, mode, scenario, case, target, astar_wps, path, ends_at_goal, u_here, why) -> LocalPlan:
+    def _plan(self, inputs, mode, scenario, case, target, astar_wps, path, ends_at_goal, u_here, why,
+              stop_at_end: bool = False) -> LocalPlan:
+        P = self.params
         path = np.asarray(path, dtype=float)
-        return LocalPlan(t_s=float(inputs.t_s), mode=mode, scenario=scenario, case=case, local_target=target,
+        self._last_plan = LocalPlan(t_s=float(inputs.t_s), mode=mode, scenario=scenario, case=case, local_target=target,
                          local_astar=np.asarray(astar_wps, dtype=float), local_path=path, altitude_m=self.altitude_m,
                          ends_at_goal=bool(ends_at_goal), u_do=u_here, reason=why,
-                         cruise_mps=self.params.cruise_mps, brake_mps2=self.params.brake_mps2, goal_xy=self.goal,
-                         _profile=_path_profile(path) if len(path) >= 2 else ())
+                         cruise_mps=P.cruise_mps, brake_mps2=P.brake_mps2, goal_xy=self.goal,
+                         stop_at_end=stop_at_end,
+                         _profile=_path_profile(path, P.cruise_mps, P.brake_mps2, self.goal, stop_at_end)
+                         if len(path) >= 2 else ())
+        return self._last_plan
