@@ -608,7 +608,9 @@ class LocalPlanner:
             cells = np.floor((path - grid.origin) / grid.cell_m).astype(np.int64)
             ok = np.all((cells >= 0) & (cells < grid.size), axis=1)
             ok[ok] = ~grid.danger[cells[ok, 1], cells[ok, 0]]
-            lead = int(np.argmax(ok)) if ok.any() else len(ok)  # leaving the danger zone it starts in is fine
+            lead = int(np.argmax(ok)) if ok.any() else len(ok)
+            if lead * P.local_path_length_m / n > 2 * grid.cell_m:
+                continue  # it may leave a danger zone it starts in, not run along inside it
             ok[:lead] = True
             stop = int(np.argmin(ok)) if not ok.all() else len(path)
             if stop >= 2:
