@@ -29,12 +29,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
-from services.sensor_sim.lidar import Track, scan_points
-from services.vehicle_sim.quad import Setpoint
 from scipy.ndimage import binary_dilation, label
 
+from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
 from shared.astar import astar
 from shared.errors import NoPath, ParameterError
 from shared.fields import cloud_from_points
@@ -42,6 +39,7 @@ from shared.geometry import resample_polyline
 from shared.grid import Grid
 from shared.params import PlannerParams, replace_from_strings
 from shared.rollout import AGPF, APF, rollout
+from shared.types import Scan, Setpoint, Track, scan_points
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 MODES = ("FOLLOW_GLOBAL", "AVOID_STATIC", "AVOID_DYNAMIC", "RETURN", "HOLD", "GOAL_REACHED")
@@ -116,17 +114,6 @@ class LocalParams:
         return PlannerParams(K_G=self.K_G, K_O=self.K_O, l_O=self.l_O, d_O=self.d_O, K_A=self.K_A,
                              d_A=self.d_A, delta_m=self.delta_m, goal_tol_m=self.delta_m,
                              stall_window=10**6, progress_window=max(int(3.0 / self.global_spacing_m), 1))
-
-
-@dataclass(frozen=True)
-class Scan:
-    """One LiDAR scan: ranges (m, inf = no return) at beam angles relative to the heading."""
-
-    stamp_s: float
-    ranges: np.ndarray
-    angles_rad: np.ndarray
-    position: np.ndarray  # (3,) sensor position at the scan
-    yaw_rad: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ import numpy as np
 
 from shared.errors import ParameterError
 from shared.geometry import fcl_object
+from shared.types import Track, scan_points  # noqa: F401 (scan_points: part of this module's API)
 from shared.world import World
 
 
@@ -51,16 +52,6 @@ class LidarParams:
     def beam_angles_rad(self) -> np.ndarray:
         """Beam angles relative to the heading (rad)."""
         return np.radians(self.angle_min_deg + self.angle_increment_deg * np.arange(self.n_beams))
-
-
-@dataclass(frozen=True)
-class Track:
-    """A moving obstacle as the vehicle knows it (the paper's assumption): position and velocity."""
-
-    id: str
-    position: np.ndarray  # (2,) m, ENU
-    velocity: np.ndarray  # (2,) m/s, ENU
-    radius_m: float  # radius of its cross-section bound
 
 
 def ray_circle(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, cx: float, cy: float, r: float) -> np.ndarray:
@@ -196,11 +187,3 @@ class LidarSim:
                 v = v + rng.normal(0.0, P.track_noise_std_m, 2)
             out.append(Track(o.id, c, v, radius))
         return out
-
-
-def scan_points(ranges: np.ndarray, angles_rad: np.ndarray, position, yaw_rad: float = 0.0) -> np.ndarray:
-    """World (x, y) of every finite return (Eq. 17: x_o = x_v + x_i)."""
-    ok = np.isfinite(ranges)
-    a = angles_rad[ok] + yaw_rad
-    r = ranges[ok]
-    return np.column_stack([position[0] + r * np.cos(a), position[1] + r * np.sin(a)])

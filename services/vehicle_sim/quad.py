@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from shared.errors import ParameterError
+from shared.types import Setpoint, VehicleState
 
 G_MPS2 = 9.80665
 
@@ -86,32 +87,6 @@ _P_ROLL_P, _P_MOTOR_TAU, _P_DRAG, _P_YAW_TAU = _I["MC_ROLL_P"], _I["motor_tau_s"
 # state vector: position (0-2), velocity (3-5), thrust acceleration (6-8), velocity integrators (9-11),
 # yaw (12), landed flag (13), acceleration (14-16)
 STATE_SIZE = 17
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """A position setpoint (ENU, m), optional velocity (m/s) and acceleration (m/s^2) feed-forward, yaw (rad).
-
-    As PX4's offboard SET_POSITION_TARGET_LOCAL_NED: position with velocity and
-    acceleration feed-forward; yaw measured from east (ENU), None = keep.
-    """
-
-    position: np.ndarray
-    velocity: np.ndarray | None = None
-    acceleration: np.ndarray | None = None
-    yaw_rad: float | None = None
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """What the autopilot reports: position, velocity, attitude (ENU; roll about x, pitch about y)."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-    landed: bool
 
 
 @njit(cache=True)

@@ -1,0 +1,209 @@
+"""The message bus the services talk over: Zenoh on loopback by default, or in memory for tests.
+
+    bus = ZenohBus(zenoh_config("client", connect=["tcp/127.0.0.1:7447"]))
+    pub = bus.publisher("agpf/uav0/sensor/scan")      # type from shared.messages.KEYS
+    pub.put({"stamp": t, ...})                         # seq added, validated, JSON on the wire
+    bus.subscribe("agpf/uav0/**", lambda key, msg: ...)  # decoded and validated; bad ones dropped
+    bus.token("agpf/uav0/health/planner_local")        # liveliness: who is up
+
+Network rule (DESIGN.md section 4): every session built by `zenoh_config`
+disables multicast scouting and uses only the endpoints given (tcp/127.0.0.1 by
+default). Shared memory is off: payloads are small JSON, and a killed process
+would leave segments behind in /dev/shm. A bad message is counted per key,
+logged once per key, and never reaches the handler or stops the service.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import Counter
+from pathlib import Path
+from typing import Callable
+
+from shared.messages import MessageError, decode, encode, type_of_key
+
+log = logging.getLogger("agpf.bus")
+
+Handler = Callable[[str, dict], None]
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def zenoh_config(mode: str = "client", listen=(), connect=(), config_file: str | Path | None = None):
+    """A zenoh.Config obeying the network rule; a user's config file (JSON5) overrides it."""
+    import zenoh
+
+    if config_file is not None:
+        return zenoh.Config.from_file(str(config_file))
+    if mode not in ("client", "peer", "router"):
+        raise ValueError(f"zenoh mode must be client, peer or router, got {mode!r}")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("transport/shared_memory/enabled", "false")
+    return conf
+
+
+class _Rejections:
+    """Counts bad messages per key and logs the first of each key."""
+
+    def __init__(self):
+        self.counts: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def reject(self, key: str, why: str) -> None:
+        with self._lock:
+            self.counts[key] += 1
+            first = self.counts[key] == 1
+        if first:
+            log.warning("dropped a bad message on %s (further ones on this key are only counted): %s", key, why)
+
+
+class Publisher:
+    """Publishes one key's messages: adds `seq`, validates, serialises."""
+
+    def __init__(self, send: Callable[[bytes], None], key: str, name: str):
+        self.key, self.name, self._send = key, name, send
+        self.seq = 0
+
+    def put(self, payload: dict) -> None:
+        data = encode(self.name, {**payload, "seq": self.seq})
+        self.seq += 1
+        self._send(data)
+
+
+class _BusBase:
+    def __init__(self):
+        self.rejected = _Rejections()
+
+    def _deliver(self, key: str, data: bytes, handler: Handler, name: str | None) -> None:
+        name = name or type_of_key(key)
+        if name is None:
+            self.rejected.reject(key, "no message type for this key")
+            return
+        try:
+            msg = decode(name, data)
+        except MessageError as exc:
+            self.rejected.reject(key, str(exc))
+            return
+        try:
+            handler(key, msg)
+        except Exception:  # a handler's bug must not kill the transport's thread
+            log.exception("handler for %s failed", key)
+
+    def publisher(self, key: str, name: str | None = None) -> Publisher:
+        name = name or type_of_key(key)
+        if name is None:
+            raise MessageError(f"no message type for key {key!r}")
+        return Publisher(lambda data: self._put(key, name, data), key, name)
+
+
+class ZenohBus(_BusBase):
+    """The bus over a Zenoh session."""
+
+    def __init__(self, config):
+        import zenoh
+
+        super().__init__()
+        self._zenoh = zenoh
+        self.session = zenoh.open(config)
+        self._publishers: dict[str, object] = {}
+        self._keep: list = []
+
+    def _put(self, key: str, name: str, data: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            enc = self._zenoh.Encoding.APPLICATION_JSON.with_schema(name)
+            pub = self._publishers[key] = self.session.declare_publisher(key, encoding=enc)
+        pub.put(data)
+
+    def put_raw(self, key: str, data: bytes) -> None:
+        """Publish bytes as they are (tests and replay; receivers validate)."""
+        self.session.put(key, data)
+
+    def subscribe(self, key_expr: str, handler: Handler, name: str | None = None) -> None:
+        def on_sample(sample):
+            self._deliver(str(sample.key_expr), sample.payload.to_bytes(), handler, name)
+        self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, str], None]) -> None:
+        """Every sample as bytes with its encoding (the recorder)."""
+        def on_sample(sample):
+            try:
+                handler(str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding))
+            except Exception:
+                log.exception("raw handler for %s failed", sample.key_expr)
+        self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def token(self, key: str):
+        tok = self.session.liveliness().declare_token(key)
+        self._keep.append(tok)
+        return tok
+
+    def alive(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens matching key_expr."""
+        replies = self.session.liveliness().get(key_expr, timeout=timeout_s)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    def close(self) -> None:
+        for obj in self._keep:
+            try:
+                obj.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._keep.clear()
+        self.session.close()
+
+
+def key_matches(key_expr: str, key: str) -> bool:
+    """Whether a concrete key matches a key expression (`*` = one chunk, `**` = any number of chunks)."""
+    def match(e: list[str], k: list[str]) -> bool:
+        if not e:
+            return not k
+        if e[0] == "**":
+            return any(match(e[1:], k[i:]) for i in range(len(k) + 1))
+        return bool(k) and (e[0] == "*" or e[0] == k[0]) and match(e[1:], k[1:])
+    return match(key_expr.split("/"), key.split("/"))
+
+
+class MemoryBus(_BusBase):
+    """An in-process bus with Zenoh's key-expression matching (`*` one chunk, `**` any), synchronous."""
+
+    def __init__(self):
+        super().__init__()
+        self._subs: list[tuple[str, Handler, str | None]] = []
+        self._raw: list[tuple[str, Callable]] = []
+        self.tokens: set[str] = set()
+        self.log: list[tuple[str, bytes]] = []
+
+    def _put(self, key: str, name: str, data: bytes) -> None:
+        self.put_raw(key, data, name)
+
+    def put_raw(self, key: str, data: bytes, name: str | None = None) -> None:
+        self.log.append((key, data))
+        for expr, handler, want in list(self._subs):
+            if key_matches(expr, key):
+                self._deliver(key, data, handler, want)
+        for expr, handler in list(self._raw):
+            if key_matches(expr, key):
+                handler(key, data, f"application/json;{name or type_of_key(key)}")
+
+    def subscribe(self, key_expr: str, handler: Handler, name: str | None = None) -> None:
+        self._subs.append((key_expr, handler, name))
+
+    def subscribe_raw(self, key_expr: str, handler) -> None:
+        self._raw.append((key_expr, handler))
+
+    def token(self, key: str):
+        self.tokens.add(key)
+        return key
+
+    def alive(self, key_expr: str, timeout_s: float = 0.0) -> list[str]:
+        return sorted(k for k in self.tokens if key_matches(key_expr, k))
+
+    def close(self) -> None:
+        self._subs.clear()
+        self._raw.clear()

@@ -1,0 +1,229 @@
+"""The messages on the bus (DESIGN.md section 4): one definition per type, JSON on the wire.
+
+Each type has a JSON Schema (`SCHEMAS[name]`), every payload carries `stamp`
+(sim seconds) and a per-publisher `seq`. `encode` validates and serialises
+(no NaN or infinity: a missing LiDAR return is `null`); `decode` parses and
+validates, raising `MessageError` (the receiver drops, counts and logs it).
+`KEYS` maps each key expression of DESIGN.md section 4 to its type; the
+converters at the bottom turn core objects into payloads and back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import jsonschema
+import numpy as np
+
+from shared.errors import AgpfError
+from shared.types import Scan, Setpoint, Track
+
+VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+VEC23 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 3}
+POLYLINE = {"type": "array", "items": VEC2, "maxItems": 100000}
+MODES = ["FOLLOW_GLOBAL", "AVOID_STATIC", "AVOID_DYNAMIC", "RETURN", "HOLD", "GOAL_REACHED"]
+HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", "minimum": 0}}
+
+
+def _schema(name: str, title: str, props: dict, required: list[str]) -> dict:
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": f"urn:agpf:{name}", "title": title,
+            "type": "object", "properties": {**HEADER, **props}, "required": ["stamp", "seq", *required],
+            "additionalProperties": False}
+
+
+SCHEMAS: dict[str, dict] = {
+    "agpf.Clock": _schema("agpf.Clock", "Simulated time (stamp) from vehicle_sim", {
+        "rate": {"type": "number", "exclusiveMinimum": 0}}, []),
+    "agpf.Truth": _schema("agpf.Truth", "Every obstacle's true pose and velocity", {
+        "obstacles": {"type": "array", "maxItems": 10000, "items": {
+            "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity"],
+            "properties": {"id": {"type": "string"}, "position": VEC3, "velocity": VEC3}}}}, ["obstacles"]),
+    "agpf.Goal": _schema("agpf.Goal", "A mission goal (ENU, m)", {"position": VEC23}, ["position"]),
+    "agpf.KnownWorld": _schema("agpf.KnownWorld", "The world the planners use (a world file, DESIGN.md 3)", {
+        "world": {"type": "object"}}, ["world"]),
+    "agpf.GlobalPath": _schema("agpf.GlobalPath", "The AGPF global path and the A* waypoints it follows", {
+        "goal": VEC2, "path": POLYLINE, "astar": POLYLINE, "success": {"type": "boolean"},
+        "reason": {"type": "string"}, "length_m": {"type": "number", "minimum": 0}},
+        ["goal", "path", "success", "reason"]),
+    "agpf.LocalPlan": _schema("agpf.LocalPlan", "One local-planner cycle: mode, target, local A*, local path", {
+        "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
+        "case": {"type": "integer", "minimum": 0, "maximum": 3},
+        "local_target": {"oneOf": [VEC2, {"type": "null"}]}, "local_astar": POLYLINE, "local_path": POLYLINE,
+        "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"}},
+        ["mode", "local_path"]),
+    "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {
+        "position": VEC3, "velocity": {"oneOf": [VEC3, {"type": "null"}]},
+        "acceleration": {"oneOf": [VEC3, {"type": "null"}]}, "yaw_rad": {"type": ["number", "null"]},
+        "mode": {"enum": MODES}}, ["position"]),
+    "agpf.VehicleState": _schema("agpf.VehicleState", "The vehicle as its autopilot reports it (ENU)", {
+        "position": VEC3, "velocity": VEC3, "roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"},
+        "yaw_rad": {"type": "number"}, "armed": {"type": "boolean"}, "mode": {"type": "string"},
+        "landed": {"type": "boolean"}}, ["position", "velocity", "armed", "mode"]),
+    "agpf.Scan": _schema("agpf.Scan", "A 2-D LiDAR scan; null = no return within range", {
+        "position": VEC3, "yaw_rad": {"type": "number"}, "angle_min_rad": {"type": "number"},
+        "angle_increment_rad": {"type": "number", "exclusiveMinimum": 0},
+        "range_max_m": {"type": "number", "exclusiveMinimum": 0},
+        "ranges": {"type": "array", "maxItems": 10000, "items": {"type": ["number", "null"], "minimum": 0}}},
+        ["position", "yaw_rad", "angle_min_rad", "angle_increment_rad", "ranges"]),
+    "agpf.Tracks": _schema("agpf.Tracks", "Moving obstacles within range: position and velocity", {
+        "tracks": {"type": "array", "maxItems": 1000, "items": {
+            "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity", "radius_m"],
+            "properties": {"id": {"type": "string"}, "position": VEC2, "velocity": VEC2,
+                           "radius_m": {"type": "number", "minimum": 0}}}}}, ["tracks"]),
+    "agpf.Event": _schema("agpf.Event", "Something happened: mode change, goal reached, collision, failsafe", {
+        "source": {"type": "string"}, "kind": {"type": "string"}, "detail": {"type": "object"}},
+        ["source", "kind"]),
+}
+
+# key expression (with {vid}) -> message type
+KEYS: dict[str, str] = {
+    "agpf/sim/clock": "agpf.Clock",
+    "agpf/sim/truth": "agpf.Truth",
+    "agpf/{vid}/mission/goal": "agpf.Goal",
+    "agpf/{vid}/world/known": "agpf.KnownWorld",
+    "agpf/{vid}/plan/global": "agpf.GlobalPath",
+    "agpf/{vid}/plan/local": "agpf.LocalPlan",
+    "agpf/{vid}/cmd/setpoint": "agpf.Setpoint",
+    "agpf/{vid}/vehicle/state": "agpf.VehicleState",
+    "agpf/{vid}/sensor/scan": "agpf.Scan",
+    "agpf/{vid}/sensor/tracks": "agpf.Tracks",
+    "agpf/{vid}/event": "agpf.Event",
+}
+
+_VALIDATORS = {name: jsonschema.Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
+
+
+class MessageError(AgpfError):
+    """A payload that is not valid JSON or does not match its schema."""
+
+
+def key(template: str, vid: str) -> str:
+    return template.format(vid=vid)
+
+
+def type_of_key(key_expr: str) -> str | None:
+    """The message type of a concrete key (`agpf/uav0/sensor/scan` -> `agpf.Scan`), None if unknown."""
+    parts = key_expr.split("/")
+    for template, name in KEYS.items():
+        t = template.split("/")
+        if len(t) == len(parts) and all(a == b or a == "{vid}" for a, b in zip(t, parts)):
+            return name
+    return None
+
+
+def validate(name: str, payload: Any) -> None:
+    if name not in _VALIDATORS:
+        raise MessageError(f"unknown message type {name!r}")
+    error = jsonschema.exceptions.best_match(_VALIDATORS[name].iter_errors(payload))
+    if error is not None:
+        where = "/".join(str(p) for p in error.absolute_path) or "(root)"
+        raise MessageError(f"{name} {where}: {error.message[:200]}")
+    if not _all_finite(payload):
+        raise MessageError(f"{name}: numbers must be finite")
+
+
+def _all_finite(value) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_all_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return all(_all_finite(v) for v in value)
+    return True
+
+
+def encode(name: str, payload: dict) -> bytes:
+    """Validate and serialise a payload (MessageError if it does not match its schema)."""
+    payload = _plain(payload)
+    validate(name, payload)
+    return json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+
+
+def decode(name: str, data: bytes | str) -> dict:
+    """Parse and validate a payload (MessageError on bad JSON, NaN/Infinity or a schema mismatch)."""
+    try:
+        payload = json.loads(data, parse_constant=_reject_constant)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise MessageError(f"{name}: not JSON: {str(exc)[:120]}") from None
+    validate(name, payload)
+    return payload
+
+
+def _reject_constant(token: str):
+    raise ValueError(f"{token} is not allowed")
+
+
+def _plain(value):
+    """numpy values and arrays to JSON types."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+# ---------------------------------------------------------------- core objects <-> payloads
+
+
+def scan_payload(stamp: float, seq: int, ranges: np.ndarray, angle_min_rad: float, angle_increment_rad: float,
+                 position, yaw_rad: float, range_max_m: float) -> dict:
+    return {"stamp": stamp, "seq": seq, "position": list(map(float, position)), "yaw_rad": float(yaw_rad),
+            "angle_min_rad": float(angle_min_rad), "angle_increment_rad": float(angle_increment_rad),
+            "range_max_m": float(range_max_m),
+            "ranges": [float(r) if math.isfinite(r) else None for r in ranges]}
+
+
+def scan_from_payload(msg: dict):
+    ranges = np.array([np.inf if r is None else r for r in msg["ranges"]], dtype=float)
+    angles = msg["angle_min_rad"] + msg["angle_increment_rad"] * np.arange(len(ranges))
+    return Scan(float(msg["stamp"]), ranges, angles, np.array(msg["position"], dtype=float), float(msg["yaw_rad"]))
+
+
+def tracks_payload(stamp: float, seq: int, tracks) -> dict:
+    return {"stamp": stamp, "seq": seq, "tracks": [
+        {"id": t.id, "position": list(map(float, t.position)), "velocity": list(map(float, t.velocity)),
+         "radius_m": float(t.radius_m)} for t in tracks]}
+
+
+def tracks_from_payload(msg: dict) -> tuple:
+    return tuple(Track(t["id"], np.array(t["position"], dtype=float), np.array(t["velocity"], dtype=float),
+                       float(t["radius_m"])) for t in msg["tracks"])
+
+
+def setpoint_payload(stamp: float, seq: int, sp, mode: str | None = None) -> dict:
+    out = {"stamp": stamp, "seq": seq, "position": list(map(float, sp.position)),
+           "velocity": None if sp.velocity is None else list(map(float, sp.velocity)),
+           "acceleration": None if sp.acceleration is None else list(map(float, sp.acceleration)),
+           "yaw_rad": None if sp.yaw_rad is None else float(sp.yaw_rad)}
+    if mode is not None:
+        out["mode"] = mode
+    return out
+
+
+def setpoint_from_payload(msg: dict):
+    def arr(v):
+        return None if v is None else np.array(v, dtype=float)
+    return Setpoint(np.array(msg["position"], dtype=float), arr(msg.get("velocity")), arr(msg.get("acceleration")),
+                    msg.get("yaw_rad"))
+
+
+def local_plan_payload(stamp: float, seq: int, plan) -> dict:
+    return {"stamp": stamp, "seq": seq, "mode": plan.mode, "scenario": int(plan.scenario), "case": int(plan.case),
+            "local_target": None if plan.local_target is None else list(map(float, plan.local_target)),
+            "local_astar": np.asarray(plan.local_astar, dtype=float).reshape(-1, 2).tolist(),
+            "local_path": np.asarray(plan.local_path, dtype=float).reshape(-1, 2).tolist(),
+            "u_do": None if plan.u_do is None else float(plan.u_do), "reason": plan.reason}
+
+
+def vehicle_state_payload(stamp: float, seq: int, state, armed: bool, mode: str) -> dict:
+    return {"stamp": stamp, "seq": seq, "position": list(map(float, state.position)),
+            "velocity": list(map(float, state.velocity)), "roll_rad": float(state.roll_rad),
+            "pitch_rad": float(state.pitch_rad), "yaw_rad": float(state.yaw_rad), "armed": bool(armed),
+            "mode": mode, "landed": bool(state.landed)}

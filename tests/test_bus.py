@@ -1,0 +1,94 @@
+"""The bus: Zenoh on loopback (multicast off, free ports) and the in-memory bus share one behaviour."""
+
+import socket
+import time
+
+import pytest
+
+from shared.bus import MemoryBus, ZenohBus, key_matches, zenoh_config
+
+CLOCK = "agpf/sim/clock"
+GOAL = "agpf/uav0/mission/goal"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def zenoh_pair():
+    port = free_port()
+    router = ZenohBus(zenoh_config("router", listen=[f"tcp/127.0.0.1:{port}"]))
+    a = ZenohBus(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
+    b = ZenohBus(zenoh_config("client", connect=[f"tcp/127.0.0.1:{port}"]))
+    yield a, b
+    for bus in (a, b, router):
+        bus.close()
+
+
+def wait_for(cond, timeout_s=3.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+@pytest.mark.parametrize("expr,key,ok", [
+    ("agpf/**", "agpf/uav0/sensor/scan", True), ("agpf/*/sensor/scan", "agpf/uav0/sensor/scan", True),
+    ("agpf/*/health/**", "agpf/uav0/health/planner_local", True), ("agpf/*", "agpf/uav0/sensor/scan", False),
+    ("agpf/**/scan", "agpf/uav0/sensor/scan", True), ("agpf/sim/clock", "agpf/sim/truth", False)])
+def test_key_expression_matching(expr, key, ok):
+    assert key_matches(expr, key) is ok
+
+
+def _exercise(pub_bus, sub_bus, settle):
+    got = []
+    sub_bus.subscribe("agpf/**", lambda key, msg: got.append((key, msg)))
+    settle()
+    pub = pub_bus.publisher(CLOCK)
+    pub.put({"stamp": 1.0})
+    pub_bus.put_raw(CLOCK, b"{broken")  # dropped, counted
+    pub_bus.put_raw(GOAL, b'{"stamp": 0, "seq": 0, "position": [NaN, 1]}')  # NaN: dropped
+    pub.put({"stamp": 2.0})
+    assert wait_for(lambda: len(got) == 2)
+    assert [m["seq"] for _, m in got] == [0, 1] and got[0][0] == CLOCK
+    assert wait_for(lambda: sub_bus.rejected.counts[CLOCK] == 1 and sub_bus.rejected.counts[GOAL] == 1)
+
+
+def test_memory_bus_delivers_valid_and_counts_bad_messages():
+    bus = MemoryBus()
+    _exercise(bus, bus, lambda: None)
+
+
+def test_zenoh_bus_delivers_valid_and_counts_bad_messages(zenoh_pair):
+    a, b = zenoh_pair
+    _exercise(a, b, lambda: time.sleep(0.3))
+
+
+def test_liveliness_shows_who_is_up(zenoh_pair):
+    a, b = zenoh_pair
+    tok = a.token("agpf/uav0/health/sensor_sim")
+    assert wait_for(lambda: "agpf/uav0/health/sensor_sim" in b.alive("agpf/*/health/**"))
+    tok.undeclare()
+    assert wait_for(lambda: "agpf/uav0/health/sensor_sim" not in b.alive("agpf/*/health/**"))
+
+
+def test_a_failing_handler_does_not_stop_delivery():
+    bus = MemoryBus()
+    got = []
+    bus.subscribe(CLOCK, lambda k, m: 1 / 0)
+    bus.subscribe(CLOCK, lambda k, m: got.append(m))
+    bus.publisher(CLOCK).put({"stamp": 0.0})
+    assert len(got) == 1
+
+
+def test_configs_keep_multicast_off_and_loopback_only():
+    import json
+    conf = zenoh_config("client", connect=["tcp/127.0.0.1:7447"])
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(conf.get_json("transport/shared_memory/enabled")) is False

@@ -1,0 +1,89 @@
+"""Messages: one schema per type, encode/decode round trips, bad payloads rejected by name."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from shared import messages as m
+from shared.types import Setpoint, Track
+
+SAMPLES = {
+    "agpf.Clock": {"stamp": 1.5, "seq": 3, "rate": 10.0},
+    "agpf.Truth": {"stamp": 0.0, "seq": 0, "obstacles": [{"id": "d1", "position": [1, 2, 3], "velocity": [0, -1, 0]}]},
+    "agpf.Goal": {"stamp": 0.0, "seq": 1, "position": [10, 10]},
+    "agpf.KnownWorld": {"stamp": 0.0, "seq": 0, "world": {"name": "map1"}},
+    "agpf.GlobalPath": {"stamp": 0.1, "seq": 0, "goal": [10, 10], "path": [[0, 0], [10, 10]], "astar": [[0, 0]],
+                        "success": True, "reason": "reached", "length_m": 14.1},
+    "agpf.LocalPlan": {"stamp": 2.0, "seq": 20, "mode": "AVOID_STATIC", "scenario": 2, "case": 3,
+                       "local_target": [4, 4], "local_astar": [[0, 0], [0.1, 0.1]], "local_path": [[0, 0], [0.5, 0.5]],
+                       "u_do": None, "reason": "max_steps"},
+    "agpf.Setpoint": {"stamp": 2.0, "seq": 100, "position": [1, 2, 3], "velocity": [1, 0, 0], "acceleration": None,
+                      "yaw_rad": None, "mode": "FOLLOW_GLOBAL"},
+    "agpf.VehicleState": {"stamp": 2.0, "seq": 60, "position": [1, 2, 3], "velocity": [0, 0, 0], "roll_rad": 0.0,
+                          "pitch_rad": 0.0, "yaw_rad": 0.0, "armed": True, "mode": "OFFBOARD", "landed": False},
+    "agpf.Scan": {"stamp": 2.0, "seq": 20, "position": [0, 0, 3], "yaw_rad": 0.0, "angle_min_rad": -math.pi,
+                  "angle_increment_rad": math.pi / 180, "range_max_m": 5.0, "ranges": [None, 2.5, 4.9]},
+    "agpf.Tracks": {"stamp": 2.0, "seq": 20, "tracks": [{"id": "d1", "position": [3, 3], "velocity": [-1, 0],
+                                                         "radius_m": 0.4}]},
+    "agpf.Event": {"stamp": 9.0, "seq": 2, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}},
+}
+
+
+def test_every_type_has_a_sample_and_every_key_a_type():
+    assert set(SAMPLES) == set(m.SCHEMAS)
+    assert set(m.KEYS.values()) == set(m.SCHEMAS)
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_round_trip(name):
+    assert m.decode(name, m.encode(name, SAMPLES[name])) == json.loads(json.dumps(SAMPLES[name]))
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_missing_stamp_and_unknown_field_are_rejected(name):
+    bad = dict(SAMPLES[name])
+    del bad["stamp"]
+    with pytest.raises(m.MessageError, match="stamp"):
+        m.decode(name, json.dumps(bad))
+    with pytest.raises(m.MessageError):
+        m.decode(name, json.dumps({**SAMPLES[name], "surprise": 1}))
+
+
+@pytest.mark.parametrize("raw", [b"not json", b'{"stamp": NaN, "seq": 0}', b'{"stamp": Infinity, "seq": 0}',
+                                 b"\xff\xfe", b"[]", b'{"stamp": -1, "seq": 0}', b'{"stamp": "1", "seq": 0}'])
+def test_malformed_payloads_raise_message_error(raw):
+    with pytest.raises(m.MessageError):
+        m.decode("agpf.Clock", raw)
+
+
+def test_encode_refuses_nan_and_wrong_shapes():
+    with pytest.raises(m.MessageError, match="finite"):
+        m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "position": [float("nan"), 0, 3]})
+    with pytest.raises(m.MessageError, match="position"):
+        m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "position": [0, 3]})
+
+
+def test_scan_keeps_missing_returns_as_null_and_back_to_inf():
+    ranges = np.array([np.inf, 1.2, 3.4, np.inf])
+    payload = m.scan_payload(1.0, 7, ranges, -math.pi, math.pi / 2, [0, 0, 3], 0.1, 5.0)
+    assert payload["ranges"][0] is None
+    scan = m.scan_from_payload(m.decode("agpf.Scan", m.encode("agpf.Scan", payload)))
+    assert np.array_equal(scan.ranges, ranges) and scan.stamp_s == 1.0 and scan.yaw_rad == 0.1
+    assert np.allclose(scan.angles_rad, [-math.pi, -math.pi / 2, 0, math.pi / 2])
+
+
+def test_core_objects_convert_both_ways():
+    sp = Setpoint(np.array([1.0, 2.0, 3.0]), np.array([1.0, 0, 0]), None, 0.5)
+    back = m.setpoint_from_payload(m.decode("agpf.Setpoint", m.encode("agpf.Setpoint", m.setpoint_payload(1, 2, sp))))
+    assert np.array_equal(back.position, sp.position) and back.acceleration is None and back.yaw_rad == 0.5
+    tr = (Track("d", np.array([1.0, 2.0]), np.array([0.0, -1.0]), 0.4),)
+    (got,) = m.tracks_from_payload(m.decode("agpf.Tracks", m.encode("agpf.Tracks", m.tracks_payload(1, 2, tr))))
+    assert got.id == "d" and np.array_equal(got.velocity, [0, -1])
+
+
+def test_type_of_key():
+    assert m.type_of_key("agpf/uav0/sensor/scan") == "agpf.Scan"
+    assert m.type_of_key("agpf/sim/clock") == "agpf.Clock"
+    assert m.type_of_key("agpf/uav0/nope") is None
