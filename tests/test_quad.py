@@ -74,3 +74,11 @@ def test_bad_parameters_are_named():
         QuadParams(MPC_TILTMAX_AIR=120).validate()
     with pytest.raises(ParameterError, match="rate_hz"):
         QuadParams(rate_hz=50).validate()
+
+
+def test_touches_down_instead_of_sinking_through_the_ground():
+    quad = Quadrotor(position=(0.0, 0.0, 1.0))
+    for _ in range(200):
+        p = quad.state.position
+        quad.advance(Setpoint(np.array([p[0], p[1], p[2] - 0.5]), np.array([0.0, 0.0, -0.7])), 0.02)
+    assert quad.state.landed and quad.state.position[2] == 0.0

@@ -171,7 +171,7 @@ def _integrate(s, sp_pos, sp_vel, sp_acc, sp_yaw, armed, p, n_steps, dt):
         ay = s[7] - p[_P_DRAG] * s[4]
         az = s[8] - G_MPS2 - p[_P_DRAG] * s[5]
         on_ground = s[2] <= 0.0
-        if on_ground and az <= 0.0:
+        if on_ground and (az <= 0.0 or s[5] < 0.0):  # resting on, or touching down onto, the ground
             s[3] = 0.0
             s[4] = 0.0
             s[5] = 0.0

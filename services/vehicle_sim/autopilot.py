@@ -1,0 +1,316 @@
+"""The internal autopilot: the quadrotor core behind a real MAVLink 2 UDP endpoint, behaving as PX4 does
+towards an offboard companion (DESIGN.md section 5).
+
+- HEARTBEAT as a PX4 quadrotor: autopilot MAV_AUTOPILOT_PX4, main mode in bits
+  16-23 of custom_mode (OFFBOARD = 6, AUTO = 4 with TAKEOFF/LOITER/LAND in bits
+  24-31), MAV_MODE_FLAG_SAFETY_ARMED in base_mode when armed.
+- COMMAND_LONG answered with COMMAND_ACK: DO_SET_MODE (param1 = 1, param2 =
+  main mode, param3 = AUTO sub-mode), COMPONENT_ARM_DISARM (arming checks: on
+  the ground, position valid; disarm only on the ground unless forced with
+  21196), NAV_TAKEOFF (param7 = altitude above home, m), NAV_LAND,
+  SET_MESSAGE_INTERVAL, REQUEST_MESSAGE (AUTOPILOT_VERSION); others UNSUPPORTED.
+- OFFBOARD is accepted only after SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED,
+  type_mask honoured) has streamed for `offboard_warmup_s` (~1 s). When setpoints
+  stop for longer than COM_OF_LOSS_T (1.0 s) it leaves OFFBOARD: hold
+  (AUTO.LOITER) for `failsafe_hold_s`, then land and disarm.
+- Telemetry at PX4's onboard-link rates: HEARTBEAT 1 Hz, LOCAL_POSITION_NED 30 Hz,
+  ATTITUDE 100 Hz, SYS_STATUS and EXTENDED_SYS_STATE 5 Hz.
+Time is simulated: `advance(dt)` moves the vehicle; `run(rate, stop)` paces it
+against the wall clock at `rate` x real time.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from services.vehicle_sim.mavlink_link import (PX4_LOCAL_PORT, PX4_MAIN, PX4_OFFBOARD_PORT, UdpMavlink,
+                                               enu_to_ned, ned_to_enu, px4_custom_mode, px4_mode_name,
+                                               yaw_ned_to_enu)
+from services.vehicle_sim.quad import QuadParams, Quadrotor
+from shared.types import Setpoint
+
+log = logging.getLogger("agpf.autopilot")
+
+FORCE_MAGIC = 21196  # PX4's param2 that forces disarm in the air
+DEFAULT_INTERVALS_S = {  # PX4's onboard-link stream rates
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1 / 30,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 1 / 100,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1 / 5,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1 / 5,
+}
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    COM_OF_LOSS_T: float = 1.0  # s without setpoints before offboard is left (PX4 default)
+    offboard_warmup_s: float = 1.0  # setpoints must have streamed this long before OFFBOARD is accepted
+    failsafe_hold_s: float = 5.0  # after offboard loss: hold this long, then land
+    takeoff_speed_mps: float = 1.0  # climb rate of AUTO.TAKEOFF
+    land_speed_mps: float = 0.7  # descent rate of AUTO.LAND (PX4's MPC_LAND_SPEED)
+    system_id: int = 1
+    component_id: int = 1
+
+
+class InternalAutopilot:
+    """PX4's behaviour towards an offboard companion, around the quadrotor core."""
+
+    def __init__(self, home_enu=(0.0, 0.0, 0.0), quad_params: QuadParams | None = None,
+                 params: AutopilotParams | None = None, local_port: int = PX4_LOCAL_PORT,
+                 remote_port: int = PX4_OFFBOARD_PORT):
+        self.params = params or AutopilotParams()
+        self.quad = Quadrotor(quad_params, position=home_enu)
+        self.home = np.array(home_enu, dtype=float)
+        self.link = UdpMavlink(local_port, remote_port, self.params.system_id, self.params.component_id)
+        self.armed = False
+        self.mode = ("AUTO", "LOITER")  # PX4 boots into hold
+        self.time_s = 0.0
+        self.intervals = dict(DEFAULT_INTERVALS_S)
+        self._next_send = {mid: 0.0 for mid in self.intervals}
+        self.offboard_sp: Setpoint | None = None
+        self._sp_first_s: float | None = None  # start of the current unbroken setpoint stream
+        self._sp_last_s = -math.inf
+        self._hold_sp: Setpoint | None = None
+        self._failsafe_since: float | None = None
+        self._takeoff_alt: float | None = None
+        self.events: list[tuple[float, str]] = []
+
+    # ---------------------------------------------------------------- state
+
+    @property
+    def landed(self) -> bool:
+        return self.quad.state.landed
+
+    @property
+    def mode_name(self) -> str:
+        return px4_mode_name(px4_custom_mode(*self.mode))
+
+    def _event(self, what: str) -> None:
+        self.events.append((self.time_s, what))
+        log.info("t=%.2f %s", self.time_s, what)
+
+    def _hold_here(self) -> Setpoint:
+        p = self.quad.state.position
+        return Setpoint(p.copy(), np.zeros(3), None, None)
+
+    # ---------------------------------------------------------------- commands
+
+    def _ack(self, command: int, result: int) -> None:
+        self.link.send(self.link.mav.command_ack_encode(command, result))
+
+    def _handle_command(self, msg) -> None:
+        c = msg.command
+        M = mavlink
+        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 >= 0.5:
+                if self.armed:
+                    return self._ack(c, M.MAV_RESULT_ACCEPTED)
+                if not self.landed:  # arming check: on the ground
+                    return self._ack(c, M.MAV_RESULT_DENIED)
+                self.armed = True
+                self._event("armed")
+                return self._ack(c, M.MAV_RESULT_ACCEPTED)
+            if self.landed or int(round(msg.param2)) == FORCE_MAGIC:
+                self.armed = False
+                self._event("disarmed")
+                return self._ack(c, M.MAV_RESULT_ACCEPTED)
+            return self._ack(c, M.MAV_RESULT_DENIED)
+        if c == M.MAV_CMD_DO_SET_MODE:
+            if int(msg.param1) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED == 0:
+                return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+            main = int(msg.param2)
+            if main == PX4_MAIN["OFFBOARD"]:
+                if not self._offboard_signal_ok(warm=True):
+                    return self._ack(c, M.MAV_RESULT_TEMPORARILY_REJECTED)
+                self._set_mode(("OFFBOARD", None))
+                return self._ack(c, M.MAV_RESULT_ACCEPTED)
+            if main == PX4_MAIN["AUTO"]:
+                sub = {3: "LOITER", 6: "LAND", 2: "TAKEOFF"}.get(int(msg.param3))
+                if sub is None:
+                    return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+                if sub == "LOITER":
+                    self._hold_sp = self._hold_here()
+                self._set_mode(("AUTO", sub))
+                return self._ack(c, M.MAV_RESULT_ACCEPTED)
+            return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+        if c == M.MAV_CMD_NAV_TAKEOFF:
+            if not self.armed:
+                return self._ack(c, M.MAV_RESULT_TEMPORARILY_REJECTED)
+            alt = msg.param7 if math.isfinite(msg.param7) and msg.param7 > 0 else 2.5
+            self._takeoff_alt = self.home[2] + float(alt)
+            self._set_mode(("AUTO", "TAKEOFF"))
+            return self._ack(c, M.MAV_RESULT_ACCEPTED)
+        if c == M.MAV_CMD_NAV_LAND:
+            self._set_mode(("AUTO", "LAND"))
+            return self._ack(c, M.MAV_RESULT_ACCEPTED)
+        if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid, interval_us = int(msg.param1), msg.param2
+            if interval_us < 0:
+                self.intervals.pop(mid, None)
+            elif interval_us > 0:
+                self.intervals[mid] = interval_us * 1e-6
+                self._next_send.setdefault(mid, self.time_s)
+            return self._ack(c, M.MAV_RESULT_ACCEPTED)
+        if c == M.MAV_CMD_REQUEST_MESSAGE:
+            if int(msg.param1) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self._ack(c, M.MAV_RESULT_ACCEPTED)
+                caps = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                        | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+                self.link.send(self.link.mav.autopilot_version_encode(
+                    caps, (1 << 24) | (14 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0))
+                return None
+            return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+        return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+
+    def _set_mode(self, mode) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self._event(f"mode {self.mode_name}")
+
+    def _handle_setpoint(self, msg) -> None:
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            return  # PX4 also takes BODY_NED and others; this autopilot only the local frame
+        mask = msg.type_mask
+        pos = None if mask & 0b111 else ned_to_enu((msg.x, msg.y, msg.z)) + self.home  # local frame: from home
+        vel = None if mask & 0b111000 else ned_to_enu((msg.vx, msg.vy, msg.vz))
+        acc = None if mask & 0b111000000 else ned_to_enu((msg.afx, msg.afy, msg.afz))
+        yaw = None if mask & (1 << 10) else yaw_ned_to_enu(msg.yaw)
+        values = [v for v in (pos, vel, acc) if v is not None]
+        if not values or not all(np.all(np.isfinite(v)) for v in values) or (yaw is not None and not math.isfinite(yaw)):
+            return  # PX4 ignores setpoints it cannot use
+        if pos is None:  # velocity control: track a point moving with the commanded velocity
+            pos = self.quad.state.position + (vel if vel is not None else 0.0) * 0.1
+        if self.time_s - self._sp_last_s > self.params.COM_OF_LOSS_T or self._sp_first_s is None:
+            self._sp_first_s = self.time_s
+        self._sp_last_s = self.time_s
+        self.offboard_sp = Setpoint(pos, vel, acc, yaw)
+
+    def _offboard_signal_ok(self, warm: bool = False) -> bool:
+        if self.offboard_sp is None or self.time_s - self._sp_last_s > self.params.COM_OF_LOSS_T:
+            return False
+        return not warm or self.time_s - self._sp_first_s >= self.params.offboard_warmup_s - 1e-9
+
+    # ---------------------------------------------------------------- the loop
+
+    def handle_incoming(self) -> None:
+        for msg in self.link.receive():
+            kind = msg.get_type()
+            if kind == "COMMAND_LONG":
+                if msg.target_system in (0, self.params.system_id):
+                    self._handle_command(msg)
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                if msg.target_system in (0, self.params.system_id):
+                    self._handle_setpoint(msg)
+
+    def _setpoint_now(self) -> Setpoint:
+        """What the vehicle flies in its current mode (offboard failsafe included)."""
+        P = self.params
+        main, sub = self.mode
+        if main == "OFFBOARD":
+            if self._offboard_signal_ok():
+                return self.offboard_sp
+            self._event("offboard signal lost: hold")
+            self._failsafe_since = self.time_s
+            self._hold_sp = self._hold_here()
+            self._set_mode(("AUTO", "LOITER"))
+            main, sub = self.mode
+        if main == "AUTO" and sub == "LOITER":
+            if self._failsafe_since is not None and self.time_s - self._failsafe_since >= P.failsafe_hold_s:
+                self._event("failsafe: land")
+                self._failsafe_since = None
+                self._set_mode(("AUTO", "LAND"))
+                return self._setpoint_now()
+            if self._hold_sp is None:
+                self._hold_sp = self._hold_here()
+            return self._hold_sp
+        p = self.quad.state.position
+        if main == "AUTO" and sub == "TAKEOFF":
+            if p[2] >= self._takeoff_alt - 0.1:
+                self._hold_sp = Setpoint(np.array([p[0], p[1], self._takeoff_alt]), np.zeros(3))
+                self._set_mode(("AUTO", "LOITER"))
+                return self._hold_sp
+            target = np.array([p[0], p[1], min(self._takeoff_alt, p[2] + 0.5)])
+            return Setpoint(target, np.array([0, 0, P.takeoff_speed_mps]))
+        if main == "AUTO" and sub == "LAND":
+            return Setpoint(np.array([p[0], p[1], p[2] - 0.5]), np.array([0, 0, -P.land_speed_mps]))
+        return self._hold_here()
+
+    def advance(self, dt_s: float) -> None:
+        """Move simulated time on by dt_s: commands, physics, auto-disarm after landing, telemetry."""
+        self.handle_incoming()
+        sp = self._setpoint_now()
+        self.quad.advance(sp, dt_s, armed=self.armed)
+        self.time_s = self.quad.time_s
+        if self.armed and self.landed and self.mode == ("AUTO", "LAND"):
+            self.armed = False
+            self._event("landed: disarmed")
+            self._set_mode(("AUTO", "LOITER"))
+            self._hold_sp = None
+        self._send_telemetry()
+
+    def _send_telemetry(self) -> None:
+        for mid, interval in self.intervals.items():
+            due = self._next_send.get(mid, 0.0)
+            if self.time_s + 1e-9 >= due:
+                nxt = due + interval  # keeps the average rate on the 4 ms physics grid
+                self._next_send[mid] = nxt if nxt > self.time_s else self.time_s + interval
+                msg = self._telemetry(mid)
+                if msg is not None:
+                    self.link.send(msg)
+
+    def _telemetry(self, mid: int):
+        M = mavlink
+        mav = self.link.mav
+        st = self.quad.state
+        t_ms = int(self.time_s * 1000) & 0xFFFFFFFF
+        if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+            return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+                                        px4_custom_mode(*self.mode), status)
+        if mid == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            p, v = enu_to_ned(st.position - self.home), enu_to_ned(st.velocity)
+            return mav.local_position_ned_encode(t_ms, *map(float, p), *map(float, v))
+        if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+            # ENU roll/pitch/yaw -> NED (FRD body): roll keeps its sign, pitch and yaw flip
+            return mav.attitude_encode(t_ms, float(st.roll_rad), float(-st.pitch_rad),
+                                       float(math.remainder(yaw_ned_to_enu(st.yaw_rad), 2 * math.pi)), 0.0, 0.0, 0.0)
+        if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_GPS
+            return mav.sys_status_encode(sensors, sensors, sensors, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0)
+        if mid == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            if self.landed:
+                landed = M.MAV_LANDED_STATE_ON_GROUND
+            elif self.mode == ("AUTO", "TAKEOFF"):
+                landed = M.MAV_LANDED_STATE_TAKEOFF
+            elif self.mode == ("AUTO", "LAND"):
+                landed = M.MAV_LANDED_STATE_LANDING
+            else:
+                landed = M.MAV_LANDED_STATE_IN_AIR
+            return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        return None
+
+    def run(self, rate: float = 1.0, stop: threading.Event | None = None, step_s: float = 0.004,
+            until_s: float = math.inf) -> None:
+        """Pace simulated time at `rate` x the wall clock until `stop` is set (or until_s of sim time)."""
+        stop = stop or threading.Event()
+        wall0 = time.monotonic()
+        sim0 = self.time_s
+        while not stop.is_set() and self.time_s < until_s:
+            target = sim0 + rate * (time.monotonic() - wall0)
+            n = 0
+            while self.time_s + step_s <= target + 1e-12 and n < 250:
+                self.advance(step_s)
+                n += 1
+            if n == 0:
+                time.sleep(min(step_s / rate, 0.002))
+
+    def close(self) -> None:
+        self.link.close()
