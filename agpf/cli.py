@@ -10,6 +10,7 @@ import argparse
 import json
 import logging
 import math
+import re
 import sys
 import time
 from pathlib import Path
@@ -146,6 +147,25 @@ def cmd_sim(args) -> int:
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
 
 
+def cmd_up(args) -> int:
+    from agpf.supervisor import run_up
+    from shared.world import load_world
+
+    world_arg = args.scenario or args.world
+    world = load_world(world_arg)
+    if not args.rate > 0:
+        raise InputError("--rate", f"must be > 0, got {args.rate}")
+    if args.autopilot != "internal" and not re.fullmatch(r"udp:[\w.\-]+:\d+", args.autopilot):
+        raise InputError("--autopilot", f"expected internal or udp:HOST:PORT, got {args.autopilot!r}")
+    res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
+                 settings=args.set)
+    log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
+             "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
+             "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
+    emit(res)
+    return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
+
+
 def cmd_bench(args) -> int:
     from agpf.bench import bench_global, bench_local, bench_scenarios
 
@@ -192,6 +212,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="write the result with the trajectory and mode changes to this JSON file")
     p.add_argument("--plot", help="draw the flight (paper Fig. 27-32 style) into this PNG file")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("up", help="run the mission with every service as its own process (the supervisor)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--scenario", help="a built-in world (see `agpf scenarios`)")
+    g.add_argument("--world", help="a world file")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor of simulated time (default 1)")
+    p.add_argument("--record", help="record every message to this MCAP file")
+    p.add_argument("--autopilot", default="internal", help="internal (default) or udp:HOST:PORT (PX4 SITL)")
+    p.add_argument("--timeout", type=float, default=300.0, help="give up after this many wall seconds")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the router's endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--set", action="append", metavar="SERVICE.NAME=VALUE",
+                   help="a service's parameter, e.g. planner_local.plan_rate_hz=2")
+    p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios"],

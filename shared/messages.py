@@ -14,7 +14,7 @@ import json
 import math
 from typing import Any
 
-import jsonschema
+import fastjsonschema
 import numpy as np
 
 from shared.errors import AgpfError
@@ -29,7 +29,7 @@ HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", 
 
 
 def _schema(name: str, title: str, props: dict, required: list[str]) -> dict:
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": f"urn:agpf:{name}", "title": title,
+    return {"$schema": "http://json-schema.org/draft-07/schema#", "$id": f"urn:agpf:{name}", "title": title,
             "type": "object", "properties": {**HEADER, **props}, "required": ["stamp", "seq", *required],
             "additionalProperties": False}
 
@@ -93,7 +93,8 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/event": "agpf.Event",
 }
 
-_VALIDATORS = {name: jsonschema.Draft202012Validator(schema) for name, schema in SCHEMAS.items()}
+# compiled validators: ~25x faster than interpreting the schema, which matters at 50 Hz of scans and setpoints
+_VALIDATORS = {name: fastjsonschema.compile(schema) for name, schema in SCHEMAS.items()}
 
 
 class MessageError(AgpfError):
@@ -117,10 +118,10 @@ def type_of_key(key_expr: str) -> str | None:
 def validate(name: str, payload: Any) -> None:
     if name not in _VALIDATORS:
         raise MessageError(f"unknown message type {name!r}")
-    error = jsonschema.exceptions.best_match(_VALIDATORS[name].iter_errors(payload))
-    if error is not None:
-        where = "/".join(str(p) for p in error.absolute_path) or "(root)"
-        raise MessageError(f"{name} {where}: {error.message[:200]}")
+    try:
+        _VALIDATORS[name](payload)
+    except fastjsonschema.JsonSchemaException as exc:
+        raise MessageError(f"{name}: {str(exc.message)[:200]}") from None
     if not _all_finite(payload):
         raise MessageError(f"{name}: numbers must be finite")
 

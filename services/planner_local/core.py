@@ -285,7 +285,7 @@ class LocalPlanner:
                               else "stale vehicle state")
         self._hold_at = None
         self._advance_progress(xy)
-        if math.hypot(*(xy - self.goal)) <= P.goal_tol_m and \
+        if self.mode == "GOAL_REACHED" or math.hypot(*(xy - self.goal)) <= P.goal_tol_m and \
                 self.global_s[-1] - self.global_s[self.progress] <= P.d_G:
             self.mode = "GOAL_REACHED"
             return self._plan(inputs, "GOAL_REACHED", 0, 0, None, np.zeros((0, 2)), self.goal[None, :], True, None,

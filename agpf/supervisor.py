@@ -1,0 +1,224 @@
+"""`agpf up`: the supervisor. Hosts the Zenoh router, runs every service of compose.yaml as a child process,
+flies the mission, stops everything cleanly and prints the result (DESIGN.md section 2).
+
+Children get a parent-death signal (SIGTERM when the supervisor dies) and
+their own log file; their stderr lines are echoed with a `name |` prefix. A
+child that dies is restarted with backoff. The result has `agpf sim`'s keys
+(computed from vehicle/state and the world's FCL geometry at each stamp) plus
+`services: {name: {pid, restarts}}`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from shared.bus import ZenohBus, zenoh_config
+from shared.geometry import WorldClearance
+from shared.world import World
+
+log = logging.getLogger("agpf.up")
+ROOT = Path(__file__).resolve().parents[1]
+SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
+
+
+def compose_services(path: Path = ROOT / "compose.yaml") -> dict[str, dict]:
+    """The services `agpf up` runs: name -> {module, args} from compose.yaml's `x-agpf` entries."""
+    doc = yaml.safe_load(path.read_text())
+    out = {}
+    for name, svc in doc["services"].items():
+        ext = svc.get("x-agpf")
+        if ext:
+            out[name] = {"module": ext["module"], "args": list(ext.get("args", []))}
+    return out
+
+
+def _pdeathsig():
+    """In the child: die with the parent (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    next_restart: float = 0.0
+    pids: list[int] = field(default_factory=list)
+
+    def start(self) -> None:
+        logf = open(self.log_path, "ab")
+        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.PIPE, preexec_fn=_pdeathsig,
+                                     cwd=ROOT)
+        self.pids.append(self.proc.pid)
+        threading.Thread(target=self._echo, args=(self.proc, logf), daemon=True).start()
+
+    def _echo(self, proc, logf) -> None:
+        for line in proc.stderr:
+            logf.write(line)
+            logf.flush()
+            sys.stderr.write(f"{self.name:14s}| {line.decode(errors='replace')}")
+        logf.close()
+
+
+class Mission:
+    """What the supervisor watches on the bus: the flight, the modes, the events."""
+
+    def __init__(self, world: World, vid: str, radius_m: float = 0.3):
+        self.world = world
+        self.vid = vid
+        self.radius_m = radius_m
+        self.clearance = WorldClearance(world.obstacles)
+        self.traj: list[tuple[float, float, float, float]] = []
+        self.min_static = self.min_dynamic = math.inf
+        self.collided = False
+        self.mode_changes: list[list] = []
+        self.modes: dict[str, float] = {}
+        self.goal_reached = False
+        self.landed = False
+        self.keys: set[str] = set()
+        self._last_mode_t: float | None = None
+        self.mission_t0: float | None = None  # when the vehicle began the mission at altitude (world time 0)
+        self.lock = threading.Lock()
+
+    def on_any(self, key, data, encoding) -> None:
+        self.keys.add(key)
+
+    def on_state(self, key, msg) -> None:
+        p = np.array(msg["position"], dtype=float)
+        t = float(msg["stamp"])
+        if p[2] < 0.5 * self.world.altitude_m:
+            return  # take-off and landing are not part of the planned flight
+        d_s = self.clearance.static.point(p)
+        world_t = max(t - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
+        d_m = self.clearance.moving(p, world_t) if self.clearance.has_moving else math.inf
+        with self.lock:
+            self.traj.append((t, *p))
+            self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
+            self.collided |= min(d_s, d_m) < self.radius_m
+
+    def on_plan(self, key, msg) -> None:
+        t, mode = float(msg["stamp"]), msg["mode"]
+        with self.lock:
+            if self._last_mode_t is not None and self.mode_changes:
+                prev = self.mode_changes[-1][1]
+                self.modes[prev] = self.modes.get(prev, 0.0) + max(t - self._last_mode_t, 0.0)
+            self._last_mode_t = t
+            if not self.mode_changes or self.mode_changes[-1][1] != mode:
+                self.mode_changes.append([t, mode])
+
+    def on_event(self, key, msg) -> None:
+        if msg["kind"] == "GOAL_REACHED":
+            self.goal_reached = True
+        elif msg["kind"] == "LANDED":
+            self.landed = True
+        elif msg["kind"] == "PHASE" and msg["detail"].get("phase") == "FLY" and self.mission_t0 is None:
+            self.mission_t0 = float(msg["stamp"])
+
+
+def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
+           listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None) -> dict:
+    """Run the mission with every service as its own process; returns the result."""
+    wall0 = time.monotonic()
+    log_dir = Path(log_dir or ROOT / "out" / "logs")
+    log_dir.mkdir(parents=True, exist_ok=True)
+    router = ZenohBus(zenoh_config("router", listen=[listen]))
+    watcher = ZenohBus(zenoh_config("client", connect=[listen]))
+    mission = Mission(world, vid)
+    watcher.subscribe_raw("agpf/**", mission.on_any)
+    watcher.subscribe(f"agpf/{vid}/vehicle/state", mission.on_state)
+    watcher.subscribe(f"agpf/{vid}/plan/local", mission.on_plan)
+    watcher.subscribe(f"agpf/{vid}/event", mission.on_event)
+    children: list[Child] = []
+    for name, spec in compose_services().items():
+        if name == "recorder" and not record:
+            continue
+        argv = [sys.executable, "-m", spec["module"], "--world", world_arg, "--vid", vid, "--connect", listen,
+                "--rate", str(rate)]
+        if name == "recorder":
+            argv += ["--out", str(Path(record).resolve())]
+        if name == "vehicle_sim":
+            argv += ["--autopilot", autopilot]
+        argv += [a for s in (settings or []) if s.startswith(name + ".") for a in ("--set", s[len(name) + 1:])]
+        children.append(Child(name, argv, log_dir / f"{name}.log"))
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    reason = "timeout"
+    try:
+        # the recorder first, so that it hears everything
+        for child in sorted(children, key=lambda c: c.name != "recorder"):
+            child.start()
+        expected = {f"agpf/{vid}/health/{c.name}" for c in children}
+        end = time.monotonic() + 60.0
+        while not stop.is_set() and time.monotonic() < end:
+            if expected <= set(watcher.alive(f"agpf/{vid}/health/*")):
+                break
+            time.sleep(0.1)
+        else:
+            reason = "services did not come up"
+        log.info("services up in %.1f s: %s", time.monotonic() - wall0, ", ".join(c.name for c in children))
+        goal_pub = watcher.publisher(f"agpf/{vid}/mission/goal")
+        deadline = time.monotonic() + timeout_s
+        last_goal = -math.inf
+        while reason == "timeout" and not stop.is_set() and time.monotonic() < deadline:
+            if not mission.traj and time.monotonic() - last_goal > 2.0:  # until the flight starts
+                goal_pub.put({"stamp": 0.0, "position": world.goal[:2].tolist()})
+                last_goal = time.monotonic()
+            if mission.landed and mission.goal_reached:
+                reason = "landed at the goal"
+                break
+            for child in children:
+                if child.proc.poll() is not None and time.monotonic() >= child.next_restart:
+                    child.restarts += 1
+                    child.next_restart = time.monotonic() + min(2.0 ** child.restarts, 10.0)
+                    log.warning("%s exited with %s: restart %d", child.name, child.proc.returncode, child.restarts)
+                    child.start()
+            time.sleep(0.05)
+        if stop.is_set():
+            reason = "interrupted"
+    finally:
+        for child in children:
+            if child.proc and child.proc.poll() is None:
+                child.proc.terminate()
+        grace = time.monotonic() + 5.0
+        for child in children:
+            if child.proc:
+                try:
+                    child.proc.wait(timeout=max(grace - time.monotonic(), 0.1))
+                except subprocess.TimeoutExpired:
+                    child.proc.kill()
+                    child.proc.wait()
+        watcher.close()
+        router.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    traj = np.array(mission.traj) if mission.traj else np.zeros((0, 4))
+    flown = float(np.hypot(*np.diff(traj[:, 1:3], axis=0).T).sum()) if len(traj) > 1 else 0.0
+    m_all = min(mission.min_static, mission.min_dynamic)
+    return {
+        "reached_goal": mission.goal_reached, "collided": mission.collided,
+        "min_clearance_m": m_all if math.isfinite(m_all) else None,
+        "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
+        "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
+        "wall_s": time.monotonic() - wall0, "modes": {k: round(v, 3) for k, v in mission.modes.items()},
+        "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
+        "keys_seen": sorted(mission.keys), "record": record,
+        "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts} for c in children},
+    }

@@ -1,0 +1,82 @@
+"""What every service shell shares: its command line, the bus connection, liveliness, a clean stop.
+
+    python -m services.<name> --world map3 --vid uav0 --connect tcp/127.0.0.1:7447 [--rate R]
+                              [--zenoh-config FILE] [--set NAME=VALUE ...]
+
+A service runs until SIGTERM or SIGINT, then undeclares everything and exits
+0; it exits 2 with one line on bad input (a bad world, a bad setting).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from dataclasses import dataclass
+
+from shared.bus import DEFAULT_ENDPOINT, ZenohBus, zenoh_config
+from shared.errors import InputError
+from shared.world import World, load_world
+
+
+@dataclass
+class ServiceContext:
+    name: str
+    world: World
+    vid: str
+    rate: float
+    settings: list[str]
+    bus: ZenohBus
+    stop: threading.Event
+    args: argparse.Namespace
+
+    def key(self, template: str) -> str:
+        return template.format(vid=self.vid)
+
+
+def parser(name: str, description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
+    p.add_argument("--world", required=True, help="world file path or built-in name")
+    p.add_argument("--vid", default="uav0", help="vehicle id in the key expressions (default uav0)")
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"Zenoh router endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--zenoh-config", help="a Zenoh JSON5 config file; replaces the loopback default")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor of simulated time (default 1)")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a parameter of this service")
+    p.add_argument("-v", "--verbose", action="store_true")
+    return p
+
+
+def run_service(name: str, argv, main, description: str = "", extra_args=None) -> int:
+    """Parse, connect, declare the health token, run `main(ctx)` until stopped, clean up."""
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format=f"%(levelname)s {name}: %(message)s")
+    p = parser(name, description)
+    if extra_args:
+        extra_args(p)
+    args = p.parse_args(argv)
+    if args.verbose:
+        logging.getLogger().setLevel(logging.DEBUG)
+    if not args.rate > 0:
+        print(f"{name}: error: --rate must be > 0", file=sys.stderr)
+        return 2
+    try:
+        world = load_world(args.world)
+    except InputError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
+    bus = ZenohBus(conf)
+    ctx = ServiceContext(name, world, args.vid, args.rate, args.set, bus, stop, args)
+    try:
+        bus.token(ctx.key(f"agpf/{{vid}}/health/{name}"))
+        code = main(ctx) or 0
+    except InputError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        bus.close()
+    return code

@@ -1,0 +1,41 @@
+"""Recorder service: every agpf/** message to an MCAP file (DESIGN.md section 6)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+
+from services.common import run_service
+from services.recorder.mcap_io import Recording
+
+log = logging.getLogger("agpf.recorder")
+
+
+def main(ctx) -> int:
+    rec = Recording(ctx.args.out)
+    lock = threading.Lock()
+
+    def on_raw(key, data, encoding):
+        with lock:
+            if not rec.finished:
+                rec.add(key, data)
+
+    ctx.bus.subscribe_raw("agpf/**", on_raw)
+    log.info("recording agpf/** to %s", rec.path)
+    while not ctx.stop.wait(0.25):
+        with lock:
+            rec.maybe_flush()
+    with lock:
+        rec.finish()
+    log.info("%d messages written to %s", rec.count, rec.path)
+    return 0
+
+
+def cli(argv=None) -> int:
+    return run_service("recorder", argv, main, __doc__,
+                       lambda p: p.add_argument("--out", required=True, help="the MCAP file to write"))
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

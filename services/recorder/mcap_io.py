@@ -1,0 +1,87 @@
+"""MCAP recordings (DESIGN.md section 6): one channel per key, JSON messages with their JSON Schema.
+
+`Recording` writes zstd-compressed chunks and closes a chunk at least every
+`flush_s` of wall time, so that a killed recorder loses at most that tail;
+`finish()` writes the summary and footer. `read_messages` also reads files cut
+short (no footer): it streams records without seeking and stops at the first
+incomplete one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Iterator
+
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType, Writer
+
+from shared.messages import SCHEMAS, type_of_key
+
+
+class Recording:
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, flush_s: float = 1.0):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self.writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="agpf-uav recorder")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        self.flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self.count = 0
+        self.finished = False
+
+    def _channel(self, key: str) -> int:
+        channel = self._channels.get(key)
+        if channel is None:
+            name = type_of_key(key)
+            schema_id = 0
+            if name is not None:
+                schema_id = self._schemas.get(name) or self.writer.register_schema(
+                    name, "jsonschema", json.dumps(SCHEMAS[name]).encode())
+                self._schemas[name] = schema_id
+            channel = self._channels[key] = self.writer.register_channel(key, "json", schema_id)
+        return channel
+
+    def add(self, key: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """One message as received: log_time = receive time, publish_time = its stamp (sim ns) when it has one."""
+        log_time_ns = time.time_ns() if log_time_ns is None else log_time_ns
+        try:
+            stamp = json.loads(data).get("stamp")
+            publish_ns = int(round(float(stamp) * 1e9)) if isinstance(stamp, (int, float)) and stamp >= 0 else log_time_ns
+        except (ValueError, AttributeError, TypeError, OverflowError):
+            publish_ns = log_time_ns
+        channel = self._channel(key)
+        seq = self._seq.get(key, 0)
+        self._seq[key] = seq + 1
+        self.writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=publish_ns, sequence=seq)
+        self.count += 1
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.writer.flush()
+            self._file.flush()
+            self._last_flush = time.monotonic()
+
+    def finish(self) -> None:
+        if not self.finished:
+            self.writer.finish()
+            self._file.close()
+            self.finished = True
+
+
+def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, bytes, str | None]]:
+    """(topic, log_time_ns, publish_time_ns, data, schema name) of every complete message, in file order."""
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f, record_size_limit=None)
+        try:
+            for schema, channel, message in reader.iter_messages():
+                yield channel.topic, message.log_time, message.publish_time, message.data, \
+                    (schema.name if schema is not None else None)
+        except Exception:  # a cut-short file ends in an incomplete record: stop there
+            return

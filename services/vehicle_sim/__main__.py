@@ -1,0 +1,107 @@
+"""Vehicle service: the MAVLink offboard client (DESIGN.md 5) and, by default, the internal autopilot.
+
+Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
+(the autopilot's boot time), vehicle/state from LOCAL_POSITION_NED, ATTITUDE and
+HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
+the world's altitude; lands on GOAL_REACHED. When the planner's setpoints go
+stale (older than 0.5 s of sim time) it streams a hold at the current position
+itself. `--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL
+instead (PX4's offboard port is 14540).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+import time
+
+import numpy as np
+
+from services.common import run_service
+from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
+from services.vehicle_sim.quad import VehicleState
+from shared import messages as m
+from shared.types import Setpoint
+
+log = logging.getLogger("agpf.vehicle_sim")
+SETPOINT_PERIOD_S = 0.02
+STALE_S = 0.5
+
+
+def main(ctx) -> int:
+    world = ctx.world
+    origin = np.array([world.start[0], world.start[1], 0.0])
+    spec = ctx.args.autopilot
+    if spec == "internal":
+        client = OffboardClient(local_port=0, origin_enu=origin)
+        autopilot = InternalAutopilot(home_enu=origin, local_port=0, remote_port=client.link.local_port)
+        pilot_thread = threading.Thread(target=autopilot.run, kwargs={"rate": ctx.rate, "stop": ctx.stop},
+                                        name="autopilot", daemon=True)
+        pilot_thread.start()
+    else:
+        _, host, port = spec.split(":")
+        client = OffboardClient(local_port=int(port), origin_enu=origin)
+        autopilot = None
+    seq = MissionSequencer(altitude_m=world.altitude_m)
+    clock_pub = ctx.bus.publisher("agpf/sim/clock")
+    state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
+    event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
+    latest: dict = {"sp": None, "sp_stamp": -1.0}
+    lock = threading.Lock()
+
+    def on_setpoint(key, msg):
+        with lock:
+            latest["sp"], latest["sp_stamp"] = m.setpoint_from_payload(msg), float(msg["stamp"])
+
+    def on_event(key, msg):
+        if msg["kind"] == "GOAL_REACHED":
+            seq.land_requested = True
+
+    ctx.bus.subscribe(ctx.key("agpf/{vid}/cmd/setpoint"), on_setpoint)
+    ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
+    next_tick = 0.0
+    phase = None
+    try:
+        while not ctx.stop.is_set():
+            client.poll(time.monotonic())
+            t = client.time_boot_s
+            if client.position is None or t + 1e-9 < next_tick:
+                time.sleep(0.001)
+                continue
+            next_tick = t + SETPOINT_PERIOD_S
+            clock_pub.put({"stamp": t, "rate": ctx.rate})
+            state = VehicleState(client.position, client.velocity, *client.attitude,
+                                 landed=client.landed_state == 1)
+            state_pub.put(m.vehicle_state_payload(t, 0, state, client.armed, client.mode or "UNKNOWN"))
+            with lock:
+                planner_sp = latest["sp"] if t - latest["sp_stamp"] <= STALE_S else None
+            if seq.phase == "FLY" and planner_sp is None:
+                planner_sp = Setpoint(client.position.copy(), np.zeros(3))  # our own hold
+            sp = seq.step(t, client, planner_sp)
+            if sp is not None:
+                client.send_setpoint(sp, int(t * 1000))
+            if seq.phase != phase:
+                event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "PHASE",
+                               "detail": {"phase": seq.phase, "mode": client.mode}})
+                if seq.phase == "DONE":
+                    event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "LANDED", "detail": {}})
+                phase = seq.phase
+    finally:
+        ctx.stop.set()
+        if autopilot is not None:
+            pilot_thread.join(timeout=2.0)
+            autopilot.close()
+        client.close()
+    return 0
+
+
+def cli(argv=None) -> int:
+    return run_service("vehicle_sim", argv, main, __doc__,
+                       lambda p: p.add_argument("--autopilot", default="internal",
+                                                help="internal (default) or udp:HOST:PORT for PX4 SITL"))
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

@@ -1,0 +1,101 @@
+"""The system: five services as separate processes over Zenoh, the MAVLink vehicle, the MCAP recorder,
+the supervisor `agpf up` (multi-process missions on loopback, free ports)."""
+
+import json
+import os
+import socket
+
+import pytest
+
+from agpf.simulate import run_sim
+from agpf.supervisor import SERVICES, compose_services
+from services.recorder.mcap_io import read_messages
+from shared import messages as m
+from shared.world import load_world
+from tests.conftest import run_cli
+
+RATE = "5"
+AVOID = {"AVOID_STATIC", "AVOID_DYNAMIC"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def up(world, tmp_path, record=True):
+    port = free_port()
+    args = ["up", "--scenario", world, "--rate", RATE, "--listen", f"tcp/127.0.0.1:{port}", "--timeout", "150"]
+    if record:
+        args += ["--record", tmp_path / f"{world}.mcap"]
+    code, result, err = run_cli(*args)
+    return code, result, err, port
+
+
+@pytest.fixture(scope="module")
+def map3_run(tmp_path_factory):
+    return up("map3", tmp_path_factory.mktemp("up"))
+
+
+def test_up_flies_map3_with_five_processes(map3_run):
+    code, result, err, _ = map3_run
+    assert code == 0, err[-3000:]
+    assert result["reached_goal"] and not result["collided"] and result["landed"]
+    assert set(result["services"]) == set(SERVICES)
+    assert len({s["pid"] for s in result["services"].values()}) == 5
+    assert all(s["restarts"] == 0 for s in result["services"].values())
+
+
+def test_recording_holds_every_key_and_every_message_validates(map3_run):
+    _, result, _, _ = map3_run
+    seen = {}
+    for topic, log_ns, pub_ns, data, schema in read_messages(result["record"]):
+        name = m.type_of_key(topic)
+        assert schema == name
+        m.decode(name, data)  # raises on an invalid message
+        seen[topic] = seen.get(topic, 0) + 1
+    expected = {m.key(k, "uav0") for k in m.KEYS}
+    assert expected <= set(seen), expected - set(seen)
+
+
+def test_multi_process_flight_agrees_with_agpf_sim(map3_run):
+    _, result, _, _ = map3_run
+    sim = run_sim(load_world("map3")).result
+    assert sim["reached_goal"] and result["reached_goal"]
+    modes_up = {mode for _, mode in result["mode_changes"]} & AVOID
+    modes_sim = set(sim["modes"]) & AVOID
+    assert modes_up == modes_sim
+    assert abs(result["path_length_m"] - sim["path_length_m"]) / sim["path_length_m"] < 0.05
+
+
+def test_nothing_is_left_behind(map3_run):
+    _, result, _, port = map3_run
+    for s in result["services"].values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(s["pid"], 0)
+    with socket.socket() as s:  # nothing listens on the router's port any more (TIME_WAIT leftovers allowed)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(("127.0.0.1", port))
+        s.listen()
+
+
+@pytest.mark.parametrize("world", ["map4", "dyn1", "dyn2"])
+def test_up_reaches_the_goal_without_collision(world, tmp_path):
+    code, result, err, _ = up(world, tmp_path, record=False)
+    assert code == 0, err[-3000:]
+    assert result["reached_goal"] and not result["collided"]
+    if world.startswith("dyn"):
+        assert "AVOID_DYNAMIC" in {mode for _, mode in result["mode_changes"]}
+
+
+def test_compose_file_matches_what_the_supervisor_runs():
+    import yaml
+    from agpf.supervisor import ROOT
+    doc = yaml.safe_load((ROOT / "compose.yaml").read_text())
+    assert "zenohd" in doc["services"]
+    services = compose_services()
+    assert set(services) == set(SERVICES)
+    for name, spec in services.items():
+        assert doc["services"][name]["command"][:3] == ["python", "-m", spec["module"]]
+        assert (ROOT / spec["module"].replace(".", "/") / "__main__.py").is_file()
