@@ -166,6 +166,47 @@ def cmd_up(args) -> int:
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
 
 
+def cmd_autopilot(args) -> int:
+    """The internal autopilot alone, with PX4 SITL's port layout, until Ctrl-C."""
+    import signal
+    import threading
+
+    from services.vehicle_sim.autopilot import InternalAutopilot
+    from shared.world import load_world
+
+    world = load_world(args.world)
+    if not args.rate > 0:
+        raise InputError("--rate", f"must be > 0, got {args.rate}")
+    home = (float(world.start[0]), float(world.start[1]), 0.0)
+    ap = InternalAutopilot(home_enu=home, local_port=args.listen_port, remote_port=args.send_port)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    log.info("internal autopilot (PX4-like) on udp 127.0.0.1:%d, sending to 127.0.0.1:%d, x%g real time; "
+             "Ctrl-C stops it", ap.link.local_port, args.send_port, args.rate)
+    try:
+        ap.run(rate=args.rate, stop=stop)
+    finally:
+        ap.close()
+    emit({"sim_time_s": ap.time_s, "events": [[t, e] for t, e in ap.events], "bad_packets": ap.link.bad_packets})
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from agpf.plotting import plot_recording
+
+    path = Path(args.recording)
+    if not path.is_file():
+        raise InputError("recording", f"{args.recording!r} is not a file")
+    try:
+        summary = plot_recording(path, Path(args.out))
+    except ValueError as exc:
+        raise InputError("recording", str(exc)) from None
+    log.info("plot written to %s", args.out)
+    emit({**summary, "plot": args.out})
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from agpf.bench import bench_global, bench_local, bench_scenarios
 
@@ -225,6 +266,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="SERVICE.NAME=VALUE",
                    help="a service's parameter, e.g. planner_local.plan_rate_hz=2")
     p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("autopilot", help="run the internal PX4-like autopilot alone (PX4 SITL's UDP ports)")
+    p.add_argument("--world", default="map1", help="where home is: the world's start (default map1)")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor (default 1)")
+    p.add_argument("--listen-port", type=int, default=14580, help="UDP port it listens on (PX4 SITL: 14580)")
+    p.add_argument("--send-port", type=int, default=14540, help="UDP port it sends to (PX4 SITL: 14540)")
+    p.set_defaults(func=cmd_autopilot)
+
+    p = sub.add_parser("plot", help="draw a recorded flight (an MCAP file of agpf up --record)")
+    p.add_argument("recording")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios"],

@@ -190,3 +190,61 @@ def _modes_at(mode_changes, times) -> list[str]:
             k += 1
         out.append(mode_changes[k][1] if mode_changes else "")
     return out
+
+
+def plot_recording(mcap_path: Path, png: Path) -> dict:
+    """Draw a recorded flight (`agpf up --record`): map, global path, flown path by mode, local targets."""
+    import json as _json
+
+    from services.recorder.mcap_io import read_messages
+    from shared.world import parse_world
+
+    world_doc, gpath, traj, plans = None, None, [], []
+    vid_state = None
+    for topic, _, _, data, _ in read_messages(mcap_path):
+        if topic.endswith("/world/known") and world_doc is None:
+            world_doc = _json.loads(data)["world"]
+        elif topic.endswith("/plan/global"):
+            gpath = np.array(_json.loads(data)["path"])
+        elif topic.endswith("/vehicle/state"):
+            msg = _json.loads(data)
+            vid_state = topic
+            if msg["position"][2] > 0.3:
+                traj.append((msg["stamp"], *msg["position"]))
+        elif topic.endswith("/plan/local"):
+            msg = _json.loads(data)
+            plans.append((msg["stamp"], msg["mode"], msg.get("case", 0), msg.get("local_target")))
+    if world_doc is None or not traj:
+        raise ValueError(f"{mcap_path}: no world/known or vehicle/state messages to draw")
+    world = parse_world(world_doc)
+    traj = np.array(traj)
+    fig, ax = plt.subplots(figsize=(7.5, 7.0))
+    for o in world.obstacles:
+        if not o.is_moving:
+            ax.add_patch(_section_patch(o, world.altitude_m, o.center, color="0.35" if o.known else "#e45756"))
+    if gpath is not None:
+        ax.plot(gpath[:, 0], gpath[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7, label="global path")
+    changes = []
+    for t, mode, case, target in plans:
+        if not changes or changes[-1][1] != mode:
+            changes.append([t, mode])
+            if target is not None:
+                ax.plot(*target, "*", color=MODE_COLORS.get(mode, "k"), mec="k", mew=0.4, ms=9)
+                ax.annotate(f"{t:.0f}s" + (f" C{case}" if case else ""), target, fontsize=6, xytext=(3, 3),
+                            textcoords="offset points")
+    modes_at = _modes_at(changes, traj[:, 0])
+    for mode in MODE_COLORS:
+        sel = np.array([m == mode for m in modes_at])
+        if sel.any():
+            xy = np.where(sel[:, None], traj[:, 1:3], np.nan)
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=MODE_COLORS[mode], lw=2.2, label=f"flown: {mode}")
+    draw_endpoints(ax, world.start, world.goal)
+    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
+    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(f"{world.name}: recorded flight ({Path(mcap_path).name}, {vid_state})", fontsize=9)
+    ax.legend(loc="upper left", fontsize=7)
+    save(fig, png)
+    return {"world": world.name, "states": int(len(traj)), "plans": len(plans), "mode_changes": changes}

@@ -245,6 +245,11 @@ def parse_world(doc: Any, source: str = "world") -> World:
 
 def load_world(path_or_name: str | Path) -> World:
     """Load a world from a file path or a built-in world's name. Raises WorldError."""
+    return parse_world(world_document(path_or_name), str(path_or_name))
+
+
+def world_document(path_or_name: str | Path) -> dict:
+    """The decoded JSON of a world file or built-in world (not yet validated). Raises WorldError."""
     text_name = str(path_or_name)
     if text_name in builtin_world_names():
         text = resources.files("shared").joinpath(f"worlds/{text_name}.json").read_text()
@@ -260,7 +265,6 @@ def load_world(path_or_name: str | Path) -> World:
             raise WorldError("--world", f"cannot read {text_name!r}: {exc}") from None
         source = str(path)
     try:
-        doc = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise WorldError("world", f"{source}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    return parse_world(doc, source)

@@ -1,5 +1,6 @@
 """The vehicle link over real UDP: the internal autopilot behaves as PX4 does towards an offboard client."""
 
+import json
 import math
 import socket
 
@@ -186,3 +187,34 @@ def test_garbage_and_truncated_packets_are_skipped(link):
     client.arm()
     run(ap, client, 0.1)
     assert ap.armed  # the link still works after the junk
+
+
+def test_agpf_autopilot_answers_an_offboard_client_over_udp():
+    """`agpf autopilot` with custom ports: a client hears a PX4 heartbeat; SIGTERM stops it cleanly."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    listen, send = free_port(), free_port()
+    client = OffboardClient(local_port=send)
+    proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "autopilot", "--rate", "5", "--listen-port",
+                             str(listen), "--send-port", str(send)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end and not client.connected:
+            client.poll()
+            time.sleep(0.01)
+        assert client.connected and client.heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        client.arm()
+        end = time.monotonic() + 5
+        while time.monotonic() < end and mavlink.MAV_CMD_COMPONENT_ARM_DISARM not in client.acks:
+            client.poll()
+            time.sleep(0.01)
+        assert client.acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] == mavlink.MAV_RESULT_ACCEPTED
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+        client.close()
+    assert proc.returncode == 0
+    assert "armed" in [e for _, e in json.loads(out.decode().strip().splitlines()[-1])["events"]]

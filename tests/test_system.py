@@ -99,3 +99,40 @@ def test_compose_file_matches_what_the_supervisor_runs():
     for name, spec in services.items():
         assert doc["services"][name]["command"][:3] == ["python", "-m", spec["module"]]
         assert (ROOT / spec["module"].replace(".", "/") / "__main__.py").is_file()
+
+
+def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
+    """A SIGKILLed recorder loses at most the last second: everything before its last chunk reads back."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from shared.bus import ZenohBus, zenoh_config
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = ZenohBus(zenoh_config("router", listen=[endpoint]))
+    pub_bus = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    out = tmp_path / "cut.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "services.recorder", "--world", "map1", "--connect", endpoint,
+                             "--out", str(out)], stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 20
+        while "agpf/uav0/health/recorder" not in pub_bus.alive("agpf/*/health/*") and time.monotonic() < end:
+            time.sleep(0.1)
+        pub = pub_bus.publisher("agpf/sim/clock")
+        sent_before = 0
+        start = time.monotonic()
+        while time.monotonic() - start < 3.0:
+            pub.put({"stamp": time.monotonic() - start})
+            sent_before += time.monotonic() - start < 1.9
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5)
+    finally:
+        pub_bus.close()
+        router.close()
+    got = [json.loads(data)["seq"] for topic, _, _, data, _ in read_messages(out)]
+    assert got == list(range(len(got)))  # complete messages, in order, none garbled
+    assert len(got) >= 0.95 * sent_before  # everything up to ~1 s before the kill

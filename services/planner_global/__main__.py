@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import threading
@@ -12,6 +11,7 @@ import numpy as np
 from services.common import run_service
 from shared.planners import KnownMap, plan
 from shared.params import PlannerParams
+from shared.world import world_document
 
 log = logging.getLogger("agpf.planner_global")
 
@@ -22,7 +22,7 @@ def main(ctx) -> int:
     path_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/plan/global"))
     world_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/world/known"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
-    world_doc = {"name": ctx.world.name, "known_obstacles": [o.id for o in ctx.world.known_static]}
+    world_doc = world_document(ctx.args.world)  # the whole world file: tools (agpf plot) draw from it
     latest: dict = {}
     lock = threading.Lock()
     clock = {"t": 0.0}

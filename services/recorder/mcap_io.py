@@ -80,7 +80,7 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, bytes, str 
     with open(path, "rb") as f:
         reader = NonSeekingReader(f, record_size_limit=None)
         try:
-            for schema, channel, message in reader.iter_messages():
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
                 yield channel.topic, message.log_time, message.publish_time, message.data, \
                     (schema.name if schema is not None else None)
         except Exception:  # a cut-short file ends in an incomplete record: stop there
