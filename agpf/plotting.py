@@ -134,19 +134,7 @@ def plot_sim(world, run, path: Path) -> None:
                 label="local target" if i == 0 else None)
         ax.annotate(f"{t:.0f}s" + (f" C{case}" if case else ""), target, fontsize=6, xytext=(3, 3),
                     textcoords="offset points")
-    if len(traj) > 1:
-        modes_at = _modes_at(run.mode_changes, traj[:, 0])
-        for mode in MODE_COLORS:
-            sel = np.array([m == mode for m in modes_at])
-            if sel.any():
-                xy = np.where(sel[:, None], traj[:, 1:3], np.nan)
-                ax.plot(xy[:, 0], xy[:, 1], "-", color=MODE_COLORS[mode], lw=2.2, label=f"flown: {mode}")
-    draw_endpoints(ax, world.start, world.goal)
-    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
-    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
+    _draw_flown(ax, world, traj, run.mode_changes)
     verdict = ("reached the goal" if res["reached_goal"] else "did not reach the goal") + \
         (", COLLIDED" if res["collided"] else ", no collision")
     ax.set_title(f"{world.name}: {res['planner'].upper()} local planning — {verdict}", fontsize=10)
@@ -181,6 +169,23 @@ def plot_sim(world, run, path: Path) -> None:
     ax2.set_xlabel("time (s)")
     ax2.legend(loc="upper left", fontsize=7)
     save(fig, path)
+
+
+def _draw_flown(ax, world, traj: np.ndarray, mode_changes) -> None:
+    """The flown path (rows t, x, y, z) coloured by the planner's mode, the endpoints and the map's frame."""
+    if len(traj) > 1:
+        modes_at = _modes_at(mode_changes, traj[:, 0])
+        for mode in MODE_COLORS:
+            sel = np.array([m == mode for m in modes_at])
+            if sel.any():
+                xy = np.where(sel[:, None], traj[:, 1:3], np.nan)
+                ax.plot(xy[:, 0], xy[:, 1], "-", color=MODE_COLORS[mode], lw=2.2, label=f"flown: {mode}")
+    draw_endpoints(ax, world.start, world.goal)
+    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
+    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
 
 
 def _modes_at(mode_changes, times) -> list[str]:
@@ -232,18 +237,7 @@ def plot_recording(mcap_path: Path, png: Path) -> dict:
                 ax.plot(*target, "*", color=MODE_COLORS.get(mode, "k"), mec="k", mew=0.4, ms=9)
                 ax.annotate(f"{t:.0f}s" + (f" C{case}" if case else ""), target, fontsize=6, xytext=(3, 3),
                             textcoords="offset points")
-    modes_at = _modes_at(changes, traj[:, 0])
-    for mode in MODE_COLORS:
-        sel = np.array([m == mode for m in modes_at])
-        if sel.any():
-            xy = np.where(sel[:, None], traj[:, 1:3], np.nan)
-            ax.plot(xy[:, 0], xy[:, 1], "-", color=MODE_COLORS[mode], lw=2.2, label=f"flown: {mode}")
-    draw_endpoints(ax, world.start, world.goal)
-    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
-    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
+    _draw_flown(ax, world, traj, changes)
     ax.set_title(f"{world.name}: recorded flight ({Path(mcap_path).name}, {vid_state})", fontsize=9)
     ax.legend(loc="upper left", fontsize=7)
     save(fig, png)
