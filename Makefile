@@ -38,6 +38,7 @@ bench: setup
 	$(BIN)/agpf bench global
 	$(BIN)/agpf bench local
 	$(BIN)/agpf bench scenarios --n 50
+	$(BIN)/agpf bench pipeline
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache

@@ -281,3 +281,89 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time (median of {runs}; target >= x50)",
           file=sys.stderr)
     return out
+
+
+def bench_pipeline(cycles: int = 1000) -> dict:
+    """Latency from a scan's publication to the setpoint it causes, through Zenoh and a planner_local process.
+
+    A driver plays vehicle_sim and sensor_sim: per cycle it publishes the vehicle
+    state and a scan, then the clock tick at which planner_local plans, and
+    waits for the setpoint of that tick. The router runs in this process, the
+    planner in its own, as under `agpf up`.
+    """
+    import socket
+    import subprocess
+    import threading
+
+    from services.sensor_sim.lidar import LidarSim
+    from shared import messages as m
+    from shared.bus import ZenohBus, zenoh_config
+    from shared.types import VehicleState
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = ZenohBus(zenoh_config("router", listen=[endpoint]))
+    bus = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    world = load_world("map3")
+    known = KnownMap.build(world)
+    gplan = plan("agpf", known)
+    proc = subprocess.Popen([sys.executable, "-m", "services.planner_local", "--world", "map3", "--connect", endpoint],
+                            stderr=subprocess.DEVNULL)
+    got = threading.Event()
+    arrived: dict = {}
+
+    def on_setpoint(key, msg):
+        if msg["stamp"] == arrived.get("want"):
+            arrived["t"] = time.perf_counter()
+            got.set()
+
+    bus.subscribe("agpf/uav0/cmd/setpoint", on_setpoint)
+    pubs = {k: bus.publisher(f"agpf/uav0/{k}") for k in ("vehicle/state", "sensor/scan", "sensor/tracks",
+                                                          "plan/global")}
+    clock = bus.publisher("agpf/sim/clock")
+    lidar = LidarSim(world)
+    latencies, lost = [], 0
+    try:
+        end = time.monotonic() + 30
+        while "agpf/uav0/health/planner_local" not in bus.alive("agpf/*/health/*") and time.monotonic() < end:
+            time.sleep(0.1)
+        path = gplan.path
+        pubs["plan/global"].put({"stamp": 0.0, "goal": path[-1].tolist(), "path": path.tolist(), "astar": [],
+                                 "success": True, "reason": "reached", "length_m": gplan.length_m})
+        time.sleep(0.5)
+        s_along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        for k in range(cycles + 20):
+            t = 0.1 * (k + 1)
+            xy = np.array([np.interp(0.5 * t % s_along[-1], s_along, path[:, i]) for i in range(2)])
+            pos = np.array([xy[0], xy[1], world.altitude_m])
+            state = VehicleState(pos, np.array([0.3, 0.3, 0.0]), 0.0, 0.0, 0.0, False)
+            pubs["vehicle/state"].put(m.vehicle_state_payload(t, 0, state, True, "OFFBOARD"))
+            pubs["sensor/tracks"].put(m.tracks_payload(t, 0, []))
+            ranges = lidar.scan(t, pos)
+            got.clear()
+            arrived["want"] = t
+            t0 = time.perf_counter()
+            pubs["sensor/scan"].put(m.scan_payload(t, 0, ranges, -np.pi, np.pi / 180, pos, 0.0, 5.0))
+            clock.put({"stamp": t, "rate": 1.0})
+            if got.wait(1.0):
+                if k >= 20:  # the first cycles warm the planner up
+                    latencies.append(arrived["t"] - t0)
+            else:
+                lost += 1
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        bus.close()
+        router.close()
+    ms = np.asarray(latencies) * 1e3
+    out = {"bench": "pipeline", "cycles": int(len(ms)), "lost": lost,
+           "scan_to_setpoint_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
+                                   "max": float(ms.max())} if len(ms) else None, "target_p99_ms": 10.0}
+    if len(ms):
+        print(f"scan -> planner_local (its own process) -> setpoint at the vehicle, over Zenoh on loopback: "
+              f"p50 {out['scan_to_setpoint_ms']['p50']:.2f} ms, p99 {out['scan_to_setpoint_ms']['p99']:.2f} ms, "
+              f"max {out['scan_to_setpoint_ms']['max']:.2f} ms over {len(ms)} cycles ({lost} lost; "
+              "target p99 <= 10 ms)", file=sys.stderr)
+    return out

@@ -194,6 +194,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         if stop.is_set():
             reason = "interrupted"
     finally:
+        cpu = {c.name: _cpu_seconds(c.proc.pid) for c in children if c.proc and c.proc.poll() is None}
         for child in children:
             if child.proc and child.proc.poll() is None:
                 child.proc.terminate()
@@ -220,5 +221,15 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         "wall_s": time.monotonic() - wall0, "modes": {k: round(v, 3) for k, v in mission.modes.items()},
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
         "keys_seen": sorted(mission.keys), "record": record,
-        "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts} for c in children},
+        "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,
+                              "cpu_s": cpu.get(c.name)} for c in children},
     }
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of a live process (Linux /proc), None where unavailable."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
