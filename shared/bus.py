@@ -138,6 +138,19 @@ class ZenohBus(_BusBase):
                 log.exception("raw handler for %s failed", sample.key_expr)
         self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
 
+    def queryable(self, key: str, latest: Callable[[], bytes | None]) -> None:
+        """Answer `get(key)` with `latest()` (nothing while it returns None)."""
+        def on_query(query):
+            data = latest()
+            if data is not None:
+                query.reply(key, data, encoding=self._zenoh.Encoding.APPLICATION_JSON)
+        self._keep.append(self.session.declare_queryable(key, on_query))
+
+    def get(self, key: str, timeout_s: float = 1.0) -> list[tuple[str, bytes]]:
+        """(key, payload) of every reply to a query."""
+        replies = self.session.get(key, timeout=timeout_s)
+        return [(str(r.ok.key_expr), r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+
     def token(self, key: str):
         tok = self.session.liveliness().declare_token(key)
         self._keep.append(tok)

@@ -92,3 +92,13 @@ def test_configs_keep_multicast_off_and_loopback_only():
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
     assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(conf.get_json("transport/shared_memory/enabled")) is False
+
+
+def test_a_queryable_answers_with_the_latest_value(zenoh_pair):
+    a, b = zenoh_pair
+    state = {"data": None}
+    a.queryable("agpf/uav0/plan/global", lambda: state["data"])
+    time.sleep(0.2)
+    assert b.get("agpf/uav0/plan/global") == []
+    state["data"] = b'{"x": 1}'
+    assert b.get("agpf/uav0/plan/global") == [("agpf/uav0/plan/global", b'{"x": 1}')]

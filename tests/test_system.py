@@ -136,3 +136,68 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     got = [json.loads(data)["seq"] for topic, _, _, data, _ in read_messages(out)]
     assert got == list(range(len(got)))  # complete messages, in order, none garbled
     assert len(got) >= 0.95 * sent_before  # everything up to ~1 s before the kill
+
+
+def test_ctrl_c_stops_everything_and_leaves_a_valid_recording(tmp_path):
+    """SIGINT to `agpf up` mid-flight: every child exits, the recording is finalised (summary and footer)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mcap.reader import make_reader
+
+    port = free_port()
+    out = tmp_path / "interrupted.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "2", "--listen",
+                             f"tcp/127.0.0.1:{port}", "--record", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    time.sleep(12.0)  # services up, the vehicle flying
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=30)
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert result["reason"] == "interrupted"
+    for s in result["services"].values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(s["pid"], 0)
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()  # only a finished file has one
+    assert summary is not None and summary.statistics.message_count > 100
+
+
+def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(tmp_path):
+    """planner_global alone: a goal from any tool gives a path; `get` returns it; another goal replans."""
+    import subprocess
+    import sys
+    import time
+
+    from shared.bus import ZenohBus, zenoh_config
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = ZenohBus(zenoh_config("router", listen=[endpoint]))
+    tool = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    proc = subprocess.Popen([sys.executable, "-m", "services.planner_global", "--world", "map1", "--connect",
+                             endpoint], stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 30
+        while "agpf/uav0/health/planner_global" not in tool.alive("agpf/*/health/*") and time.monotonic() < end:
+            time.sleep(0.1)
+        goal = tool.publisher("agpf/uav0/mission/goal")
+        paths = {}
+        for target in ([10.0, 10.0], [9.0, 1.0]):
+            goal.put({"stamp": 0.0, "position": target})
+            end = time.monotonic() + 10
+            while time.monotonic() < end:
+                replies = tool.get("agpf/uav0/plan/global")
+                if replies and m.decode("agpf.GlobalPath", replies[0][1])["goal"] == target:
+                    paths[tuple(target)] = m.decode("agpf.GlobalPath", replies[0][1])
+                    break
+                time.sleep(0.1)
+        assert set(paths) == {(10.0, 10.0), (9.0, 1.0)}
+        assert all(p["success"] and p["path"][-1] == list(g) for g, p in paths.items())
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        tool.close()
+        router.close()

@@ -9,6 +9,7 @@ import threading
 import numpy as np
 
 from services.common import run_service
+from shared import messages as m
 from shared.planners import KnownMap, plan
 from shared.params import PlannerParams
 from shared.world import world_document
@@ -50,6 +51,12 @@ def main(ctx) -> int:
     def on_state(key, msg):
         latest["position"] = np.array(msg["position"][:2], dtype=float)
 
+    def latest_path() -> bytes | None:
+        with lock:
+            payload = latest.get("path")
+        return None if payload is None else m.encode("agpf.GlobalPath", {**payload, "seq": 0})
+
+    ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
     ctx.bus.subscribe("agpf/sim/clock", on_clock)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/mission/goal"), on_goal)
