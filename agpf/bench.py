@@ -283,14 +283,20 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     return out
 
 
-def bench_pipeline(cycles: int = 1000) -> dict:
+def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
     """Latency from a scan's publication to the setpoint it causes, through Zenoh and a planner_local process.
 
     A driver plays vehicle_sim and sensor_sim: per cycle it publishes the vehicle
     state and a scan, then the clock tick at which planner_local plans, and
     waits for the setpoint of that tick. The router runs in this process, the
-    planner in its own, as under `agpf up`.
+    planner in its own, as under `agpf up`. `topology`: "client" (both sides
+    clients of the router, the system's layout) or "peer" (peers that connect
+    to the router and also listen on tcp/127.0.0.1:0, gossip scouting on: the
+    layout of rmw_zenoh, where data can flow peer to peer).
     """
+    import json
+    import tempfile
+
     import socket
     import subprocess
     import threading
@@ -305,12 +311,25 @@ def bench_pipeline(cycles: int = 1000) -> dict:
         port = s.getsockname()[1]
     endpoint = f"tcp/127.0.0.1:{port}"
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
-    bus = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    extra = []
+    if topology == "peer":
+        peer = {"mode": "peer", "connect": {"endpoints": [endpoint]}, "listen": {"endpoints": ["tcp/127.0.0.1:0"]},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}},
+                "transport": {"shared_memory": {"enabled": False}}}
+        conf_file = tempfile.NamedTemporaryFile("w", suffix=".json5", delete=False)
+        json.dump(peer, conf_file)
+        conf_file.close()
+        bus = ZenohBus(zenoh_config(config_file=conf_file.name))
+        extra = ["--zenoh-config", conf_file.name]
+    elif topology == "client":
+        bus = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    else:
+        raise ValueError(f"topology must be client or peer, got {topology!r}")
     world = load_world("map3")
     known = KnownMap.build(world)
     gplan = plan("agpf", known)
-    proc = subprocess.Popen([sys.executable, "-m", "services.planner_local", "--world", "map3", "--connect", endpoint],
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-m", "services.planner_local", "--world", "map3", "--connect", endpoint,
+                             *extra], stderr=subprocess.DEVNULL)
     got = threading.Event()
     arrived: dict = {}
 
@@ -358,11 +377,11 @@ def bench_pipeline(cycles: int = 1000) -> dict:
         bus.close()
         router.close()
     ms = np.asarray(latencies) * 1e3
-    out = {"bench": "pipeline", "cycles": int(len(ms)), "lost": lost,
+    out = {"bench": "pipeline", "topology": topology, "cycles": int(len(ms)), "lost": lost,
            "scan_to_setpoint_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
                                    "max": float(ms.max())} if len(ms) else None, "target_p99_ms": 10.0}
     if len(ms):
-        print(f"scan -> planner_local (its own process) -> setpoint at the vehicle, over Zenoh on loopback: "
+        print(f"[{topology}] scan -> planner_local (its own process) -> setpoint, over Zenoh on loopback: "
               f"p50 {out['scan_to_setpoint_ms']['p50']:.2f} ms, p99 {out['scan_to_setpoint_ms']['p99']:.2f} ms, "
               f"max {out['scan_to_setpoint_ms']['max']:.2f} ms over {len(ms)} cycles ({lost} lost; "
               "target p99 <= 10 ms)", file=sys.stderr)

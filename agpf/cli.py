@@ -211,7 +211,8 @@ def cmd_bench(args) -> int:
     from agpf.bench import bench_global, bench_local, bench_pipeline, bench_scenarios
 
     if args.what == "pipeline":
-        emit(bench_pipeline(cycles=args.cycles))
+        results = {t: bench_pipeline(cycles=args.cycles, topology=t) for t in ("client", "peer")}
+        emit({"bench": "pipeline", **results})
     elif args.what == "global":
         emit(bench_global(runs=args.runs, seed=args.seed))
     elif args.what == "local":
