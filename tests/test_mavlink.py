@@ -48,6 +48,13 @@ def test_ned_enu_conversion_is_an_involution():
 
 def test_heartbeat_is_a_px4_quadrotor_in_hold(link):
     ap, client = link
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    ap.link.remote = raw.getsockname()
+    ap.advance(0.004)
+    assert raw.recv(512)[0] == 0xFD  # MAVLink 2 on the wire
+    raw.close()
+    ap.link.remote = ("127.0.0.1", client.link.local_port)
     run(ap, client, 1.1)
     hb = client.heartbeat
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4 and hb.type == mavlink.MAV_TYPE_QUADROTOR

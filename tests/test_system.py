@@ -201,3 +201,26 @@ def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(tmp_path):
         proc.wait(timeout=10)
         tool.close()
         router.close()
+
+
+def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
+    """SIGKILL planner_local mid-flight: the supervisor restarts it (the result counts it), the vehicle lands at
+    the goal."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "3", "--listen",
+                             f"tcp/127.0.0.1:{port}", "--timeout", "150"], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL)
+    time.sleep(8.0)  # flying by now
+    pids = subprocess.run(["pgrep", "-f", f"services.planner_local .*127.0.0.1:{port}"], capture_output=True,
+                          text=True).stdout.split()
+    assert len(pids) == 1
+    os.kill(int(pids[0]), signal.SIGKILL)
+    stdout, _ = proc.communicate(timeout=200)
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert result["services"]["planner_local"]["restarts"] == 1
+    assert result["reached_goal"] and not result["collided"] and result["landed"]
