@@ -95,6 +95,7 @@ class Mission:
         self.landed = False
         self.keys: set[str] = set()
         self._last_mode_t: float | None = None
+        self.cycle_ms: list[float] = []
         self.mission_t0: float | None = None  # when the vehicle began the mission at altitude (world time 0)
         self.lock = threading.Lock()
 
@@ -117,6 +118,8 @@ class Mission:
     def on_plan(self, key, msg) -> None:
         t, mode = float(msg["stamp"]), msg["mode"]
         with self.lock:
+            if "cycle_ms" in msg:
+                self.cycle_ms.append(float(msg["cycle_ms"]))
             if self._last_mode_t is not None and self.mode_changes:
                 prev = self.mode_changes[-1][1]
                 self.modes[prev] = self.modes.get(prev, 0.0) + max(t - self._last_mode_t, 0.0)
@@ -184,6 +187,12 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             if mission.landed and mission.goal_reached:
                 reason = "landed at the goal"
                 break
+            if mission.collided:
+                reason = "collision"
+                watcher.publisher(f"agpf/{vid}/event").put(
+                    {"stamp": mission.traj[-1][0], "source": "supervisor", "kind": "COLLISION",
+                     "detail": {"min_clearance_m": min(mission.min_static, mission.min_dynamic)}})
+                break
             for child in children:
                 if child.proc.poll() is not None and time.monotonic() >= child.next_restart:
                     child.restarts += 1
@@ -218,7 +227,10 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         "min_clearance_m": m_all if math.isfinite(m_all) else None,
         "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
         "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
-        "wall_s": time.monotonic() - wall0, "modes": {k: round(v, 3) for k, v in mission.modes.items()},
+        "wall_s": time.monotonic() - wall0,
+        "planner_cycle_ms": {key: (float(np.percentile(mission.cycle_ms, q)) if mission.cycle_ms else None)
+                             for key, q in (("p50", 50), ("p99", 99), ("max", 100))},
+        "modes": {k: round(v, 3) for k, v in mission.modes.items()},
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
         "keys_seen": sorted(mission.keys), "record": record,
         "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,

@@ -52,7 +52,8 @@ SCHEMAS: dict[str, dict] = {
         "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
         "local_target": {"oneOf": [VEC2, {"type": "null"}]}, "local_astar": POLYLINE, "local_path": POLYLINE,
-        "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"}},
+        "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"},
+        "cycle_ms": {"type": "number", "minimum": 0}},
         ["mode", "local_path"]),
     "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {
         "position": VEC3, "velocity": {"oneOf": [VEC3, {"type": "null"}]},

@@ -42,6 +42,7 @@ def test_up_flies_map3_with_five_processes(map3_run):
     code, result, err, _ = map3_run
     assert code == 0, err[-3000:]
     assert result["reached_goal"] and not result["collided"] and result["landed"]
+    assert result["planner_cycle_ms"]["p99"] < 50
     assert set(result["services"]) == set(SERVICES)
     assert len({s["pid"] for s in result["services"].values()}) == 5
     assert all(s["restarts"] == 0 for s in result["services"].values())

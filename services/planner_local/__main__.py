@@ -11,6 +11,7 @@ import logging
 import math
 import sys
 import threading
+import time
 
 import numpy as np
 
@@ -79,9 +80,11 @@ def main(ctx) -> int:
                 plan_state["next"] = (math.floor(t / period + 1e-9) + 1) * period
                 inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
                                        float(vs["stamp"]), latest["scan"], latest["tracks"])
+                c0 = time.perf_counter()
                 plan = core.step(inputs)
+                cycle_ms = (time.perf_counter() - c0) * 1e3
                 plan_state["plan"] = plan
-                plan_pub.put(m.local_plan_payload(t, 0, plan))
+                plan_pub.put({**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms})
                 if plan.mode != plan_state["mode"]:
                     event_pub.put({"stamp": t, "source": "planner_local", "kind": "MODE",
                                    "detail": {"mode": plan.mode, "previous": plan_state["mode"],
