@@ -1,4 +1,1 @@
-"""Global planner service (issue 4 adds the Zenoh shell).
-
-Its core is `shared.planners.plan`: AGPF on the known map, chosen by name.
-"""
+"""Global planner service: its core is `shared.planners.plan` (AGPF on the known map); the shell is `__main__.py`."""

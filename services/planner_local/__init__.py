@@ -1,1 +1,1 @@
-"""Local planner service: the AGPF local planner core is `core.py` (grid in `local_grid.py`); the Zenoh shell comes with issue 4."""
+"""Local planner service: the AGPF local planner core (`core.py`, grid in `local_grid.py`) and its shell (`__main__.py`)."""

@@ -31,6 +31,7 @@ def main(ctx) -> int:
     params = replace_from_strings(LocalParams(), settings)
     world = ctx.world
     known = KnownMap.build(world)
+    _warm_up(known, world, params, planner_kind)
     core = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m, params, planner_kind)
     plan_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/plan/local"))
     sp_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/cmd/setpoint"))
@@ -111,6 +112,22 @@ def main(ctx) -> int:
         last = t
         cycle(t)
     return 0
+
+
+def _warm_up(known, world, params, planner_kind) -> None:
+    """One throw-away cycle with an obstacle in view, so that the first real cycle does not load the kernels."""
+    from shared.planners import warm_up
+    from shared.types import Scan
+
+    warm_up()
+    scratch = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m, params, planner_kind)
+    start, goal = world.start[:2], world.goal[:2]
+    scratch.set_global_path(np.vstack([start, goal]))
+    angles = np.radians(np.arange(-180.0, 180.0))
+    ranges = np.full(len(angles), np.inf)
+    ranges[175:186] = 1.0  # a wall 1 m ahead of a vehicle heading east
+    pos = np.array([start[0], start[1], world.altitude_m])
+    scratch.step(PlannerInputs(0.0, pos, np.array([1.0, 0.0, 0.0]), 0.0, Scan(0.0, ranges, angles, pos), ()))
 
 
 def cli(argv=None) -> int:

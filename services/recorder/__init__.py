@@ -1,1 +1,1 @@
-"""Recorder service: every agpf/** message to MCAP (issue 4; not built yet)."""
+"""Recorder service: MCAP writing and reading (`mcap_io.py`) and its shell (`__main__.py`)."""

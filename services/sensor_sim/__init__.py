@@ -1,1 +1,1 @@
-"""Sensor service: LiDAR ray-cast against FCL geometry and obstacle tracks. The core is `lidar.py`; the Zenoh shell comes with issue 4."""
+"""Sensor service: the LiDAR and track core (`lidar.py`) and its shell (`__main__.py`)."""

@@ -1,1 +1,1 @@
-"""Vehicle service: the PX4-like quadrotor core is `quad.py`; the MAVLink client and internal autopilot come with issue 4."""
+"""Vehicle service: the PX4-like quadrotor (`quad.py`), the internal autopilot (`autopilot.py`), the offboard client (`offboard.py`) and its shell (`__main__.py`)."""

@@ -68,7 +68,7 @@ def main(ctx) -> int:
             client.poll(time.monotonic())
             t = client.time_boot_s
             if client.position is None or t + 1e-9 < next_tick:
-                time.sleep(0.001)
+                client.link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
             clock_pub.put({"stamp": t, "rate": ctx.rate})

@@ -8,6 +8,7 @@ skipped (pymavlink's robust parsing) and counted.
 
 from __future__ import annotations
 
+import select
 import socket
 
 import numpy as np
@@ -96,6 +97,11 @@ class UdpMavlink:
                 if self.remote is None:
                     self.remote = addr
                 out.append(msg)
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until a datagram is waiting or timeout_s passes; True if one is waiting."""
+        ready, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        return bool(ready)
 
     def close(self) -> None:
         self.sock.close()
