@@ -207,6 +207,97 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def _tool_bus(endpoint: str):
+    from shared.bus import ZenohBus, zenoh_config
+
+    try:
+        return ZenohBus(zenoh_config("client", connect=[endpoint]))
+    except Exception as exc:  # zenoh.ZError: nobody listens there
+        raise InputError("--connect", f"no Zenoh router answers at {endpoint} ({str(exc).split('!')[0]})") from None
+
+
+def cmd_echo(args) -> int:
+    """Print each message on KEYEXPR as a JSON line {key, stamp, payload} (stdout), until --count or Ctrl-C."""
+    import signal
+    import threading
+
+    bus = _tool_bus(args.connect)
+    done = threading.Event()
+    count = {"n": 0}
+    lock = threading.Lock()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+
+    def on_raw(key, data, encoding):
+        try:
+            payload = json.loads(data)
+        except ValueError:
+            payload = {"undecodable": data[:200].decode(errors="replace")}
+        with lock:
+            if done.is_set():
+                return
+            stamp = payload.get("stamp") if isinstance(payload, dict) else None
+            print(json.dumps({"key": key, "stamp": stamp, "payload": payload}), flush=True)
+            count["n"] += 1
+            if args.count and count["n"] >= args.count:
+                done.set()
+
+    bus.subscribe_raw(args.keyexpr, on_raw)
+    done.wait(args.timeout if args.timeout > 0 else None)
+    done.set()
+    bus.close()
+    emit({"messages": count["n"], "keyexpr": args.keyexpr})
+    return EXIT_OK
+
+
+def cmd_goal(args) -> int:
+    """Send a goal to a running system (agpf/<vid>/mission/goal)."""
+    import time as _time
+
+    xy = parse_xy(args.position, "position")
+    bus = _tool_bus(args.connect)
+    try:
+        _time.sleep(0.3)  # let the session join the router before the one-shot put
+        bus.publisher(f"agpf/{args.vid}/mission/goal").put({"stamp": 0.0, "position": xy.tolist()})
+        _time.sleep(0.2)
+    finally:
+        bus.close()
+    emit({"goal": xy.tolist(), "vid": args.vid})
+    return EXIT_OK
+
+
+def cmd_inspect(args) -> int:
+    """Topics, counts, rates, duration and schema names of an MCAP recording (cut-short files too)."""
+    from services.recorder.mcap_io import read_messages
+
+    path = Path(args.recording)
+    if not path.is_file():
+        raise InputError("recording", f"{args.recording!r} is not a file")
+    topics: dict[str, dict] = {}
+    try:
+        for topic, log_ns, pub_ns, data, schema in read_messages(path):
+            t = topics.setdefault(topic, {"count": 0, "schema": schema, "first_s": pub_ns / 1e9, "last_s": pub_ns / 1e9})
+            t["count"] += 1
+            t["first_s"] = min(t["first_s"], pub_ns / 1e9)
+            t["last_s"] = max(t["last_s"], pub_ns / 1e9)
+    except Exception as exc:  # not an MCAP file at all
+        raise InputError("recording", f"{args.recording!r} is not a readable MCAP file: {exc}") from None
+    if not topics:
+        raise InputError("recording", f"{args.recording!r} holds no complete message")
+    start = min(t["first_s"] for t in topics.values())
+    end = max(t["last_s"] for t in topics.values())
+    for name, t in sorted(topics.items()):
+        span = t["last_s"] - t["first_s"]
+        t["rate_hz"] = (t["count"] - 1) / span if span > 0 else None
+        rate = f"{t['rate_hz']:7.1f} Hz" if t["rate_hz"] else "      – Hz"
+        print(f"{name:32s} {t['count']:7d} msgs {rate}  {t['schema']}", file=sys.stderr)
+    print(f"{sum(t['count'] for t in topics.values())} messages, {len(topics)} topics, "
+          f"{end - start:.1f} s of sim time", file=sys.stderr)
+    emit({"recording": str(path), "duration_s": end - start, "messages": sum(t["count"] for t in topics.values()),
+          "topics": topics})
+    return EXIT_OK
+
+
 def cmd_bench(args) -> int:
     from agpf.bench import bench_global, bench_local, bench_pipeline, bench_scenarios
 
@@ -281,6 +372,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("echo", help="print the messages of a running system as JSON lines")
+    p.add_argument("keyexpr", help="a Zenoh key expression, e.g. 'agpf/**'")
+    p.add_argument("--count", type=int, default=0, help="stop after this many messages (default: until Ctrl-C)")
+    p.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (default: never)")
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the router (default tcp/127.0.0.1:7447)")
+    p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("goal", help="send a goal to a running system")
+    p.add_argument("position", help="x,y[,z] in metres (ENU)")
+    p.add_argument("--vid", default="uav0")
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the router (default tcp/127.0.0.1:7447)")
+    p.set_defaults(func=cmd_goal)
+
+    p = sub.add_parser("inspect", help="topics, counts, rates, duration and schemas of an MCAP recording")
+    p.add_argument("recording")
+    p.set_defaults(func=cmd_inspect)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],

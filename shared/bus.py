@@ -44,6 +44,8 @@ def zenoh_config(mode: str = "client", listen=(), connect=(), config_file: str |
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("transport/shared_memory/enabled", "false")
+    if mode == "client":
+        conf.insert_json5("connect/timeout_ms", "10000")  # wait up to 10 s for the router to come up
     return conf
 
 

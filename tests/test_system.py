@@ -166,42 +166,49 @@ def test_ctrl_c_stops_everything_and_leaves_a_valid_recording(tmp_path):
     assert summary is not None and summary.statistics.message_count > 100
 
 
-def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(tmp_path):
-    """planner_global alone: a goal from any tool gives a path; `get` returns it; another goal replans."""
+@pytest.fixture
+def lone_planner_global():
+    """planner_global alone behind a router on a free port, and a tool's bus: (tool bus, endpoint)."""
     import subprocess
     import sys
     import time
 
     from shared.bus import ZenohBus, zenoh_config
 
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
     tool = ZenohBus(zenoh_config("client", connect=[endpoint]))
     proc = subprocess.Popen([sys.executable, "-m", "services.planner_global", "--world", "map1", "--connect",
                              endpoint], stderr=subprocess.DEVNULL)
-    try:
-        end = time.monotonic() + 30
-        while "agpf/uav0/health/planner_global" not in tool.alive("agpf/*/health/*") and time.monotonic() < end:
-            time.sleep(0.1)
-        goal = tool.publisher("agpf/uav0/mission/goal")
-        paths = {}
-        for target in ([10.0, 10.0], [9.0, 1.0]):
-            goal.put({"stamp": 0.0, "position": target})
-            end = time.monotonic() + 10
-            while time.monotonic() < end:
-                replies = tool.get("agpf/uav0/plan/global")
-                if replies and m.decode("agpf.GlobalPath", replies[0][1])["goal"] == target:
-                    paths[tuple(target)] = m.decode("agpf.GlobalPath", replies[0][1])
-                    break
-                time.sleep(0.1)
-        assert set(paths) == {(10.0, 10.0), (9.0, 1.0)}
-        assert all(p["success"] and p["path"][-1] == list(g) for g, p in paths.items())
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
-        tool.close()
-        router.close()
+    end = time.monotonic() + 30
+    while "agpf/uav0/health/planner_global" not in tool.alive("agpf/*/health/*") and time.monotonic() < end:
+        time.sleep(0.1)
+    yield tool, endpoint
+    proc.terminate()
+    proc.wait(timeout=10)
+    tool.close()
+    router.close()
+
+
+def _path_for(tool, target, timeout_s=10.0):
+    import time
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        replies = tool.get("agpf/uav0/plan/global")
+        if replies and m.decode("agpf.GlobalPath", replies[0][1])["goal"] == list(target):
+            return m.decode("agpf.GlobalPath", replies[0][1])
+        time.sleep(0.1)
+    return None
+
+
+def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(lone_planner_global):
+    """A goal from any tool gives a path; `get` returns it; another goal replans."""
+    tool, _ = lone_planner_global
+    goal = tool.publisher("agpf/uav0/mission/goal")
+    for target in ([10.0, 10.0], [9.0, 1.0]):
+        goal.put({"stamp": 0.0, "position": target})
+        path = _path_for(tool, target)
+        assert path is not None and path["success"] and path["path"][-1] == target
 
 
 def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
@@ -225,3 +232,41 @@ def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
     result = json.loads(stdout.decode().strip().splitlines()[-1])
     assert result["services"]["planner_local"]["restarts"] == 1
     assert result["reached_goal"] and not result["collided"] and result["landed"]
+
+
+def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recording(tmp_path):
+    import subprocess
+    import sys
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "echo.mcap"
+    mission = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "dyn1", "--rate", "3",
+                                "--listen", endpoint, "--record", str(out)], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL)
+    echo = subprocess.run([sys.executable, "-m", "agpf.cli", "echo", "agpf/**", "--timeout", "14", "--connect",
+                           endpoint], capture_output=True, text=True, timeout=60)
+    mission.communicate(timeout=200)
+    lines = [json.loads(line) for line in echo.stdout.splitlines() if line.startswith('{"key"')]
+    keys = {line["key"] for line in lines}
+    assert {m.key(k, "uav0") for k in m.KEYS} <= keys, {m.key(k, "uav0") for k in m.KEYS} - keys
+    assert all(set(line) == {"key", "stamp", "payload"} for line in lines)
+    code, result, err = run_cli("inspect", out)
+    assert code == 0
+    assert result["topics"]["agpf/uav0/sensor/scan"]["schema"] == "agpf.Scan"
+    assert 9.0 < result["topics"]["agpf/uav0/sensor/scan"]["rate_hz"] < 11.0
+
+
+def test_goal_from_the_command_line_replans(lone_planner_global):
+    tool, endpoint = lone_planner_global
+    code, result, _ = run_cli("goal", "8,2", "--connect", endpoint)
+    assert code == 0 and result["goal"] == [8.0, 2.0]
+    path = _path_for(tool, (8.0, 2.0))
+    assert path is not None and path["success"]
+    code, result, _ = run_cli("goal", "a,b", "--connect", endpoint)
+    assert code == 2 and result["field"] == "position"
+
+
+def test_tools_without_a_router_fail_with_one_line():
+    code, result, err = run_cli("goal", "1,1", "--connect", f"tcp/127.0.0.1:{free_port()}")
+    assert code == 2 and result["field"] == "--connect" and "Traceback" not in err
