@@ -17,7 +17,7 @@ import numpy as np
 
 from services.planner_local.core import LocalParams, LocalPlan, LocalPlanner, PlannerInputs, Scan
 from services.sensor_sim.lidar import LidarParams, LidarSim
-from services.vehicle_sim.quad import QuadParams, Quadrotor, Setpoint
+from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.errors import ParameterError
 from shared.geometry import WorldClearance
 from shared.params import PlannerParams, replace_from_strings

@@ -80,8 +80,11 @@ class Publisher:
 class _BusBase:
     def __init__(self):
         self.rejected = _Rejections()
+        self.closing = False
 
     def _deliver(self, key: str, data: bytes, handler: Handler, name: str | None) -> None:
+        if self.closing:
+            return  # a sample that raced the shutdown
         name = name or type_of_key(key)
         if name is None:
             self.rejected.reject(key, "no message type for this key")
@@ -94,7 +97,8 @@ class _BusBase:
         try:
             handler(key, msg)
         except Exception:  # a handler's bug must not kill the transport's thread
-            log.exception("handler for %s failed", key)
+            if not self.closing:
+                log.exception("handler for %s failed", key)
 
     def publisher(self, key: str, name: str | None = None) -> Publisher:
         name = name or type_of_key(key)
@@ -164,6 +168,7 @@ class ZenohBus(_BusBase):
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
     def close(self) -> None:
+        self.closing = True
         for obj in self._keep:
             try:
                 obj.undeclare()

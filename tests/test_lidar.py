@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from services.sensor_sim.lidar import LidarParams, LidarSim, scan_points
+from services.sensor_sim.lidar import LidarParams, LidarSim
+from shared.types import scan_points
 from shared.geometry import Clearance
 from shared.world import parse_world
 

@@ -110,7 +110,7 @@ def test_an_obstacle_on_the_path_gives_a_target_behind_it_and_a_clear_local_path
     assert p.local_target[0] > 3.4  # behind the obstacle, on the global path
     assert abs(p.local_target[1] - 2.0) < 0.05
     assert len(p.local_astar) > 2
-    from services.sensor_sim.lidar import scan_points
+    from shared.types import scan_points
     hits = scan_points(inputs.scan.ranges, inputs.scan.angles_rad, inputs.scan.position)
     gaps = np.hypot(p.local_astar[:, None, 0] - hits[None, :, 0], p.local_astar[:, None, 1] - hits[None, :, 1])
     assert gaps[1:].min() > 0.5 - 0.1  # the protective zone around every return (one cell of rasterisation)

@@ -1,14 +1,13 @@
 """The vehicle link over real UDP: the internal autopilot behaves as PX4 does towards an offboard client."""
 
 import json
-import math
 import socket
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from services.vehicle_sim.autopilot import AutopilotParams, InternalAutopilot
+from services.vehicle_sim.autopilot import InternalAutopilot
 from services.vehicle_sim.mavlink_link import enu_to_ned, ned_to_enu, px4_custom_mode
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared.types import Setpoint
@@ -225,3 +224,29 @@ def test_agpf_autopilot_answers_an_offboard_client_over_udp():
         client.close()
     assert proc.returncode == 0
     assert "armed" in [e for _, e in json.loads(out.decode().strip().splitlines()[-1])["events"]]
+
+
+def test_the_companion_takes_over_again_after_an_offboard_loss(link):
+    """A stalled companion (no setpoints for 1.5 s mid-flight): the autopilot holds; when the stream resumes the
+    sequencer requests OFFBOARD again and the flight goes on, with no failsafe landing later."""
+    ap, client = link
+    seq = MissionSequencer(altitude_m=2.0)
+    target = np.array([3.0, 2.0, 2.0])
+
+    def fly(seconds, stream=True):
+        for _ in range(int(round(seconds / 0.02))):
+            for _ in range(5):
+                ap.advance(0.004)
+            client.poll(ap.time_s)
+            sp = seq.step(ap.time_s, client, Setpoint(target) if seq.phase == "FLY" else None)
+            if stream and sp is not None:
+                client.send_setpoint(sp, int(ap.time_s * 1000))
+
+    fly(10.0)
+    assert seq.phase == "FLY" and ap.mode_name == "OFFBOARD"
+    fly(1.5, stream=False)
+    assert ap.mode_name == "AUTO.LOITER"
+    fly(8.0)
+    assert ap.mode_name == "OFFBOARD" and ap.armed
+    assert np.linalg.norm(ap.quad.state.position - target) < 0.1
+    assert "failsafe: land" not in [e for _, e in ap.events]

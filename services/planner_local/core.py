@@ -410,7 +410,7 @@ class LocalPlanner:
         half = 0.5 * grid.size * grid.cell_m
         inside = np.all(np.abs(wps - grid.center) < half - grid.cell_m, axis=1)
         if not inside.all():
-            first_out = int(np.argmin(inside)) if not inside[0] else int(np.argmin(inside))
+            first_out = int(np.argmin(inside))
             idx, wps = idx[:first_out], wps[:first_out]
         return idx, wps
 

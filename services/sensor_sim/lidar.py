@@ -18,7 +18,7 @@ import numpy as np
 
 from shared.errors import ParameterError
 from shared.geometry import fcl_object
-from shared.types import Track, scan_points  # noqa: F401 (scan_points: part of this module's API)
+from shared.types import Track
 from shared.world import World
 
 

@@ -21,9 +21,8 @@ import numpy as np
 from services.common import run_service
 from services.vehicle_sim.autopilot import InternalAutopilot
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
-from services.vehicle_sim.quad import VehicleState
 from shared import messages as m
-from shared.types import Setpoint
+from shared.types import Setpoint, VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
 SETPOINT_PERIOD_S = 0.02

@@ -130,6 +130,7 @@ class InternalAutopilot:
                 if not self._offboard_signal_ok(warm=True):
                     return self._ack(c, M.MAV_RESULT_TEMPORARILY_REJECTED)
                 self._set_mode(("OFFBOARD", None))
+                self._failsafe_since = None  # a companion that takes over again ends the failsafe
                 return self._ack(c, M.MAV_RESULT_ACCEPTED)
             if main == PX4_MAIN["AUTO"]:
                 sub = {3: "LOITER", 6: "LAND", 2: "TAKEOFF"}.get(int(msg.param3))

@@ -171,7 +171,15 @@ class MissionSequencer:
             if self.land_requested:
                 self.phase = "LAND"
                 self._last_try = -math.inf
+            elif not client.armed and client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:
+                self.phase = "PREFLIGHT"  # the autopilot's failsafe landed it: arm and climb again
+                self._hold = client.position.copy()
+                return Setpoint(self._hold.copy(), np.zeros(3))
             else:
+                # after an offboard loss (a stalled companion) the autopilot holds: take over again
+                if client.mode not in ("OFFBOARD", "AUTO.LAND") and now_s - self._last_try >= self.retry_s:
+                    self._last_try = now_s
+                    client.set_offboard()
                 return planner_sp if planner_sp is not None else Setpoint(self._hold.copy(), np.zeros(3))
         if self.phase == "LAND":
             if not client.armed and client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND:

@@ -111,9 +111,9 @@ def _integrate(s, sp_pos, sp_vel, sp_acc, sp_yaw, armed, p, n_steps, dt):
         for k in range(3):
             err = vsp[k] - s[3 + k]
             if k < 2:
-                P, I, D = p[_P_XY_VP], p[_P_XY_VI], p[_P_XY_VD]
+                P, D = p[_P_XY_VP], p[_P_XY_VD]
             else:
-                P, I, D = p[_P_Z_VP], p[_P_Z_VI], p[_P_Z_VD]
+                P, D = p[_P_Z_VP], p[_P_Z_VD]
             acc[k] = sp_acc[k] + P * err + s[9 + k] - D * s[14 + k]
         axy = math.hypot(acc[0], acc[1])
         # anti-windup: the horizontal integrators hold while the horizontal acceleration is limited
