@@ -20,7 +20,7 @@ from services.sensor_sim.lidar import LidarParams, LidarSim
 from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.errors import ParameterError
 from shared.geometry import WorldClearance
-from shared.params import PlannerParams, replace_from_strings
+from shared.params import PlannerParams, parse_settings, replace_from_strings
 from shared.planners import KnownMap, path_length, plan
 from shared.world import World
 
@@ -61,10 +61,7 @@ class Settings:
     @classmethod
     def from_list(cls, items: list[str] | None) -> "Settings":
         groups: dict[str, dict[str, str]] = {"local": {}, "sim": {}, "quad": {}, "lidar": {}, "global": {}}
-        for item in items or []:
-            if "=" not in item:
-                raise ParameterError("--set", f"expected NAME=VALUE, got {item!r}")
-            name, value = (v.strip() for v in item.split("=", 1))
+        for name, value in parse_settings(items).items():
             prefix, _, rest = name.partition(".")
             if rest and prefix in groups:
                 groups[prefix][rest] = value

@@ -51,17 +51,22 @@ class PlannerParams:
     def with_settings(self, settings: dict[str, str] | list[str]) -> "PlannerParams":
         """A copy with `NAME=VALUE` settings applied (values parsed by the field's type)."""
         if isinstance(settings, list):
-            pairs = {}
-            for item in settings:
-                if "=" not in item:
-                    raise ParameterError("--set", f"expected NAME=VALUE, got {item!r}")
-                name, value = item.split("=", 1)
-                pairs[name.strip()] = value.strip()
-            settings = pairs
+            settings = parse_settings(settings)
         return replace_from_strings(self, settings)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def parse_settings(items: list[str] | None) -> dict[str, str]:
+    """`["NAME=VALUE", ...]` (the `--set` options) as a dict; ParameterError names a malformed item."""
+    pairs = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ParameterError("--set", f"expected NAME=VALUE, got {item!r}")
+        name, value = item.split("=", 1)
+        pairs[name.strip()] = value.strip()
+    return pairs
 
 
 def replace_from_strings(params, settings: dict[str, str], prefix: str = ""):

@@ -18,14 +18,14 @@ import numpy as np
 from services.common import run_service
 from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs
 from shared import messages as m
-from shared.params import replace_from_strings
+from shared.params import parse_settings, replace_from_strings
 from shared.planners import KnownMap
 
 log = logging.getLogger("agpf.planner_local")
 
 
 def main(ctx) -> int:
-    settings = dict(s.split("=", 1) for s in ctx.settings)
+    settings = parse_settings(ctx.settings)
     rate_hz = float(settings.pop("plan_rate_hz", 10.0))
     planner_kind = settings.pop("planner", "agpf")
     params = replace_from_strings(LocalParams(), settings)

@@ -138,12 +138,8 @@ class LocalPlan:
     local_astar: np.ndarray  # (K, 2) local A* waypoints (empty when none)
     local_path: np.ndarray  # (N, 2) from the vehicle
     altitude_m: float
-    ends_at_goal: bool
     u_do: float | None  # U_DO at the vehicle of the most threatening track (Eq. 18)
     reason: str = ""  # why (e.g. the rollout's end, or why HOLD)
-    cruise_mps: float = 1.0
-    brake_mps2: float = 0.8
-    goal_xy: np.ndarray | None = None
     stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
     _profile: tuple = field(default=(), repr=False, compare=False)
 
@@ -288,8 +284,7 @@ class LocalPlanner:
         if self.mode == "GOAL_REACHED" or math.hypot(*(xy - self.goal)) <= P.goal_tol_m and \
                 self.global_s[-1] - self.global_s[self.progress] <= P.d_G:
             self.mode = "GOAL_REACHED"
-            return self._plan(inputs, "GOAL_REACHED", 0, 0, None, np.zeros((0, 2)), self.goal[None, :], True, None,
-                              "at the goal")
+            return self._plan(inputs, "GOAL_REACHED", 0, 0, None, np.zeros((0, 2)), self.goal[None, :], None, "at the goal")
 
         hits = scan_points(scan.ranges, scan.angles_rad, scan.position, scan.yaw_rad)
         unknown = self._unknown_mask(hits)
@@ -353,8 +348,7 @@ class LocalPlanner:
                 if target is not None else None
             return plan if plan is not None else self._hold(inputs, "global path blocked")
         self.mode = "FOLLOW_GLOBAL"
-        return self._plan(inputs, "FOLLOW_GLOBAL", scenario, 0, None, np.zeros((0, 2)), path,
-                          why == "reached" and len(wps) and np.allclose(wps[-1], self.goal), u_here, why)
+        return self._plan(inputs, "FOLLOW_GLOBAL", scenario, 0, None, np.zeros((0, 2)), path, u_here, why)
 
     # ---------------------------------------------------------------- pieces
 
@@ -602,8 +596,8 @@ class LocalPlanner:
             stop = int(np.argmin(ok)) if not ok.all() else len(path)
             if stop >= 2:
                 self.mode = "AVOID_DYNAMIC"
-                return self._plan(inputs, "AVOID_DYNAMIC", 3, 0, target, np.zeros((0, 2)), path[:stop], False,
-                                  u_here, "evade")
+                return self._plan(inputs, "AVOID_DYNAMIC", 3, 0, target, np.zeros((0, 2)), path[:stop], u_here,
+                                  "evade")
         return None
 
     def _rollout(self, xy, wps, cloud, grid: LocalGrid, v_dir, d_A: float) -> tuple[np.ndarray, str]:
@@ -658,7 +652,7 @@ class LocalPlanner:
             path = path[s <= P.local_path_length_m]
             why = "astar"
         self.mode = mode
-        return self._plan(inputs, mode, scenario, case, np.asarray(target, dtype=float), wps, path, False, u_here, why)
+        return self._plan(inputs, mode, scenario, case, np.asarray(target, dtype=float), wps, path, u_here, why)
 
     def _apf(self, inputs, grid: LocalGrid, hits: np.ndarray) -> LocalPlan:
         """The APF local baseline: goal attraction K_G plus the full repulsion of every return (Table 1)."""
@@ -672,7 +666,7 @@ class LocalPlanner:
         if len(path) < 2:
             return self._hold(inputs, f"apf: {why}")
         self.mode = "FOLLOW_GLOBAL"
-        return self._plan(inputs, "FOLLOW_GLOBAL", 0, 0, None, np.zeros((0, 2)), path, why == "reached", None, why)
+        return self._plan(inputs, "FOLLOW_GLOBAL", 0, 0, None, np.zeros((0, 2)), path, None, why)
 
     def _hold(self, inputs: PlannerInputs, why: str) -> LocalPlan:
         """HOLD: brake to a stop along what is left of the last local path (it was free when planned), or
@@ -690,20 +684,19 @@ class LocalPlanner:
             rest = np.vstack([xy, last.local_path[k + 1:]])
             if len(rest) >= 2 and float(np.hypot(*np.diff(rest, axis=0).T).sum()) > 0.02:
                 self._hold_at = None
-                return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), rest, False, None, why,
+                return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), rest, None, why,
                                   stop_at_end=True)
         if self._hold_at is None:
             self._hold_at = xy.copy()
-        return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), self._hold_at[None, :], False, None, why)
+        return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), self._hold_at[None, :], None, why)
 
-    def _plan(self, inputs, mode, scenario, case, target, astar_wps, path, ends_at_goal, u_here, why,
+    def _plan(self, inputs, mode, scenario, case, target, astar_wps, path, u_here, why,
               stop_at_end: bool = False) -> LocalPlan:
         P = self.params
         path = np.asarray(path, dtype=float)
         self._last_plan = LocalPlan(t_s=float(inputs.t_s), mode=mode, scenario=scenario, case=case, local_target=target,
                          local_astar=np.asarray(astar_wps, dtype=float), local_path=path, altitude_m=self.altitude_m,
-                         ends_at_goal=bool(ends_at_goal), u_do=u_here, reason=why,
-                         cruise_mps=P.cruise_mps, brake_mps2=P.brake_mps2, goal_xy=self.goal,
+                         u_do=u_here, reason=why,
                          stop_at_end=stop_at_end,
                          _profile=_path_profile(path, P.cruise_mps, P.brake_mps2, self.goal, stop_at_end)
                          if len(path) >= 2 else ())

@@ -11,11 +11,11 @@ import numpy as np
 from services.common import run_service
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared import messages as m
-from shared.params import replace_from_strings
+from shared.params import parse_settings, replace_from_strings
 
 
 def main(ctx) -> int:
-    settings = dict(s.split("=", 1) for s in ctx.settings)
+    settings = parse_settings(ctx.settings)
     params = replace_from_strings(LidarParams(), settings, "lidar.")
     lidar = LidarSim(ctx.world, params)
     rng = np.random.default_rng(0)
