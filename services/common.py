@@ -32,8 +32,15 @@ class ServiceContext:
     stop: threading.Event
     args: argparse.Namespace
 
+    health: object = None  # the liveliness token, once declared
+
     def key(self, template: str) -> str:
         return template.format(vid=self.vid)
+
+    def ready(self) -> None:
+        """Declare the health token: the supervisor starts the mission once every service has one."""
+        if self.health is None:
+            self.health = self.bus.token(self.key(f"agpf/{{vid}}/health/{self.name}"))
 
 
 def parser(name: str, description: str) -> argparse.ArgumentParser:
@@ -48,8 +55,11 @@ def parser(name: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def run_service(name: str, argv, main, description: str = "", extra_args=None) -> int:
-    """Parse, connect, declare the health token, run `main(ctx)` until stopped, clean up."""
+def run_service(name: str, argv, main, description: str = "", extra_args=None, ready_in_main: bool = False) -> int:
+    """Parse, connect, declare the health token, run `main(ctx)` until stopped, clean up.
+
+    With `ready_in_main`, main declares the token itself (`ctx.ready()`) once it listens and is warm.
+    """
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format=f"%(levelname)s {name}: %(message)s")
     p = parser(name, description)
     if extra_args:
@@ -72,7 +82,8 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None) -
     bus = ZenohBus(conf)
     ctx = ServiceContext(name, world, args.vid, args.rate, args.set, bus, stop, args)
     try:
-        bus.token(ctx.key(f"agpf/{{vid}}/health/{name}"))
+        if not ready_in_main:
+            ctx.ready()
         code = main(ctx) or 0
     except InputError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)

@@ -26,6 +26,10 @@ VEC23 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems"
 POLYLINE = {"type": "array", "items": VEC2, "maxItems": 100000}
 MODES = ["FOLLOW_GLOBAL", "AVOID_STATIC", "AVOID_DYNAMIC", "RETURN", "HOLD", "GOAL_REACHED"]
 HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", "minimum": 0}}
+# the input a computed output used (stamp and seq of the message): lets a recording replay the computation
+REF = {"oneOf": [{"type": "null"}, {"type": "object", "additionalProperties": False, "required": ["stamp", "seq"],
+                                    "properties": HEADER}]}
+SETTINGS = {"type": "array", "items": {"type": "string"}, "maxItems": 1000}
 
 
 def _schema(name: str, title: str, props: dict, required: list[str]) -> dict:
@@ -46,14 +50,19 @@ SCHEMAS: dict[str, dict] = {
         "world": {"type": "object"}}, ["world"]),
     "agpf.GlobalPath": _schema("agpf.GlobalPath", "The AGPF global path and the A* waypoints it follows", {
         "goal": VEC2, "path": POLYLINE, "astar": POLYLINE, "success": {"type": "boolean"},
-        "reason": {"type": "string"}, "length_m": {"type": "number", "minimum": 0}},
+        "reason": {"type": "string"}, "length_m": {"type": "number", "minimum": 0},
+        "inputs": {"type": "object", "additionalProperties": False, "properties": {"goal": REF, "state": REF}},
+        "settings": SETTINGS},
         ["goal", "path", "success", "reason"]),
     "agpf.LocalPlan": _schema("agpf.LocalPlan", "One local-planner cycle: mode, target, local A*, local path", {
         "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
         "local_target": {"oneOf": [VEC2, {"type": "null"}]}, "local_astar": POLYLINE, "local_path": POLYLINE,
         "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"},
-        "cycle_ms": {"type": "number", "minimum": 0}},
+        "cycle_ms": {"type": "number", "minimum": 0},
+        "inputs": {"type": "object", "additionalProperties": False,
+                   "properties": {k: REF for k in ("scan", "tracks", "state", "global")}},
+        "settings": SETTINGS},
         ["mode", "local_path"]),
     "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {
         "position": VEC3, "velocity": {"oneOf": [VEC3, {"type": "null"}]},

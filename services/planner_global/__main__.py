@@ -6,54 +6,44 @@ import logging
 import sys
 import threading
 
-import numpy as np
-
 from services.common import run_service
+from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
 from shared import messages as m
-from shared.planners import KnownMap, plan
-from shared.params import PlannerParams
 from shared.world import world_document
 
 log = logging.getLogger("agpf.planner_global")
 
 
 def main(ctx) -> int:
-    params = PlannerParams().with_settings(ctx.settings)
-    known = KnownMap.build(ctx.world, params)
-    path_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/plan/global"))
-    world_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/world/known"))
-    event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
-    world_doc = world_document(ctx.args.world)  # the whole world file: tools (agpf plot) draw from it
-    latest: dict = {}
+    # the whole world file goes out on world/known: tools (agpf plot, agpf replay) take the world from there
+    node = GlobalNode(ctx.world, ctx.settings, world_document(ctx.args.world))
+    pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PATH, WORLD, EVENT)}
     lock = threading.Lock()
-    clock = {"t": 0.0}
 
-    def on_clock(key, msg):
-        clock["t"] = msg["stamp"]
+    def publish(out):
+        for suffix, payload in out:
+            pubs[suffix].put(payload)
+            if suffix == PATH:
+                log.info("goal %s: %s, %.2f m", payload["goal"], payload["reason"], payload["length_m"])
+            elif payload.get("kind") == "GOAL_REJECTED":
+                log.warning("goal %s lies outside the map: ignored", payload["detail"]["goal"])
 
     def on_goal(key, msg):
-        goal = np.array(msg["position"][:2], dtype=float)
-        start = latest.get("position", ctx.world.start[:2])
-        if not ctx.world.contains_xy(goal):
-            log.warning("goal %s lies outside the map: ignored", goal.tolist())
-            event_pub.put({"stamp": clock["t"], "source": "planner_global", "kind": "GOAL_REJECTED",
-                           "detail": {"goal": goal.tolist(), "why": "outside the map"}})
-            return
-        result = plan("agpf", known, start, goal, params)
-        payload = {"stamp": clock["t"], "goal": goal.tolist(), "path": result.path.tolist(),
-                   "astar": [] if result.astar_path is None else result.astar_path.tolist(),
-                   "success": bool(result.success), "reason": result.reason, "length_m": result.length_m}
         with lock:
-            latest["path"] = payload
-        path_pub.put(payload)
-        log.info("goal %s: %s, %.2f m", goal.tolist(), result.reason, result.length_m)
+            out = node.on_goal(msg)
+        publish(out)
 
     def on_state(key, msg):
-        latest["position"] = np.array(msg["position"][:2], dtype=float)
+        with lock:
+            node.on_state(msg)
+
+    def on_clock(key, msg):
+        with lock:
+            node.on_clock(msg)
 
     def latest_path() -> bytes | None:
         with lock:
-            payload = latest.get("path")
+            payload = node.latest_path
         return None if payload is None else m.encode("agpf.GlobalPath", {**payload, "seq": 0})
 
     ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
@@ -61,11 +51,10 @@ def main(ctx) -> int:
     ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/mission/goal"), on_goal)
     while not ctx.stop.wait(1.0 / ctx.rate):  # about once a second of sim time: late joiners get both
-        world_pub.put({"stamp": clock["t"], "world": world_doc})
         with lock:
-            payload = latest.get("path")
-        if payload is not None:
-            path_pub.put({**payload, "stamp": clock["t"]})
+            out = node.republish()
+        for suffix, payload in out:
+            pubs[suffix].put(payload)
     return 0
 
 

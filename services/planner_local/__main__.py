@@ -1,107 +1,59 @@
 """Local planner service: the AGPF local core at plan_rate_hz of simulated time on the latest inputs.
 
-Publishes plan/local every cycle, streams cmd/setpoint on every clock tick
-(the moving setpoint of the current plan), and events on mode changes and at
-the goal. Inputs older than the core's `stale_s` make it HOLD.
+Publishes plan/local every cycle, streams cmd/setpoint on every tick (each
+vehicle state is one tick of the sim clock; the moving setpoint of the current
+plan), and events on mode changes and at the goal. Inputs older than the core's `stale_s` make it HOLD.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import threading
-import time
 
 import numpy as np
 
 from services.common import run_service
-from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs
-from shared import messages as m
-from shared.params import parse_settings, replace_from_strings
-from shared.planners import KnownMap
+from services.planner_local.core import LocalPlanner, PlannerInputs
+from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
 
 log = logging.getLogger("agpf.planner_local")
 
 
 def main(ctx) -> int:
-    settings = parse_settings(ctx.settings)
-    rate_hz = float(settings.pop("plan_rate_hz", 10.0))
-    planner_kind = settings.pop("planner", "agpf")
-    params = replace_from_strings(LocalParams(), settings)
-    world = ctx.world
-    known = KnownMap.build(world)
-    _warm_up(known, world, params, planner_kind)
-    core = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m, params, planner_kind)
-    plan_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/plan/local"))
-    sp_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/cmd/setpoint"))
-    event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
+    node = LocalNode(ctx.world, ctx.settings)
+    _warm_up(node.known, ctx.world, node.params, node.planner_kind)
+    pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PLAN, SETPOINT, EVENT)}
     lock = threading.Lock()
-    latest: dict = {"scan": None, "tracks": (), "state": None, "path_id": None}
-    plan_state = {"next": 0.0, "plan": None, "mode": None, "goal_sent": False}
-    period = 1.0 / rate_hz
 
-    def on_scan(key, msg):
-        with lock:
-            latest["scan"] = m.scan_from_payload(msg)
+    def locked(handler):
+        def on_message(key, msg):
+            with lock:
+                return handler(msg)
+        return on_message
 
-    def on_tracks(key, msg):
-        with lock:
-            latest["tracks"] = m.tracks_from_payload(msg)
-
-    def on_state(key, msg):
-        with lock:
-            latest["state"] = msg
-
-    def on_global(key, msg):
-        if not msg["success"] or len(msg["path"]) < 2:
-            return
-        path_id = (tuple(msg["goal"]), len(msg["path"]), tuple(msg["path"][0]), msg.get("length_m"))
-        with lock:
-            if path_id != latest["path_id"]:
-                latest["path_id"] = path_id
-                core.set_global_path(np.array(msg["path"], dtype=float))
-                plan_state["goal_sent"] = False
-                log.info("new global path: %d points, %.2f m", len(msg["path"]), msg.get("length_m", 0.0))
+    def on_global(msg):
+        if node.on_global(msg):
+            log.info("new global path: %d points, %.2f m", len(msg["path"]), msg.get("length_m", 0.0))
 
     tick = threading.Condition()
     clock = {"t": None}
 
-    def on_clock(key, msg):
-        with tick:  # only the latest tick matters: a slow cycle skips ticks, it never queues them
+    def on_state(key, msg):
+        # each vehicle state is a tick of the sim clock (vehicle_sim sends one per clock tick): acting on the
+        # state itself, not on agpf/sim/clock, means the cycle of t always holds the state of t, whatever the
+        # order in which different keys arrive. Only the latest tick matters: a slow cycle skips ticks.
+        with lock:
+            node.on_state(msg)
+        with tick:
             clock["t"] = msg["stamp"]
             tick.notify()
 
-    def cycle(t: float) -> None:
-        with lock:
-            vs = latest["state"]
-            if vs is None:
-                return
-            if t + 1e-9 >= plan_state["next"]:
-                plan_state["next"] = (math.floor(t / period + 1e-9) + 1) * period
-                inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
-                                       float(vs["stamp"]), latest["scan"], latest["tracks"])
-                c0 = time.perf_counter()
-                plan = core.step(inputs)
-                cycle_ms = (time.perf_counter() - c0) * 1e3
-                plan_state["plan"] = plan
-                plan_pub.put({**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms})
-                if plan.mode != plan_state["mode"]:
-                    event_pub.put({"stamp": t, "source": "planner_local", "kind": "MODE",
-                                   "detail": {"mode": plan.mode, "previous": plan_state["mode"],
-                                              "reason": plan.reason}})
-                    plan_state["mode"] = plan.mode
-                if plan.mode == "GOAL_REACHED" and not plan_state["goal_sent"]:
-                    event_pub.put({"stamp": t, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}})
-                    plan_state["goal_sent"] = True
-            plan = plan_state["plan"]
-        if plan is not None and core.global_wps is not None:
-            sp_pub.put(m.setpoint_payload(t, 0, plan.setpoint_at(t), plan.mode))
-
-    for k, handler in (("agpf/{vid}/sensor/scan", on_scan), ("agpf/{vid}/sensor/tracks", on_tracks),
-                       ("agpf/{vid}/vehicle/state", on_state), ("agpf/{vid}/plan/global", on_global)):
+    for k, handler in (("agpf/{vid}/sensor/scan", locked(node.on_scan)),
+                       ("agpf/{vid}/sensor/tracks", locked(node.on_tracks)),
+                       ("agpf/{vid}/vehicle/state", on_state), ("agpf/{vid}/plan/global", locked(on_global))):
         ctx.bus.subscribe(ctx.key(k), handler)
-    ctx.bus.subscribe("agpf/sim/clock", on_clock)
+    ctx.ready()  # warm and listening: a global path sent from now on is not missed
     last = None
     while not ctx.stop.is_set():
         with tick:
@@ -110,7 +62,10 @@ def main(ctx) -> int:
         if t is None or t == last:
             continue
         last = t
-        cycle(t)
+        with lock:
+            out = node.tick(t)
+        for suffix, payload in out:
+            pubs[suffix].put(payload)
     return 0
 
 
@@ -131,7 +86,7 @@ def _warm_up(known, world, params, planner_kind) -> None:
 
 
 def cli(argv=None) -> int:
-    return run_service("planner_local", argv, main, __doc__)
+    return run_service("planner_local", argv, main, __doc__, ready_in_main=True)
 
 
 if __name__ == "__main__":

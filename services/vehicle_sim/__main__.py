@@ -70,10 +70,12 @@ def main(ctx) -> int:
                 client.link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
-            clock_pub.put({"stamp": t, "rate": ctx.rate})
             state = VehicleState(client.position, client.velocity, *client.attitude,
                                  landed=client.landed_state == 1)
+            # the state of tick t before the tick itself: one session delivers in order, so whoever acts on
+            # tick t (planner_local, sensor_sim) holds the state of t, in the live system and in a replay
             state_pub.put(m.vehicle_state_payload(t, 0, state, client.armed, client.mode or "UNKNOWN"))
+            clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
                 planner_sp = latest["sp"] if t - latest["sp_stamp"] <= STALE_S else None
             if seq.phase == "FLY" and planner_sp is None:
