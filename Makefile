@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO_OUT ?= out/demo
 
-.PHONY: setup demo test test-heavy bench clean
+.PHONY: setup demo test test-heavy bench golden clean
 
 setup: $(STAMP)
 
@@ -39,6 +39,20 @@ bench: setup
 	$(BIN)/agpf bench local
 	$(BIN)/agpf bench scenarios --n 50
 	$(BIN)/agpf bench pipeline
+
+# Refresh the golden recordings of tests/test_replay.py ON PURPOSE, after a change that is meant to alter the
+# planners' outputs (then commit them with a message that says what changed and why).
+GOLDEN_PORT ?= 17431
+golden: setup
+	mkdir -p out/golden tests/data
+	$(BIN)/agpf up --scenario map3 --rate 5 --listen tcp/127.0.0.1:$(GOLDEN_PORT) --record out/golden/map3.mcap > out/golden/map3.json
+	$(BIN)/agpf export out/golden/map3.mcap --until 12 --out tests/data/golden_map3.mcap > /dev/null
+	$(BIN)/agpf up --scenario dyn1 --rate 5 --listen tcp/127.0.0.1:$(GOLDEN_PORT) --record out/golden/dyn1.mcap > out/golden/dyn1.json
+	$(BIN)/agpf export out/golden/dyn1.mcap --until 14 --out tests/data/golden_dyn1.mcap > /dev/null
+	for f in tests/data/golden_*.mcap; do \
+	  $(BIN)/agpf replay $$f --check > /dev/null && $(BIN)/agpf replay $$f --check --service planner_global > /dev/null || exit 1; \
+	done
+	ls -l tests/data/golden_*.mcap
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache

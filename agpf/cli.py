@@ -192,12 +192,21 @@ def cmd_autopilot(args) -> int:
     return EXIT_OK
 
 
+def _recording_arg(text: str) -> Path:
+    from services.recorder.mcap_io import is_mcap
+
+    path = Path(text)
+    if not path.is_file():
+        raise InputError("recording", f"{text!r} is not a file")
+    if not is_mcap(path):
+        raise InputError("recording", f"{text!r} is not an MCAP file (no MCAP magic at its start)")
+    return path
+
+
 def cmd_plot(args) -> int:
     from agpf.plotting import plot_recording
 
-    path = Path(args.recording)
-    if not path.is_file():
-        raise InputError("recording", f"{args.recording!r} is not a file")
+    path = _recording_arg(args.recording)
     try:
         summary = plot_recording(path, Path(args.out))
     except ValueError as exc:
@@ -270,9 +279,7 @@ def cmd_inspect(args) -> int:
     """Topics, counts, rates, duration and schema names of an MCAP recording (cut-short files too)."""
     from services.recorder.mcap_io import read_messages
 
-    path = Path(args.recording)
-    if not path.is_file():
-        raise InputError("recording", f"{args.recording!r} is not a file")
+    path = _recording_arg(args.recording)
     topics: dict[str, dict] = {}
     try:
         for topic, log_ns, pub_ns, data, schema in read_messages(path):
@@ -295,6 +302,103 @@ def cmd_inspect(args) -> int:
           f"{end - start:.1f} s of sim time", file=sys.stderr)
     emit({"recording": str(path), "duration_s": end - start, "messages": sum(t["count"] for t in topics.values()),
           "topics": topics})
+    return EXIT_OK
+
+
+def cmd_replay(args) -> int:
+    """Offline --check of one service against a recording, or --live republishing onto Zenoh."""
+    from agpf import replay as rp
+
+    if args.check == args.live:
+        raise InputError("usage", "say --check (offline, compare outputs) or --live (republish onto Zenoh)")
+    messages = rp.load_recording(args.recording)
+    if args.live:
+        return _replay_live(args, messages)
+    result = rp.replay_service(messages, args.service, args.set or [])
+    summary = {"recording": args.recording, **result.summary()}
+    _print_replay(summary)
+    if args.out:
+        summary["written"] = rp.write_replayed(messages, result, args.out)
+        summary["out"] = args.out
+        log.info("replayed outputs written to %s (%d messages)", args.out, summary["written"])
+    emit(summary)
+    return EXIT_OK if summary["identical"] else EXIT_FAILED
+
+
+def _print_replay(s: dict) -> None:
+    err = sys.stderr
+    print(f"{s['service']}: {s['instances']} instance(s), {s['inputs_replayed']} input messages replayed, "
+          f"{s['outputs_compared']} outputs compared, {s['outputs_differing']} differ"
+          + (f" (settings changed: {' '.join(s['overrides'])})" if s["overrides"] else ""), file=err)
+    for k, c in s["by_key"].items():
+        print(f"  {k:14s} {c['compared']:6d} compared {c['differing']:6d} differ", file=err)
+    if s["identical"]:
+        print("identical to the recording", file=err)
+        return
+    d = s["first_divergence"]
+    print(f"first divergence at t = {d['stamp']:.3f} s on {d['key']} (seq {d['seq']}), field {d['field']}:\n"
+          f"  recorded {json.dumps(d['recorded'])}\n  replayed {json.dumps(d['replayed'])}", file=err)
+    e = s["effect"]
+    if e["mode_spans"]:
+        print("  from_s    to_s  cycles  recorded mode    replayed mode", file=err)
+        for span in e["mode_spans"][:20]:
+            print(f"  {span['from_s']:6.2f}  {span['to_s']:6.2f}  {span['cycles']:6d}  {span['recorded']:15s}  "
+                  f"{span['replayed']}", file=err)
+        if len(e["mode_spans"]) > 20:
+            print(f"  … {len(e['mode_spans']) - 20} more spans", file=err)
+    print(f"largest path deviation {e['largest_path_deviation_m']:.3f} m"
+          + (f" at t = {e['at_s']:.2f} s" if e["at_s"] is not None else "")
+          + f"; largest setpoint deviation {e['largest_setpoint_deviation_m']:.3f} m", file=err)
+
+
+def _replay_live(args, messages) -> int:
+    import signal
+    import threading
+
+    from agpf import replay as rp
+
+    if not args.rate > 0:
+        raise InputError("--rate", f"must be > 0, got {args.rate}")
+    bus = _tool_bus(args.connect)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+    def progress(n, total, t_s):
+        log.info("replayed %d/%d messages (%.1f s of the recording)", n, total, t_s)
+
+    try:
+        time.sleep(0.3)  # let the session join the router before the first put
+        keys = list(args.keys or [])
+        if args.inputs_of:
+            keys += rp.INPUTS_OF[args.inputs_of]
+        sent = rp.replay_live(messages, bus, args.rate, keys or ["agpf/**"], progress, stop)
+        time.sleep(0.2)
+    finally:
+        bus.close()
+    emit({"recording": args.recording, "published": sent, "keys": keys or ["agpf/**"], "rate": args.rate,
+          "interrupted": stop.is_set()})
+    return EXIT_OK
+
+
+def cmd_export(args) -> int:
+    """A copy of a recording: up to sim time --until, with (--foxglove) or without the Foxglove channels."""
+    from services.recorder.mcap_io import Recording, read_messages
+
+    path = _recording_arg(args.recording)
+    if Path(args.out).resolve() == path.resolve():
+        raise InputError("--out", "must differ from the recording")
+    until_ns = math.inf if args.until is None else args.until * 1e9
+    rec = Recording(args.out, chunk_size=4 << 20, foxglove=args.foxglove)  # a file, not a live stream: big chunks compress best
+    try:
+        for topic, log_ns, pub_ns, data, _schema in read_messages(path):
+            if topic.startswith("agpf/") and pub_ns <= until_ns:
+                rec.add(topic, data, log_time_ns=log_ns)
+    finally:
+        rec.finish()
+    if rec.count == 0:
+        raise InputError("recording", f"{args.recording!r} holds no agpf message")
+    emit({"recording": args.recording, "out": args.out, "messages": rec.count, "foxglove_messages": rec.derived})
     return EXIT_OK
 
 
@@ -389,6 +493,31 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="topics, counts, rates, duration and schemas of an MCAP recording")
     p.add_argument("recording")
     p.set_defaults(func=cmd_inspect)
+
+    p = sub.add_parser("replay", help="replay a recording into a planner (--check) or onto Zenoh (--live)")
+    p.add_argument("recording")
+    p.add_argument("--check", action="store_true",
+                   help="offline: feed the service's recorded inputs to its code, compare every output (exit 1 "
+                        "on any difference)")
+    p.add_argument("--service", default="planner_local", help="--check: planner_local (default) or planner_global")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="--check: change a parameter and report what it changes")
+    p.add_argument("--out", help="--check: write the replayed outputs with the recorded inputs to this MCAP file")
+    p.add_argument("--live", action="store_true", help="republish the recording onto Zenoh at recorded timing")
+    p.add_argument("--rate", type=float, default=1.0, help="--live: speed factor (default 1)")
+    p.add_argument("--keys", action="append", metavar="KEYEXPR",
+                   help="--live: republish the keys matching this expression (repeatable; default agpf/**)")
+    p.add_argument("--inputs-of", choices=["planner_local", "planner_global"],
+                   help="--live: republish exactly what this service subscribes to (to drive a running one)")
+    p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="--live: the router (default tcp/127.0.0.1:7447)")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("export", help="copy a recording: with or without the Foxglove channels, cut to a time")
+    p.add_argument("recording")
+    p.add_argument("--foxglove", action="store_true", help="add the foxglove/... channels (default: leave them out)")
+    p.add_argument("--until", type=float, help="keep the messages stamped up to this sim time (s)")
+    p.add_argument("--out", required=True, help="the MCAP file to write")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],

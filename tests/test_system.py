@@ -52,12 +52,35 @@ def test_recording_holds_every_key_and_every_message_validates(map3_run):
     _, result, _, _ = map3_run
     seen = {}
     for topic, log_ns, pub_ns, data, schema in read_messages(result["record"]):
+        if topic.startswith("foxglove/"):
+            continue  # tests/test_foxglove.py validates those against Foxglove's schemas
         name = m.type_of_key(topic)
         assert schema == name
         m.decode(name, data)  # raises on an invalid message
         seen[topic] = seen.get(topic, 0) + 1
     expected = {m.key(k, "uav0") for k in m.KEYS}
     assert expected <= set(seen), expected - set(seen)
+
+
+@pytest.mark.parametrize("service", ["planner_local", "planner_global"])
+def test_the_recording_replays_exactly(map3_run, service):
+    """Offline replay of what agpf up recorded: every output of the service, recomputed, is identical."""
+    _, result, _, _ = map3_run
+    code, summary, err = run_cli("replay", result["record"], "--check", "--service", service)
+    assert code == 0, err[-2000:]
+    assert summary["identical"] and summary["outputs_differing"] == 0
+    keys = {"planner_local": {"plan/local", "cmd/setpoint", "event"}, "planner_global": {"plan/global"}}[service]
+    assert keys <= set(summary["by_key"])
+    assert all(summary["by_key"][k]["compared"] > 0 for k in keys)
+    if service == "planner_local":
+        assert summary["by_key"]["plan/local"]["compared"] > 150  # ~20 s of flight at 10 Hz
+
+
+def test_the_recording_has_valid_foxglove_channels(map3_run):
+    from tests.test_foxglove import assert_foxglove_channels_valid
+
+    _, result, _, _ = map3_run
+    assert_foxglove_channels_valid(result["record"])
 
 
 def test_multi_process_flight_agrees_with_agpf_sim(map3_run):
@@ -213,7 +236,7 @@ def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(lone_plann
 
 def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
     """SIGKILL planner_local mid-flight: the supervisor restarts it (the result counts it), the vehicle lands at
-    the goal."""
+    the goal, and the recording replays exactly as two planner instances."""
     import signal
     import subprocess
     import sys
@@ -221,8 +244,8 @@ def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
 
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "3", "--listen",
-                             f"tcp/127.0.0.1:{port}", "--timeout", "150"], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL)
+                             f"tcp/127.0.0.1:{port}", "--timeout", "150", "--record", tmp_path / "restart.mcap"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     time.sleep(8.0)  # flying by now
     pids = subprocess.run(["pgrep", "-f", f"services.planner_local .*127.0.0.1:{port}"], capture_output=True,
                           text=True).stdout.split()
@@ -232,6 +255,9 @@ def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
     result = json.loads(stdout.decode().strip().splitlines()[-1])
     assert result["services"]["planner_local"]["restarts"] == 1
     assert result["reached_goal"] and not result["collided"] and result["landed"]
+    code, summary, err = run_cli("replay", tmp_path / "restart.mcap", "--check")
+    assert code == 0, err[-2000:]
+    assert summary["instances"] == 2 and summary["identical"]
 
 
 def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recording(tmp_path):

@@ -1,4 +1,4 @@
-"""Recorder service: every agpf/** message to an MCAP file (DESIGN.md section 6)."""
+"""Recorder service: every agpf/** message to an MCAP file (DESIGN.md section 6), plus Foxglove-ready channels."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ log = logging.getLogger("agpf.recorder")
 
 
 def main(ctx) -> int:
-    rec = Recording(ctx.args.out)
+    rec = Recording(ctx.args.out, foxglove=ctx.args.foxglove)
     lock = threading.Lock()
 
     def on_raw(key, data, encoding):
@@ -33,8 +33,12 @@ def main(ctx) -> int:
 
 
 def cli(argv=None) -> int:
-    return run_service("recorder", argv, main, __doc__,
-                       lambda p: p.add_argument("--out", required=True, help="the MCAP file to write"))
+    def extra(p):
+        p.add_argument("--out", required=True, help="the MCAP file to write")
+        p.add_argument("--no-foxglove", dest="foxglove", action="store_false",
+                       help="do not add the Foxglove-ready channels (foxglove/...)")
+
+    return run_service("recorder", argv, main, __doc__, extra)
 
 
 if __name__ == "__main__":

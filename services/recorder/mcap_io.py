@@ -2,7 +2,9 @@
 
 `Recording` writes zstd-compressed chunks and closes a chunk at least every
 `flush_s` of wall time, so that a killed recorder loses at most that tail;
-`finish()` writes the summary and footer. `read_messages` also reads files cut
+`finish()` writes the summary and footer. With `foxglove=True` (the
+recorder's default) each message also gives its Foxglove-ready messages
+(shared/foxglove.py) on `foxglove/...` channels. `read_messages` also reads files cut
 short (no footer): it streams records without seeking and stops at the first
 incomplete one.
 """
@@ -17,11 +19,12 @@ from typing import Iterator
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
+from shared.foxglove import FoxgloveDeriver, channel_schema
 from shared.messages import SCHEMAS, type_of_key
 
 
 class Recording:
-    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, flush_s: float = 1.0):
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, flush_s: float = 1.0, foxglove: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -32,17 +35,20 @@ class Recording:
         self._seq: dict[str, int] = {}
         self.flush_s = flush_s
         self._last_flush = time.monotonic()
-        self.count = 0
+        self.count = 0  # bus messages
+        self.derived = 0  # Foxglove messages made from them
         self.finished = False
+        self.foxglove = FoxgloveDeriver() if foxglove else None
 
-    def _channel(self, key: str) -> int:
+    def _channel(self, key: str, name: str | None = None) -> int:
         channel = self._channels.get(key)
         if channel is None:
-            name = type_of_key(key)
+            name = name or type_of_key(key)
             schema_id = 0
             if name is not None:
+                schema = SCHEMAS.get(name) or channel_schema(name)
                 schema_id = self._schemas.get(name) or self.writer.register_schema(
-                    name, "jsonschema", json.dumps(SCHEMAS[name]).encode())
+                    name, "jsonschema", json.dumps(schema).encode())
                 self._schemas[name] = schema_id
             channel = self._channels[key] = self.writer.register_channel(key, "json", schema_id)
         return channel
@@ -50,17 +56,26 @@ class Recording:
     def add(self, key: str, data: bytes, log_time_ns: int | None = None) -> None:
         """One message as received: log_time = receive time, publish_time = its stamp (sim ns) when it has one."""
         log_time_ns = time.time_ns() if log_time_ns is None else log_time_ns
+        msg = None
         try:
-            stamp = json.loads(data).get("stamp")
+            msg = json.loads(data)
+            stamp = msg.get("stamp")
             publish_ns = int(round(float(stamp) * 1e9)) if isinstance(stamp, (int, float)) and stamp >= 0 else log_time_ns
         except (ValueError, AttributeError, TypeError, OverflowError):
             publish_ns = log_time_ns
-        channel = self._channel(key)
-        seq = self._seq.get(key, 0)
-        self._seq[key] = seq + 1
-        self.writer.add_message(channel, log_time=log_time_ns, data=data, publish_time=publish_ns, sequence=seq)
+        self._write(key, None, data, log_time_ns, publish_ns)
         self.count += 1
+        if self.foxglove is not None and isinstance(msg, dict):
+            for topic, name, payload in self.foxglove.derive(key, msg, log_time_ns):
+                self._write(topic, name, json.dumps(payload).encode(), log_time_ns, log_time_ns)
+                self.derived += 1
         self.maybe_flush()
+
+    def _write(self, topic: str, name: str | None, data: bytes, log_ns: int, publish_ns: int) -> None:
+        channel = self._channel(topic, name)
+        seq = self._seq.get(topic, 0)
+        self._seq[topic] = seq + 1
+        self.writer.add_message(channel, log_time=log_ns, data=data, publish_time=publish_ns, sequence=seq)
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= self.flush_s:
@@ -73,6 +88,15 @@ class Recording:
             self.writer.finish()
             self._file.close()
             self.finished = True
+
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_mcap(path: str | Path) -> bool:
+    """Whether a file starts with MCAP's magic bytes (a cut-short recording still does)."""
+    with open(path, "rb") as f:
+        return f.read(len(MAGIC)) == MAGIC
 
 
 def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, bytes, str | None]]:

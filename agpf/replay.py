@@ -1,0 +1,424 @@
+"""Replay a recording (DESIGN.md section 6) into a planner, offline or live.
+
+Offline (`replay_service`): no Zenoh, no wall clock. Every cycle a planner
+recorded names the inputs it used (`inputs`: stamp and seq of each message)
+and the `--set` items it ran with (`settings`), so the replay rebuilds the
+planner from the recorded world (world/known), feeds each cycle exactly those
+inputs in the recorded order of cycles, and compares every output with the
+recorded one. A restarted service (its seq starts again at 0) replays as a
+fresh planner. Live (`replay_live`): republish the recorded messages onto
+Zenoh at their recorded timing, like `ros2 bag play`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shared import messages as m
+from shared.bus import key_matches
+from shared.errors import InputError
+from shared.world import parse_world
+
+FLOAT_TOL = 1e-9
+# numbering, wall-clock timing and the settings' spelling are not outputs of the computation
+IGNORED_FIELDS = {"seq", "cycle_ms", "settings"}
+SERVICES = ("planner_local", "planner_global")
+INPUTS_OF = {  # what each service subscribes to (its __main__)
+    "planner_local": ["agpf/sim/clock", "agpf/*/sensor/scan", "agpf/*/sensor/tracks", "agpf/*/vehicle/state",
+                      "agpf/*/plan/global"],
+    "planner_global": ["agpf/sim/clock", "agpf/*/vehicle/state", "agpf/*/mission/goal"],
+}
+
+
+@dataclass
+class Message:
+    key: str
+    log_ns: int
+    data: bytes
+    msg: dict
+
+
+def load_recording(path: str | Path) -> list[Message]:
+    """The decodable agpf/** messages of a recording, in receive (log time) order."""
+    from services.recorder.mcap_io import is_mcap, read_messages
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("recording", f"{str(path)!r} is not a file")
+    if not is_mcap(path):
+        raise InputError("recording", f"{str(path)!r} is not an MCAP file (no MCAP magic at its start)")
+    out = []
+    try:
+        for topic, log_ns, _pub, data, _schema in read_messages(path):
+            if not topic.startswith("agpf/"):
+                continue  # derived channels (foxglove/...) are not inputs
+            try:
+                msg = json.loads(data)
+            except ValueError:
+                continue
+            if isinstance(msg, dict):
+                out.append(Message(topic, log_ns, data, msg))
+    except Exception as exc:  # not MCAP at all
+        raise InputError("recording", f"{str(path)!r} is not a readable MCAP file: {exc}") from None
+    if not out:
+        raise InputError("recording", f"{str(path)!r} holds no agpf message")
+    out.sort(key=lambda r: r.log_ns)
+    return out
+
+
+def first_difference(recorded, replayed, where: str = "", tol: float = FLOAT_TOL):
+    """(field, recorded, replayed) of the first difference, None when equal (floats within tol)."""
+    if isinstance(recorded, dict) and isinstance(replayed, dict):
+        for k in sorted(set(recorded) | set(replayed)):
+            if k in IGNORED_FIELDS:
+                continue
+            if k not in recorded or k not in replayed:
+                return (f"{where}.{k}" if where else k), recorded.get(k, "<absent>"), replayed.get(k, "<absent>")
+            d = first_difference(recorded[k], replayed[k], f"{where}.{k}" if where else k, tol)
+            if d:
+                return d
+        return None
+    if isinstance(recorded, list) and isinstance(replayed, list):
+        if len(recorded) != len(replayed):
+            return f"{where} (length)", len(recorded), len(replayed)
+        for i, (a, b) in enumerate(zip(recorded, replayed)):
+            d = first_difference(a, b, f"{where}[{i}]", tol)
+            if d:
+                return d
+        return None
+    if isinstance(recorded, (int, float)) and isinstance(replayed, (int, float)) \
+            and not isinstance(recorded, bool) and not isinstance(replayed, bool):
+        return None if abs(recorded - replayed) <= tol else (where, recorded, replayed)
+    return None if recorded == replayed else (where, recorded, replayed)
+
+
+@dataclass
+class Comparison:
+    key: str
+    stamp: float
+    seq: int | None
+    recorded: dict
+    replayed: dict | None  # None: the replay could not produce it (its inputs are not in the recording)
+    log_ns: int = 0
+
+    @property
+    def difference(self):
+        if self.replayed is None:
+            return "inputs", "in the recording", "missing"
+        return first_difference(self.recorded, self.replayed)
+
+
+@dataclass
+class ReplayResult:
+    service: str
+    settings: list[str]
+    overrides: list[str]
+    inputs_used: int = 0
+    comparisons: list[Comparison] = field(default_factory=list)
+    segments: int = 0
+    unanswered: int = 0  # goals the recorded planner_global never answered (sent before it was up)
+
+    @property
+    def differing(self) -> list[Comparison]:
+        return [c for c in self.comparisons if c.difference is not None]
+
+    def summary(self) -> dict:
+        diff = self.differing
+        by_key: dict[str, list[int]] = {}
+        for c in self.comparisons:
+            counts = by_key.setdefault(c.key, [0, 0])
+            counts[0] += 1
+            counts[1] += c.difference is not None
+        out = {"service": self.service, "settings": self.settings, "overrides": self.overrides,
+               "instances": self.segments, "inputs_replayed": self.inputs_used,
+               "outputs_compared": len(self.comparisons), "outputs_differing": len(diff),
+               "by_key": {k: {"compared": a, "differing": b} for k, (a, b) in by_key.items()},
+               "identical": not diff}
+        if self.unanswered:
+            out["goals_unanswered_in_recording"] = self.unanswered
+        if diff:
+            first = diff[0]
+            fld, rec, rep = first.difference
+            out["first_divergence"] = {"stamp": first.stamp, "key": first.key, "seq": first.seq, "field": fld,
+                                       "recorded": _short(rec), "replayed": _short(rep)}
+            out["effect"] = effect_of_change(self.comparisons)
+        return out
+
+
+def _short(value, limit: int = 160):
+    text = json.dumps(value)
+    return value if len(text) <= limit else text[:limit] + "…"
+
+
+def world_of(messages: list[Message]):
+    for r in messages:
+        if r.key.endswith("/world/known"):
+            return parse_world(r.msg["world"], "world/known")
+    raise InputError("recording", "holds no world/known message: the world of the flight is unknown")
+
+
+def _index(messages: list[Message], suffix: str) -> dict[tuple, dict]:
+    return {(r.msg.get("stamp"), r.msg.get("seq")): r.msg for r in messages if r.key.endswith(suffix)}
+
+
+def _segments(records: list[Message]) -> list[list[Message]]:
+    """A publisher's messages split where its seq starts again (the service was restarted)."""
+    out: list[list[Message]] = []
+    last = None
+    for r in records:
+        seq = r.msg.get("seq", 0)
+        if last is None or seq <= last:
+            out.append([])
+        out[-1].append(r)
+        last = seq
+    return out
+
+
+def replay_service(messages: list[Message], service: str = "planner_local", overrides: list[str] | None = None,
+                   vid: str | None = None) -> ReplayResult:
+    """Replay one service of a recording offline and compare every output (see the module docstring)."""
+    if service not in SERVICES:
+        raise InputError("--service", f"must be one of {', '.join(SERVICES)}, got {service!r}")
+    vid = vid or _vid_of(messages)
+    world = world_of(messages)
+    if service == "planner_local":
+        return _replay_local(messages, world, vid, list(overrides or []))
+    return _replay_global(messages, world, vid, list(overrides or []))
+
+
+def _vid_of(messages: list[Message]) -> str:
+    for r in messages:
+        parts = r.key.split("/")
+        if len(parts) > 2 and parts[1] != "sim":
+            return parts[1]
+    raise InputError("recording", "holds no vehicle's messages")
+
+
+def _merge(settings: list[str], overrides: list[str]) -> list[str]:
+    from shared.params import parse_settings
+
+    merged = {**parse_settings(settings), **parse_settings(overrides)}
+    return [f"{k}={v}" for k, v in merged.items()]
+
+
+def _replay_local(messages, world, vid, overrides) -> ReplayResult:
+    from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
+
+    base = f"agpf/{vid}/"
+    plans = [r for r in messages if r.key == base + PLAN]
+    if not plans:
+        raise InputError("recording", f"holds no {base + PLAN} message: nothing of planner_local to replay")
+    if "inputs" not in plans[0].msg:
+        raise InputError("recording", "its plan/local messages do not name their inputs "
+                                      "(recorded before replay support): it cannot be replayed exactly")
+    index = {s: _index(messages, s) for s in ("sensor/scan", "sensor/tracks", "vehicle/state", "plan/global")}
+    feeds = (("scan", "sensor/scan", "on_scan"), ("tracks", "sensor/tracks", "on_tracks"),
+             ("state", "vehicle/state", "on_state"), ("global", "plan/global", "on_global"))
+    setpoint_segments = _segments([r for r in messages if r.key == base + SETPOINT])
+    event_segments = _segments([r for r in messages if r.key == base + EVENT
+                                and r.msg.get("source") == "planner_local"])
+    recorded_settings = plans[0].msg.get("settings", [])
+    result = ReplayResult("planner_local", recorded_settings, overrides)
+    known = None
+    used: set = set()
+    for n, segment in enumerate(_segments(plans)):
+        settings = _merge(segment[0].msg.get("settings", []), overrides)
+        node = LocalNode(world, settings, known)
+        known = node.known  # the known map does not depend on the local planner's settings
+        cycles: list[tuple[float, object]] = []
+        events: list[dict] = []
+        for rec in segment:
+            refs = rec.msg["inputs"]
+            missing = False
+            for name, suffix, handler in feeds:
+                r = refs.get(name)
+                if r is None:
+                    continue
+                msg = index[suffix].get((r["stamp"], r["seq"]))
+                if msg is None:
+                    missing = True
+                    continue
+                used.add((suffix, r["stamp"], r["seq"]))
+                getattr(node, handler)(msg)
+            if missing or not node.ready(rec.msg["stamp"]):
+                result.comparisons.append(Comparison(PLAN, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, None,
+                                                     rec.log_ns))
+                continue
+            out = node.cycle(rec.msg["stamp"])
+            cycles.append((rec.msg["stamp"], node.plan))
+            result.comparisons.append(Comparison(PLAN, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, out[0][1],
+                                                 rec.log_ns))
+            events += [payload for suffix, payload in out[1:]]
+        for rec, payload in _pair(event_segments, n, events):
+            result.comparisons.append(Comparison(EVENT, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, payload,
+                                                 rec.log_ns))
+        stamps = [t for t, _ in cycles]
+        for rec in (setpoint_segments[n] if n < len(setpoint_segments) else []):
+            t = rec.msg["stamp"]
+            i = int(np.searchsorted(stamps, t + 1e-12, side="right")) - 1
+            payload = None
+            if i >= 0:
+                plan = cycles[i][1]
+                payload = m.setpoint_payload(t, 0, plan.setpoint_at(t), plan.mode)
+            result.comparisons.append(Comparison(SETPOINT, t, rec.msg.get("seq"), rec.msg, payload, rec.log_ns))
+        result.segments += 1
+    result.inputs_used = len(used)
+    result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
+    return result
+
+
+def _pair(recorded_segments, n, replayed):
+    """Recorded and replayed messages of one instance, in order; a missing partner is an empty payload."""
+    recorded = recorded_segments[n] if n < len(recorded_segments) else []
+    for i in range(max(len(recorded), len(replayed))):
+        if i < len(recorded):
+            yield recorded[i], replayed[i] if i < len(replayed) else {}
+        else:  # the replay produced an event the recording does not have
+            yield Message("event", 0, b"", {"stamp": replayed[i]["stamp"], "seq": None}), replayed[i]
+
+
+def _replay_global(messages, world, vid, overrides) -> ReplayResult:
+    from services.planner_global.node import EVENT, PATH, GlobalNode
+
+    base = f"agpf/{vid}/"
+    paths = [r for r in messages if r.key == base + PATH]
+    rejections = [r for r in messages if r.key == base + EVENT and r.msg.get("kind") == "GOAL_REJECTED"]
+    answers = paths + rejections
+    if not answers:
+        raise InputError("recording", "holds no answer of planner_global (plan/global, GOAL_REJECTED)")
+    if "inputs" not in (paths[0].msg if paths else rejections[0].msg["detail"]):
+        raise InputError("recording", "its plan/global messages do not name their inputs "
+                                      "(recorded before replay support): it cannot be replayed exactly")
+    states = _index(messages, "vehicle/state")
+    goals = [r for r in messages if r.key == base + "mission/goal"]
+    settings = (paths[0].msg if paths else {}).get("settings", [])
+    result = ReplayResult("planner_global", settings, overrides)
+    nodes: dict[tuple, GlobalNode] = {}
+    replayed: dict[tuple, dict] = {}  # (settings, goal ref, state ref) -> the replayed answer
+    for rec in answers:
+        inputs = rec.msg["inputs"] if rec.key.endswith(PATH) else rec.msg["detail"]["inputs"]
+        rec_settings = tuple(_merge(rec.msg.get("settings", settings), overrides))
+        goal_ref, state_ref = inputs.get("goal"), inputs.get("state")
+        ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref))
+        if ident not in replayed:
+            goal = next((g.msg for g in goals if _ref_key(goal_ref) == (g.msg.get("stamp"), g.msg.get("seq"))), None)
+            state = states.get(_ref_key(state_ref)) if state_ref else None
+            if goal is None or (state_ref and state is None):
+                replayed[ident] = None
+            else:
+                node = nodes.get(rec_settings) or nodes.setdefault(rec_settings, GlobalNode(world, list(rec_settings)))
+                node.state = state
+                node.t = rec.msg["stamp"]  # the clock when the goal came: an input like the others
+                replayed[ident] = node.on_goal(goal)[0][1]
+                result.inputs_used += 1 + (state is not None)
+        payload = replayed[ident]
+        if payload is not None:
+            payload = {**payload, "stamp": rec.msg["stamp"]}  # a republish repeats the plan at its own stamp
+        result.comparisons.append(Comparison(rec.key[len(base):], rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
+                                             payload, rec.log_ns))
+    answered = {ident[1] for ident in replayed}
+    result.unanswered = sum((g.msg.get("stamp"), g.msg.get("seq")) not in answered for g in goals)
+    result.segments = len(nodes)
+    result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
+    return result
+
+
+def _ref_key(r: dict | None):
+    return None if r is None else (r["stamp"], r["seq"])
+
+
+def effect_of_change(comparisons: list[Comparison]) -> dict:
+    """What the replayed planner did differently: the spans where its mode differs, the largest path change."""
+    spans, worst, worst_sp = [], (0.0, None), (0.0, None)
+    for c in comparisons:
+        if not c.replayed:
+            continue
+        if c.key == "plan/local":
+            rec_mode, rep_mode = c.recorded.get("mode"), c.replayed.get("mode")
+            if rec_mode != rep_mode:
+                if spans and spans[-1]["recorded"] == rec_mode and spans[-1]["replayed"] == rep_mode \
+                        and spans[-1]["open"]:
+                    spans[-1]["to_s"], spans[-1]["cycles"] = c.stamp, spans[-1]["cycles"] + 1
+                else:
+                    spans.append({"from_s": c.stamp, "to_s": c.stamp, "recorded": rec_mode, "replayed": rep_mode,
+                                  "cycles": 1, "open": True})
+            elif spans:
+                spans[-1]["open"] = False
+            d = path_deviation(c.recorded.get("local_path", []), c.replayed.get("local_path", []))
+            if d > worst[0]:
+                worst = (d, c.stamp)
+        elif c.key == "plan/global":
+            d = path_deviation(c.recorded.get("path", []), c.replayed.get("path", []))
+            if d > worst[0]:
+                worst = (d, c.stamp)
+        elif c.key == "cmd/setpoint":
+            d = float(np.linalg.norm(np.subtract(c.recorded["position"], c.replayed["position"])))
+            if d > worst_sp[0]:
+                worst_sp = (d, c.stamp)
+    for s in spans:
+        s.pop("open")
+    return {"mode_spans": spans, "largest_path_deviation_m": worst[0], "at_s": worst[1],
+            "largest_setpoint_deviation_m": worst_sp[0], "setpoint_at_s": worst_sp[1]}
+
+
+def path_deviation(a, b) -> float:
+    """Symmetric Hausdorff distance between two polylines' vertices (m); inf when only one is empty."""
+    a, b = np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)
+    if len(a) == 0 or len(b) == 0:
+        return 0.0 if len(a) == len(b) else math.inf
+    from scipy.spatial import cKDTree
+
+    return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
+
+
+def write_replayed(messages: list[Message], result: ReplayResult, out: str | Path, foxglove: bool = True) -> int:
+    """A new recording: the recorded inputs with the replayed outputs in place of the recorded ones."""
+    from services.recorder.mcap_io import Recording
+
+    vid = _vid_of(messages)
+    replaced = {(f"agpf/{vid}/{c.key}", c.recorded.get("stamp"), c.recorded.get("seq"))
+                for c in result.comparisons}
+    rows = [(r.log_ns, r.key, r.data) for r in messages
+            if (r.key, r.msg.get("stamp"), r.msg.get("seq")) not in replaced]
+    for c in result.comparisons:
+        if c.replayed:
+            key = f"agpf/{vid}/{c.key}"
+            payload = {**c.replayed, "seq": c.recorded.get("seq") or 0}
+            rows.append((c.log_ns, key, m.encode(m.type_of_key(key), payload)))
+    rows.sort(key=lambda row: row[0])
+    rec = Recording(out, foxglove=foxglove)
+    try:
+        for log_ns, key, data in rows:
+            rec.add(key, data, log_time_ns=log_ns)
+    finally:
+        rec.finish()
+    return rec.count
+
+
+def replay_live(messages: list[Message], bus, rate: float = 1.0, keys: list[str] = ("agpf/**",), progress=None,
+                stop=None) -> int:
+    """Republish the recorded messages matching any of `keys` at their recorded timing divided by `rate`."""
+    chosen = [r for r in messages if any(key_matches(k, r.key) for k in keys)]
+    if not chosen:
+        raise InputError("--keys", f"no recorded message matches {' '.join(keys)!r}")
+    t0_rec, t0 = chosen[0].log_ns, time.monotonic()
+    last_report = t0
+    for n, r in enumerate(chosen, 1):
+        due = t0 + (r.log_ns - t0_rec) / 1e9 / rate
+        wait = due - time.monotonic()
+        if wait > 0:
+            if stop is not None and stop.wait(wait):
+                return n - 1
+            elif stop is None:
+                time.sleep(wait)
+        bus.put_raw(r.key, r.data)
+        if progress and time.monotonic() - last_report >= 2.0:
+            last_report = time.monotonic()
+            progress(n, len(chosen), (r.log_ns - t0_rec) / 1e9)
+    return len(chosen)
