@@ -286,9 +286,10 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
 def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
     """Latency from a scan's publication to the setpoint it causes, through Zenoh and a planner_local process.
 
-    A driver plays vehicle_sim and sensor_sim: per cycle it publishes the vehicle
-    state and a scan, then the clock tick at which planner_local plans, and
-    waits for the setpoint of that tick. The router runs in this process, the
+    A driver plays vehicle_sim and sensor_sim: per cycle it publishes a scan,
+    then the vehicle state of the next tick (planner_local plans on it, with
+    that scan) and the clock, and waits for the setpoint of that tick; the
+    latency runs from the scan's publication. The router runs in this process, the
     planner in its own, as under `agpf up`. `topology`: "client" (both sides
     clients of the router, the system's layout) or "peer" (peers that connect
     to the router and also listen on tcp/127.0.0.1:0, gossip scouting on: the
@@ -358,13 +359,14 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
             xy = np.array([np.interp(0.5 * t % s_along[-1], s_along, path[:, i]) for i in range(2)])
             pos = np.array([xy[0], xy[1], world.altitude_m])
             state = VehicleState(pos, np.array([0.3, 0.3, 0.0]), 0.0, 0.0, 0.0, False)
-            pubs["vehicle/state"].put(m.vehicle_state_payload(t, 0, state, True, "OFFBOARD"))
-            pubs["sensor/tracks"].put(m.tracks_payload(t, 0, []))
-            ranges = lidar.scan(t, pos)
+            t_scan = t - 0.01  # a cycle at t takes the newest scan stamped before t
+            pubs["sensor/tracks"].put(m.tracks_payload(t_scan, 0, []))
+            ranges = lidar.scan(t_scan, pos)
             got.clear()
             arrived["want"] = t
             t0 = time.perf_counter()
-            pubs["sensor/scan"].put(m.scan_payload(t, 0, ranges, -np.pi, np.pi / 180, pos, 0.0, 5.0))
+            pubs["sensor/scan"].put(m.scan_payload(t_scan, 0, ranges, -np.pi, np.pi / 180, pos, 0.0, 5.0))
+            pubs["vehicle/state"].put(m.vehicle_state_payload(t, 0, state, True, "OFFBOARD"))  # the tick
             clock.put({"stamp": t, "rate": 1.0})
             if got.wait(1.0):
                 if k >= 20:  # the first cycles warm the planner up

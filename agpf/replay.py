@@ -13,6 +13,7 @@ Zenoh at their recorded timing, like `ros2 bag play`.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -24,6 +25,8 @@ from shared import messages as m
 from shared.bus import key_matches
 from shared.errors import InputError
 from shared.world import parse_world
+
+log = logging.getLogger("agpf.replay")
 
 FLOAT_TOL = 1e-9
 # numbering, wall-clock timing and the settings' spelling are not outputs of the computation
@@ -45,7 +48,7 @@ class Message:
 
 
 def load_recording(path: str | Path) -> list[Message]:
-    """The decodable agpf/** messages of a recording, in receive (log time) order."""
+    """The valid agpf/** messages of a recording (each against its schema), in receive (log time) order."""
     from services.recorder.mcap_io import is_mcap, read_messages
 
     path = Path(path)
@@ -53,21 +56,26 @@ def load_recording(path: str | Path) -> list[Message]:
         raise InputError("recording", f"{str(path)!r} is not a file")
     if not is_mcap(path):
         raise InputError("recording", f"{str(path)!r} is not an MCAP file (no MCAP magic at its start)")
-    out = []
+    out, skipped = [], 0
     try:
         for topic, log_ns, _pub, data, _schema in read_messages(path):
             if not topic.startswith("agpf/"):
                 continue  # derived channels (foxglove/...) are not inputs
-            try:
-                msg = json.loads(data)
-            except ValueError:
+            name = m.type_of_key(topic)
+            try:  # what the services would have dropped is no input and no output
+                msg = m.decode(name, data) if name else None
+            except m.MessageError:
+                msg = None
+            if msg is None:
+                skipped += 1
                 continue
-            if isinstance(msg, dict):
-                out.append(Message(topic, log_ns, data, msg))
+            out.append(Message(topic, log_ns, data, msg))
     except Exception as exc:  # not MCAP at all
         raise InputError("recording", f"{str(path)!r} is not a readable MCAP file: {exc}") from None
     if not out:
         raise InputError("recording", f"{str(path)!r} holds no agpf message")
+    if skipped:
+        log.warning("%s: %d messages that fail their schema (or have none) left out", path, skipped)
     out.sort(key=lambda r: r.log_ns)
     return out
 
@@ -234,8 +242,9 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
         cycles: list[tuple[float, object]] = []
         events: list[dict] = []
         for rec in segment:
-            refs = rec.msg["inputs"]
-            missing = False
+            refs = rec.msg.get("inputs")
+            missing = refs is None
+            refs = refs or {}
             for name, suffix, handler in feeds:
                 r = refs.get(name)
                 if r is None:
@@ -288,7 +297,8 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
 
     base = f"agpf/{vid}/"
     paths = [r for r in messages if r.key == base + PATH]
-    rejections = [r for r in messages if r.key == base + EVENT and r.msg.get("kind") == "GOAL_REJECTED"]
+    rejections = [r for r in messages if r.key == base + EVENT and r.msg.get("kind") == "GOAL_REJECTED"
+                  and isinstance(r.msg.get("detail", {}).get("inputs"), dict)]
     answers = paths + rejections
     if not answers:
         raise InputError("recording", "holds no answer of planner_global (plan/global, GOAL_REJECTED)")
@@ -302,7 +312,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     nodes: dict[tuple, GlobalNode] = {}
     replayed: dict[tuple, dict] = {}  # (settings, goal ref, state ref) -> the replayed answer
     for rec in answers:
-        inputs = rec.msg["inputs"] if rec.key.endswith(PATH) else rec.msg["detail"]["inputs"]
+        inputs = (rec.msg.get("inputs") if rec.key.endswith(PATH) else rec.msg["detail"]["inputs"]) or {}
         rec_settings = tuple(_merge(rec.msg.get("settings", settings), overrides))
         goal_ref, state_ref = inputs.get("goal"), inputs.get("state")
         ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref))
@@ -314,7 +324,8 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
             else:
                 node = nodes.get(rec_settings) or nodes.setdefault(rec_settings, GlobalNode(world, list(rec_settings)))
                 node.state = state
-                node.t = rec.msg["stamp"]  # the clock when the goal came: an input like the others
+                # the clock when the goal came is an input like the others: the answer's stamp is not checked
+                node.t = rec.msg["stamp"]
                 replayed[ident] = node.on_goal(goal)[0][1]
                 result.inputs_used += 1 + (state is not None)
         payload = replayed[ident]
@@ -324,7 +335,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
                                              payload, rec.log_ns))
     answered = {ident[1] for ident in replayed}
     result.unanswered = sum((g.msg.get("stamp"), g.msg.get("seq")) not in answered for g in goals)
-    result.segments = len(nodes)
+    result.segments = len(_segments(paths)) if paths else 1
     result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
     return result
 

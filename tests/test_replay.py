@@ -164,3 +164,23 @@ def test_live_replay_drives_a_separate_planner_to_the_recorded_outputs():
     assert len(same_mode) >= 0.95 * len(common)
     worst = max(rp.path_deviation(recorded[t]["local_path"], replayed[t]["local_path"]) for t in common)
     assert worst < 0.2, worst
+
+
+def test_a_corrupt_message_in_a_recording_is_left_out_and_named(tmp_path):
+    """A scan that fails its schema cannot be replayed: the cycles that used it are reported, nothing crashes."""
+    from services.recorder.mcap_io import Recording
+
+    out = tmp_path / "corrupt.mcap"
+    rec = Recording(out)
+    broken = None
+    for m in rp.load_recording(GOLDEN["map3"]):
+        data = m.data
+        if broken is None and m.key.endswith("/sensor/scan") and m.msg["stamp"] > 8.0:
+            broken, data = m.msg["stamp"], data[: len(data) // 2]  # cut in half: not JSON any more
+        rec.add(m.key, data, log_time_ns=m.log_ns)
+    rec.finish()
+    code, summary, err = run_cli("replay", out, "--check")
+    assert code == 1 and "Traceback" not in err
+    assert "fail their schema" in err
+    first = summary["first_divergence"]
+    assert first["field"] == "inputs" and first["replayed"] == "missing" and first["stamp"] > broken
