@@ -105,6 +105,8 @@ class Mission:
     def on_state(self, key, msg) -> None:
         p = np.array(msg["position"], dtype=float)
         t = float(msg["stamp"])
+        if msg.get("mission_start_s") is not None:
+            self.mission_t0 = float(msg["mission_start_s"])
         if p[2] < 0.5 * self.world.altitude_m:
             return  # take-off and landing are not part of the planned flight
         d_s = self.clearance.static.point(p)
@@ -132,8 +134,6 @@ class Mission:
             self.goal_reached = True
         elif msg["kind"] == "LANDED":
             self.landed = True
-        elif msg["kind"] == "PHASE" and msg["detail"].get("phase") == "FLY" and self.mission_t0 is None:
-            self.mission_t0 = float(msg["stamp"])
 
 
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,

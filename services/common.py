@@ -4,7 +4,10 @@
                               [--zenoh-config FILE] [--set NAME=VALUE ...]
 
 A service runs until SIGTERM or SIGINT, then undeclares everything and exits
-0; it exits 2 with one line on bad input (a bad world, a bad setting).
+0; it exits 2 with one line on bad input (a bad world, a bad setting). What
+it refuses on the bus (schema failures counted by the bus, and what the
+service itself refuses through `ctx.reject`) goes out at most once a second
+as a REJECTED event with the counts per key.
 """
 
 from __future__ import annotations
@@ -33,9 +36,14 @@ class ServiceContext:
     args: argparse.Namespace
 
     health: object = None  # the liveliness token, once declared
+    t: float = 0.0  # the service's sim time (the latest tick it accepted): the stamp of its own events
 
     def key(self, template: str) -> str:
         return template.format(vid=self.vid)
+
+    def reject(self, key: str, why: str) -> None:
+        """Count a well-formed message the service refuses (out of bounds, from the future, ...)."""
+        self.bus.rejected.reject(key, why)
 
     def ready(self) -> None:
         """Declare the health token: the supervisor starts the mission once every service has one."""
@@ -81,13 +89,33 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
     conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
     bus = ZenohBus(conf)
     ctx = ServiceContext(name, world, args.vid, args.rate, args.set, bus, stop, args)
+    reporter = threading.Thread(target=_report_rejections, args=(ctx,), name="rejections", daemon=True)
     try:
         if not ready_in_main:
             ctx.ready()
+        reporter.start()
         code = main(ctx) or 0
     except InputError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         code = 2
     finally:
+        stop.set()
         bus.close()
     return code
+
+
+def _report_rejections(ctx: ServiceContext, period_s: float = 1.0) -> None:
+    """A REJECTED event whenever the counts grew: {counts: total per key, new: since the last one, why}."""
+    pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
+    reported: dict[str, int] = {}
+    while not ctx.stop.wait(period_s):
+        counts, why = ctx.bus.rejected.snapshot()
+        new = {k: n - reported.get(k, 0) for k, n in counts.items() if n > reported.get(k, 0)}
+        if not new:
+            continue
+        try:
+            pub.put({"stamp": ctx.t, "source": ctx.name, "kind": "REJECTED",
+                     "detail": {"counts": counts, "new": new, "why": {k: why.get(k, "") for k in new}}})
+        except Exception:  # the bus is closing
+            return
+        reported = counts

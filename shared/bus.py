@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from typing import Callable
 
@@ -54,14 +54,20 @@ class _Rejections:
 
     def __init__(self):
         self.counts: Counter[str] = Counter()
+        self.why: dict[str, str] = {}  # the latest reason per key
         self._lock = threading.Lock()
 
     def reject(self, key: str, why: str) -> None:
         with self._lock:
             self.counts[key] += 1
+            self.why[key] = why[:200]
             first = self.counts[key] == 1
         if first:
             log.warning("dropped a bad message on %s (further ones on this key are only counted): %s", key, why)
+
+    def snapshot(self) -> tuple[dict[str, int], dict[str, str]]:
+        with self._lock:
+            return dict(self.counts), dict(self.why)
 
 
 class Publisher:
@@ -82,17 +88,23 @@ class _BusBase:
         self.rejected = _Rejections()
         self.closing = False
 
-    def _deliver(self, key: str, data: bytes, handler: Handler, name: str | None) -> None:
-        if self.closing:
-            return  # a sample that raced the shutdown
+    def _decode(self, key: str, data: bytes, name: str | None) -> dict | None:
+        """The valid message, or None after counting the rejection."""
         name = name or type_of_key(key)
         if name is None:
             self.rejected.reject(key, "no message type for this key")
-            return
+            return None
         try:
-            msg = decode(name, data)
+            return decode(name, data)
         except MessageError as exc:
             self.rejected.reject(key, str(exc))
+            return None
+
+    def _deliver(self, key: str, data: bytes, handler: Handler, name: str | None) -> None:
+        if self.closing:
+            return  # a sample that raced the shutdown
+        msg = self._decode(key, data, name)
+        if msg is None:
             return
         try:
             handler(key, msg)
@@ -105,6 +117,26 @@ class _BusBase:
         if name is None:
             raise MessageError(f"no message type for key {key!r}")
         return Publisher(lambda data: self._put(key, name, data), key, name)
+
+
+class Latest:
+    """The newest `capacity` samples of a key expression, decoded and validated when drained.
+
+    Older samples are dropped as newer ones arrive (Zenoh's ring channel: no Python runs per sample), so a
+    flood costs the receiver nothing and a reader that takes what is there never falls behind.
+    """
+
+    def __init__(self, bus: "_BusBase", name: str | None, pull: Callable[[], list[tuple[str, bytes]]]):
+        self._bus, self._name, self._pull = bus, name, pull
+
+    def drain(self) -> list[tuple[str, dict]]:
+        """(key, message) of what arrived since the last drain (at most `capacity`), oldest first."""
+        out = []
+        for key, data in self._pull():
+            msg = self._bus._decode(key, data, self._name)
+            if msg is not None:
+                out.append((key, msg))
+        return out
 
 
 class ZenohBus(_BusBase):
@@ -134,6 +166,17 @@ class ZenohBus(_BusBase):
         def on_sample(sample):
             self._deliver(str(sample.key_expr), sample.payload.to_bytes(), handler, name)
         self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None) -> Latest:
+        sub = self.session.declare_subscriber(key_expr, self._zenoh.handlers.RingChannel(capacity))
+        self._keep.append(sub)
+
+        def pull() -> list[tuple[str, bytes]]:
+            out = []
+            while (sample := sub.try_recv()) is not None:
+                out.append((str(sample.key_expr), sample.payload.to_bytes()))
+            return out
+        return Latest(self, name, pull)
 
     def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, str], None]) -> None:
         """Every sample as bytes with its encoding (the recorder)."""
@@ -216,6 +259,16 @@ class MemoryBus(_BusBase):
 
     def subscribe_raw(self, key_expr: str, handler) -> None:
         self._raw.append((key_expr, handler))
+
+    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None) -> Latest:
+        ring: deque = deque(maxlen=capacity)
+        self._raw.append((key_expr, lambda key, data, enc: ring.append((key, data))))
+
+        def pull() -> list[tuple[str, bytes]]:
+            out = list(ring)
+            ring.clear()
+            return out
+        return Latest(self, name, pull)
 
     def token(self, key: str):
         self.tokens.add(key)

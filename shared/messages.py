@@ -71,7 +71,9 @@ SCHEMAS: dict[str, dict] = {
     "agpf.VehicleState": _schema("agpf.VehicleState", "The vehicle as its autopilot reports it (ENU)", {
         "position": VEC3, "velocity": VEC3, "roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"},
         "yaw_rad": {"type": "number"}, "armed": {"type": "boolean"}, "mode": {"type": "string"},
-        "landed": {"type": "boolean"}}, ["position", "velocity", "armed", "mode"]),
+        "landed": {"type": "boolean"},
+        "mission_start_s": {"type": ["number", "null"], "minimum": 0}},  # world time 0 (DESIGN.md 3): at altitude
+        ["position", "velocity", "armed", "mode"]),
     "agpf.Scan": _schema("agpf.Scan", "A 2-D LiDAR scan; null = no return within range", {
         "position": VEC3, "yaw_rad": {"type": "number"}, "angle_min_rad": {"type": "number"},
         "angle_increment_rad": {"type": "number", "exclusiveMinimum": 0},
@@ -233,8 +235,9 @@ def local_plan_payload(stamp: float, seq: int, plan) -> dict:
             "u_do": None if plan.u_do is None else float(plan.u_do), "reason": plan.reason}
 
 
-def vehicle_state_payload(stamp: float, seq: int, state, armed: bool, mode: str) -> dict:
+def vehicle_state_payload(stamp: float, seq: int, state, armed: bool, mode: str,
+                          mission_start_s: float | None = None) -> dict:
     return {"stamp": stamp, "seq": seq, "position": list(map(float, state.position)),
             "velocity": list(map(float, state.velocity)), "roll_rad": float(state.roll_rad),
             "pitch_rad": float(state.pitch_rad), "yaw_rad": float(state.yaw_rad), "armed": bool(armed),
-            "mode": mode, "landed": bool(state.landed)}
+            "mode": mode, "landed": bool(state.landed), "mission_start_s": mission_start_s}

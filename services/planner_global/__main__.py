@@ -9,6 +9,7 @@ import threading
 from services.common import run_service
 from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
 from shared import messages as m
+from shared.timeline import Timeline
 from shared.world import world_document
 
 log = logging.getLogger("agpf.planner_global")
@@ -19,6 +20,8 @@ def main(ctx) -> int:
     node = GlobalNode(ctx.world, ctx.settings, world_document(ctx.args.world))
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PATH, WORLD, EVENT)}
     lock = threading.Lock()
+    goals = ctx.bus.subscribe_latest(ctx.key("agpf/{vid}/mission/goal"), capacity=1)  # only the newest counts
+    timeline = Timeline()
 
     def publish(out):
         for suffix, payload in out:
@@ -28,18 +31,27 @@ def main(ctx) -> int:
             elif payload.get("kind") == "GOAL_REJECTED":
                 log.warning("goal %s lies outside the map: ignored", payload["detail"]["goal"])
 
-    def on_goal(key, msg):
-        with lock:
-            out = node.on_goal(msg)
-        publish(out)
-
     def on_state(key, msg):
         with lock:
             node.on_state(msg)
 
     def on_clock(key, msg):
         with lock:
-            node.on_clock(msg)
+            if timeline.accept(msg["stamp"]):
+                node.on_clock(msg)
+                ctx.t = msg["stamp"]
+            else:
+                ctx.reject(key, f"stamp {msg['stamp']:.3f} is not on the clock's timeline")
+
+    def plan_goals():
+        """Plans the newest goal, at the planner's own pace: a flood of goals costs one plan at a time."""
+        while not ctx.stop.wait(0.05):
+            for key, msg in goals.drain():
+                with lock:
+                    if node.is_current(msg):
+                        continue  # the same goal again from where the last plan started: nothing new
+                    out = node.on_goal(msg)
+                publish(out)
 
     def latest_path() -> bytes | None:
         with lock:
@@ -49,7 +61,7 @@ def main(ctx) -> int:
     ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
     ctx.bus.subscribe("agpf/sim/clock", on_clock)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/mission/goal"), on_goal)
+    threading.Thread(target=plan_goals, name="goals", daemon=True).start()
     while not ctx.stop.wait(1.0 / ctx.rate):  # about once a second of sim time: late joiners get both
         with lock:
             out = node.republish()

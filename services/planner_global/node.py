@@ -33,6 +33,14 @@ class GlobalNode:
     def on_state(self, msg: dict) -> None:
         self.state = msg
 
+    def is_current(self, msg: dict, moved_m: float = 0.5) -> bool:
+        """Whether a goal repeats the latest plan's, with the vehicle still within moved_m of where it began."""
+        last = self.latest_path
+        if last is None or not last["success"] or list(msg["position"][:2]) != last["goal"]:
+            return False
+        here = self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
+        return float(np.hypot(*(here - np.array(last["path"][0])))) <= moved_m
+
     def on_goal(self, msg: dict) -> list[tuple[str, dict]]:
         """Plan from the vehicle's latest position (the world's start before any state) to the goal."""
         goal = np.array(msg["position"][:2], dtype=float)

@@ -24,18 +24,13 @@ def main(ctx) -> int:
     node = LocalNode(ctx.world, ctx.settings)
     _warm_up(node.known, ctx.world, node.params, node.planner_kind)
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PLAN, SETPOINT, EVENT)}
+    keys = {name: ctx.key(f"agpf/{{vid}}/{suffix}") for name, suffix in (
+        ("scan", "sensor/scan"), ("tracks", "sensor/tracks"), ("state", "vehicle/state"), ("global", "plan/global"))}
+    # scans, tracks and paths wait in bounded rings (Zenoh drops the oldest): a flood cannot queue up work
+    rings = {name: ctx.bus.subscribe_latest(keys[name], capacity)
+             for name, capacity in (("scan", 8), ("tracks", 8), ("global", 4))}
+    feeds = {"scan": node.on_scan, "tracks": node.on_tracks, "global": on_global_path(node)}
     lock = threading.Lock()
-
-    def locked(handler):
-        def on_message(key, msg):
-            with lock:
-                return handler(msg)
-        return on_message
-
-    def on_global(msg):
-        if node.on_global(msg):
-            log.info("new global path: %d points, %.2f m", len(msg["path"]), msg.get("length_m", 0.0))
-
     tick = threading.Condition()
     clock = {"t": None}
 
@@ -44,15 +39,15 @@ def main(ctx) -> int:
         # state itself, not on agpf/sim/clock, means the cycle of t always holds the state of t, whatever the
         # order in which different keys arrive. Only the latest tick matters: a slow cycle skips ticks.
         with lock:
-            node.on_state(msg)
+            why = node.on_state(msg)
+        if why:
+            ctx.reject(key, why)
+            return
         with tick:
-            clock["t"] = msg["stamp"]
+            clock["t"] = node.timeline.latest
             tick.notify()
 
-    for k, handler in (("agpf/{vid}/sensor/scan", locked(node.on_scan)),
-                       ("agpf/{vid}/sensor/tracks", locked(node.on_tracks)),
-                       ("agpf/{vid}/vehicle/state", on_state), ("agpf/{vid}/plan/global", locked(on_global))):
-        ctx.bus.subscribe(ctx.key(k), handler)
+    ctx.bus.subscribe(keys["state"], on_state)
     ctx.ready()  # warm and listening: a global path sent from now on is not missed
     last = None
     while not ctx.stop.is_set():
@@ -61,12 +56,24 @@ def main(ctx) -> int:
             t = clock["t"]
         if t is None or t == last:
             continue
-        last = t
+        last = ctx.t = t
         with lock:
+            for name, ring in rings.items():
+                for key, msg in ring.drain():
+                    why = feeds[name](msg)
+                    if why:
+                        ctx.reject(key, why)
             out = node.tick(t)
         for suffix, payload in out:
             pubs[suffix].put(payload)
     return 0
+
+
+def on_global_path(node):
+    def feed(msg) -> None:
+        if node.on_global(msg):
+            log.info("new global path: %d points, %.2f m", len(msg["path"]), msg.get("length_m", 0.0))
+    return feed
 
 
 def _warm_up(known, world, params, planner_kind) -> None:

@@ -15,6 +15,7 @@ scan of t may or may not be here yet: it is left for the next cycle).
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections import deque
@@ -25,9 +26,12 @@ from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs
 from shared import messages as m
 from shared.params import parse_settings, replace_from_strings
 from shared.planners import KnownMap
+from shared.timeline import Timeline
+from shared.types import Setpoint
 
 PLAN, SETPOINT, EVENT = "plan/local", "cmd/setpoint", "event"
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
+FUTURE_S = 1.0  # a scan or tracks stamped further ahead of the vehicle's clock is refused
 
 
 def ref(msg: dict | None) -> dict | None:
@@ -53,24 +57,52 @@ class LocalNode:
                                  self.params, self.planner_kind)
         self.period = 1.0 / self.rate_hz
         self.scan = self.tracks = self.state = self.global_msg = None  # what the last cycle used
-        self._scans: deque = deque(maxlen=HISTORY)  # (message, decoded)
-        self._tracks: deque = deque(maxlen=HISTORY)
-        self._states: deque = deque(maxlen=HISTORY)
+        self._scans: deque = deque(maxlen=HISTORY + 1)  # (message, decoded), sorted by stamp
+        self._tracks: deque = deque(maxlen=HISTORY + 1)
+        self._states: deque = deque(maxlen=HISTORY + 1)
+        self.timeline = Timeline()
         self._path_id = None
         self._next = 0.0
         self.plan = None
         self.mode = None
         self._goal_sent = False
+        self.unsafe_setpoints = 0  # setpoints replaced by a hold (none expected: a guard, not a path)
 
-    # inputs: each keeps the latest message
-    def on_scan(self, msg: dict) -> None:
-        self._scans.append((msg, m.scan_from_payload(msg)))
+    # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
+    def on_scan(self, msg: dict) -> str | None:
+        return self._keep(self._scans, msg, m.scan_from_payload)
 
-    def on_tracks(self, msg: dict) -> None:
-        self._tracks.append((msg, m.tracks_from_payload(msg)))
+    def on_tracks(self, msg: dict) -> str | None:
+        return self._keep(self._tracks, msg, m.tracks_from_payload)
 
-    def on_state(self, msg: dict) -> None:
-        self._states.append((msg, msg))
+    def on_state(self, msg: dict) -> str | None:
+        if not self.timeline.accept(msg["stamp"]):
+            return f"stamp {msg['stamp']:.3f} is not on the vehicle's timeline (latest {self.timeline.latest:.3f})"
+        if self.timeline.latest == msg["stamp"] and self._states and msg["stamp"] < self._states[-1][0]["stamp"]:
+            self._states.clear()  # the clock restarted: what came before is another timeline
+            self._next = 0.0
+        why = self._keep(self._states, msg, lambda x: x)
+        horizon = msg["stamp"] + FUTURE_S
+        for history in (self._scans, self._tracks):  # what came in before a clock to judge it by
+            while history and history[-1][0]["stamp"] > horizon:
+                history.pop()
+        return why
+
+    def _keep(self, history: deque, msg: dict, decode) -> str | None:
+        stamp = msg["stamp"]
+        if history is not self._states and self.timeline.latest is not None \
+                and stamp > self.timeline.latest + FUTURE_S:
+            return f"stamped {stamp - self.timeline.latest:.2f} s ahead of the vehicle's clock"
+        stamps = [item[0]["stamp"] for item in history]
+        i = bisect.bisect_left(stamps, stamp)
+        if i < len(stamps) and stamps[i] == stamp:
+            return None if history[i][0] == msg else "a second message with the same stamp"
+        if len(history) >= HISTORY and i == 0:
+            return None  # older than everything kept: of no use, and no fault either
+        history.insert(i, (msg, decode(msg)))
+        if len(history) > HISTORY:
+            history.popleft()
+        return None
 
     def on_global(self, msg: dict) -> bool:
         """Take a new global path (True), ignore a republished or failed one (False)."""
@@ -107,8 +139,21 @@ class LocalNode:
         if t + 1e-9 >= self._next:
             out += self.cycle(t)
         if self.plan is not None and self.core.global_wps is not None:
-            out.append((SETPOINT, m.setpoint_payload(t, 0, self.plan.setpoint_at(t), self.plan.mode)))
+            out.append((SETPOINT, self._safe_setpoint(t)))
         return out
+
+    def _safe_setpoint(self, t: float) -> dict:
+        """The plan's setpoint at t; a hold where the vehicle is should it ever be non-finite or off the map."""
+        sp = self.plan.setpoint_at(t)
+        p = np.asarray(sp.position, dtype=float)
+        parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
+        lo, hi = self.world.bounds_min, self.world.bounds_max
+        if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]:
+            return m.setpoint_payload(t, 0, sp, self.plan.mode)
+        self.unsafe_setpoints += 1
+        here = np.array(self._newest(self._states, t, strict=False)[0]["position"], dtype=float)
+        here[:2] = np.clip(here[:2], lo, hi)
+        return m.setpoint_payload(t, 0, Setpoint(here, np.zeros(3)), "HOLD")
 
     def cycle(self, t: float) -> list[tuple[str, dict]]:
         """One planning cycle on the latest inputs: plan/local, then any MODE / GOAL_REACHED event."""

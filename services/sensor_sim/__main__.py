@@ -11,6 +11,7 @@ import numpy as np
 from services.common import run_service
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared import messages as m
+from shared.timeline import Timeline
 from shared.params import parse_settings, replace_from_strings
 
 
@@ -25,26 +26,30 @@ def main(ctx) -> int:
     latest = {}
     lock = threading.Lock()
     period = 1.0 / params.rate_hz
-    state = {"next": 0.0, "t0": None}
+    state = {"next": 0.0}
+    timeline = Timeline()
 
     def on_state(key, msg):
         with lock:
             latest["state"] = msg
 
-    def on_event(key, msg):
-        # [decision] the world's time (motion start_s) counts from the start of the mission: the vehicle
-        # at its altitude, as in `agpf sim`; take-off time does not shift the scenario
-        if msg["kind"] == "PHASE" and msg["detail"].get("phase") == "FLY" and state["t0"] is None:
-            state["t0"] = float(msg["stamp"])
-
     def on_clock(key, msg):
         t_clock = msg["stamp"]
-        t = max(t_clock - state["t0"], 0.0) if state["t0"] is not None else 0.0
         with lock:
+            if not timeline.accept(t_clock):
+                ctx.reject(key, f"stamp {t_clock:.3f} is not on the clock's timeline (latest {timeline.latest:.3f})")
+                return
+            if t_clock + 1e-9 < state["next"] - period - 1e-9:
+                state["next"] = 0.0  # the clock restarted
             vs = latest.get("state")
             if vs is None or t_clock + 1e-9 < state["next"]:
                 return
             state["next"] = (math.floor(t_clock / period + 1e-9) + 1) * period
+            ctx.t = t_clock
+        # [decision] the world's time (motion start_s) counts from the start of the mission: the vehicle
+        # at its altitude, as in `agpf sim`; take-off time does not shift the scenario
+        t0 = vs.get("mission_start_s")
+        t = max(t_clock - t0, 0.0) if t0 is not None else 0.0
         pos = np.array(vs["position"], dtype=float)
         ranges = lidar.scan(t, pos, vs["yaw_rad"], rng)
         angles = params.beam_angles_rad()
@@ -56,7 +61,6 @@ def main(ctx) -> int:
             for o in ctx.world.obstacles]})
 
     ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
     ctx.bus.subscribe("agpf/sim/clock", on_clock)
     ctx.stop.wait()
     return 0

@@ -5,7 +5,9 @@ Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
 HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
 the world's altitude; lands on GOAL_REACHED. When the planner's setpoints go
 stale (older than 0.5 s of sim time) it streams a hold at the current position
-itself. `--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL
+itself; a setpoint off the map, too fast or from the future never reaches the
+autopilot (guard.py). Each state names when the mission started
+(`mission_start_s`, world time 0), so a restarted service knows it too. `--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL
 instead (PX4's offboard port is 14540).
 """
 
@@ -20,6 +22,7 @@ import numpy as np
 
 from services.common import run_service
 from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared import messages as m
 from shared.types import Setpoint, VehicleState
@@ -48,9 +51,14 @@ def main(ctx) -> int:
     state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
     latest: dict = {"sp": None, "sp_stamp": -1.0}
+    now = {"t": 0.0, "mission_start": None}
     lock = threading.Lock()
 
     def on_setpoint(key, msg):
+        why = setpoint_problem(msg, now["t"], world)
+        if why:
+            ctx.reject(key, why)  # never to the autopilot: the vehicle keeps the last good one, then holds
+            return
         with lock:
             latest["sp"], latest["sp_stamp"] = m.setpoint_from_payload(msg), float(msg["stamp"])
 
@@ -70,19 +78,23 @@ def main(ctx) -> int:
                 client.link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
+            now["t"] = ctx.t = t
             state = VehicleState(client.position, client.velocity, *client.attitude,
                                  landed=client.landed_state == 1)
             # the state of tick t before the tick itself: one session delivers in order, so whoever acts on
             # tick t (planner_local, sensor_sim) holds the state of t, in the live system and in a replay
-            state_pub.put(m.vehicle_state_payload(t, 0, state, client.armed, client.mode or "UNKNOWN"))
+            state_pub.put(m.vehicle_state_payload(t, 0, state, client.armed, client.mode or "UNKNOWN",
+                                                  now["mission_start"]))
             clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
-                planner_sp = latest["sp"] if t - latest["sp_stamp"] <= STALE_S else None
+                planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
             if seq.phase == "FLY" and planner_sp is None:
                 planner_sp = Setpoint(client.position.copy(), np.zeros(3))  # our own hold
             sp = seq.step(t, client, planner_sp)
             if sp is not None:
                 client.send_setpoint(sp, int(t * 1000))
+            if seq.phase == "FLY" and now["mission_start"] is None:
+                now["mission_start"] = t  # world time 0: the vehicle at its altitude (DESIGN.md 3)
             if seq.phase != phase:
                 event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "PHASE",
                                "detail": {"phase": seq.phase, "mode": client.mode}})
