@@ -1,0 +1,236 @@
+"""Bad input, in process and fast (property-based, bounded): decoding refuses by name and never crashes, the
+planner nodes refuse what would stop them and never emit a non-finite or off-map setpoint, vehicle_sim's
+guard keeps unsafe setpoints from the autopilot, stamps move forward only in plausible steps.
+
+The same inputs against running processes are in tests/test_faults.py (marked slow)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from services.planner_global.node import GlobalNode
+from services.planner_local.node import PLAN, SETPOINT, LocalNode
+from services.vehicle_sim.guard import is_fresh, setpoint_problem
+from shared import messages as m
+from shared.bus import MemoryBus
+from shared.planners import plan
+from shared.timeline import Timeline
+from shared.world import load_world
+from tests.test_messages import SAMPLES
+
+FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**12, 10**12) | st.floats(allow_nan=False) | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner, max_size=5),
+    max_leaves=30)
+
+
+def mutations(sample: dict):
+    """A valid message with one field dropped, retyped, made non-finite, or blown up."""
+    keys = sorted(sample)
+    return st.one_of(
+        st.sampled_from(keys).map(lambda k: {kk: v for kk, v in sample.items() if kk != k}),
+        st.tuples(st.sampled_from(keys), json_values).map(lambda kv: {**sample, kv[0]: kv[1]}),
+        st.sampled_from(keys).map(lambda k: {**sample, k: [1.0] * 200_001}),
+        st.sampled_from(keys).map(lambda k: {**sample, k: float("nan")}),
+        st.sampled_from(keys).map(lambda k: {**sample, k: float("inf")}),
+    )
+
+
+def as_bytes(payload) -> bytes:
+    return json.dumps(payload, allow_nan=True).encode()  # NaN and Infinity as a careless sender writes them
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_decode_refuses_bad_payloads_by_name_and_never_crashes(name):
+    @FAST
+    @given(st.one_of(st.binary(max_size=300), json_values.map(as_bytes), mutations(SAMPLES[name]).map(as_bytes)))
+    def check(data):
+        try:
+            msg = m.decode(name, data)
+        except m.MessageError as exc:
+            assert str(exc).startswith(name)
+            return
+        m.validate(name, msg)  # what gets through is valid, and finite
+        assert "NaN" not in json.dumps(msg) and "Infinity" not in json.dumps(msg)
+
+    check()
+
+
+def test_a_bus_counts_bad_messages_and_the_handler_never_sees_them():
+    bus = MemoryBus()
+    seen = []
+    bus.subscribe("agpf/uav0/sensor/scan", lambda key, msg: seen.append(msg))
+    bus.put_raw("agpf/uav0/sensor/scan", b'{"stamp": NaN}')
+    bus.put_raw("agpf/uav0/sensor/scan", b"\xff\xfe")
+    bus.put_raw("agpf/uav0/sensor/scan", m.encode("agpf.Scan", SAMPLES["agpf.Scan"]))
+    assert len(seen) == 1 and bus.rejected.counts["agpf/uav0/sensor/scan"] == 2
+    counts, why = bus.rejected.snapshot()
+    assert counts == {"agpf/uav0/sensor/scan": 2} and "agpf.Scan" in why["agpf/uav0/sensor/scan"]
+
+
+def test_a_ring_keeps_only_the_newest_and_validates_on_drain():
+    bus = MemoryBus()
+    ring = bus.subscribe_latest("agpf/uav0/mission/goal", capacity=2)
+    for x in range(1000):
+        bus.put_raw("agpf/uav0/mission/goal", m.encode("agpf.Goal", {"stamp": 0.0, "seq": x, "position": [x, 1]}))
+    bus.put_raw("agpf/uav0/mission/goal", b"garbage")
+    drained = ring.drain()
+    assert [msg["seq"] for _, msg in drained] == [999]  # 998 was pushed out by the garbage, which is refused
+    assert bus.rejected.counts["agpf/uav0/mission/goal"] == 1 and ring.drain() == []
+
+
+def test_timeline_moves_forward_in_plausible_steps_and_follows_a_restart():
+    tl = Timeline(max_jump_s=5.0, resync_after=5)
+    assert tl.accept(1.0) and tl.accept(1.02) and tl.accept(1.02)
+    assert not tl.accept(1e9)  # the far future
+    assert not tl.accept(0.5)  # the past
+    assert tl.accept(1.04) and tl.latest == 1.04
+    restarted = [0.02 * k for k in range(5)]  # a rebooted clock, consistent with itself
+    assert [tl.accept(t) for t in restarted] == [False] * 4 + [True]
+    assert tl.latest == restarted[-1]
+    assert [tl.accept(t) for t in (1e9, 50.0, 1e9, 60.0, 1e9)] == [False] * 5  # scattered junk never resyncs
+
+
+# ------------------------------------------------------------------ planner_local's node
+
+WORLD = load_world("map3")
+
+
+def _state(t, xy=(0.0, 0.0)):
+    return {"stamp": t, "seq": int(t * 50), "position": [xy[0], xy[1], 3.0], "velocity": [0.5, 0.5, 0.0],
+            "roll_rad": 0.0, "pitch_rad": 0.0, "yaw_rad": 0.0, "armed": True, "mode": "OFFBOARD", "landed": False}
+
+
+def _scan(t, xy=(0.0, 0.0), r=None):
+    return {"stamp": t, "seq": int(t * 10), "position": [xy[0], xy[1], 3.0], "yaw_rad": 0.0,
+            "angle_min_rad": -math.pi, "angle_increment_rad": math.pi / 180, "range_max_m": 5.0,
+            "ranges": [r] * 360}
+
+
+@pytest.fixture(scope="module")
+def global_path():
+    from shared.planners import KnownMap
+
+    result = plan("agpf", KnownMap.build(WORLD))
+    return {"stamp": 0.0, "seq": 0, "goal": result.path[-1].tolist(), "path": result.path.tolist(), "astar": [],
+            "success": True, "reason": "reached", "length_m": result.length_m}
+
+
+@pytest.fixture(scope="module")
+def node_factory(global_path):
+    known = LocalNode(WORLD).known
+
+    def make():
+        node = LocalNode(WORLD, known=known)
+        node.on_global(global_path)
+        return node
+    return make
+
+
+def test_a_scan_from_the_future_is_refused_and_cannot_push_real_ones_out(node_factory):
+    node = node_factory()
+    assert node.on_state(_state(1.0)) is None
+    assert node.on_scan(_scan(0.9)) is None
+    for k in range(20):  # a flood from the future
+        assert "ahead" in node.on_scan({**_scan(1e6 + k), "seq": k})
+    for k in range(20):  # and from the past: older than all kept, of no use, no harm
+        node.on_scan({**_scan(0.1 + 0.001 * k), "seq": 100 + k})
+    out = node.tick(1.0)
+    plan_msg = next(p for s, p in out if s == PLAN)
+    assert plan_msg["inputs"]["scan"] == {"stamp": 0.9, "seq": 9}
+
+
+def test_same_stamp_twice_keeps_the_first(node_factory):
+    node = node_factory()
+    node.on_state(_state(1.0))
+    assert node.on_scan(_scan(0.9, r=4.0)) is None
+    assert node.on_scan(_scan(0.9, r=4.0)) is None  # an exact repeat is no fault
+    assert "same stamp" in node.on_scan({**_scan(0.9, r=1.0), "seq": 77})
+    out = dict(node.tick(1.0))
+    assert out[PLAN]["inputs"]["scan"]["seq"] == 9
+
+
+def test_a_state_off_the_timeline_is_refused(node_factory):
+    node = node_factory()
+    assert node.on_state(_state(1.0)) is None
+    assert "timeline" in node.on_state(_state(1e7))
+    assert "timeline" in node.on_state(_state(0.5))
+    assert node.on_state(_state(1.02)) is None
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(junk=st.lists(st.tuples(st.sampled_from(["state", "scan", "tracks"]),
+                               st.sampled_from(["stale", "future", "nan_free_weird", "ok_shifted"]),
+                               st.floats(0.0, 1.0)), max_size=40))
+def test_the_planner_keeps_planning_and_never_emits_an_unsafe_setpoint(node_factory, junk):
+    """A flight of 3 s at 50 Hz with junk mixed in: a plan every 0.1 s, every setpoint finite and on the map."""
+    node = node_factory()
+    rng = np.random.default_rng(len(junk))
+    plans, setpoints = [], []
+    j = 0
+    for k in range(150):
+        t = round(0.02 * (k + 1), 3)
+        xy = (0.02 * k, 0.02 * k)
+        while j < len(junk) and junk[j][2] * 3.0 <= t:
+            key, kind, u = junk[j]
+            stamp = {"stale": t - 50.0 * u - 1.0, "future": t + 1e3 * (u + 0.01),
+                     "nan_free_weird": t - 0.01, "ok_shifted": t - 0.005}[kind]
+            stamp = max(stamp, 0.0)
+            if key == "state":
+                node.on_state({**_state(stamp, (rng.uniform(-50, 50), rng.uniform(-50, 50))), "seq": 10**6 + j})
+            elif key == "scan":
+                node.on_scan({**_scan(stamp, xy, r=float(rng.uniform(0.0, 5.0))), "seq": 10**6 + j})
+            else:
+                node.on_tracks({"stamp": stamp, "seq": 10**6 + j, "tracks": [
+                    {"id": "x", "position": [float(rng.uniform(-1e4, 1e4)), 0.0], "velocity": [1e3, -1e3],
+                     "radius_m": float(rng.uniform(0, 1e3))}]})
+            j += 1
+        node.on_state(_state(t, xy))
+        if k % 5 == 0:
+            node.on_scan(_scan(t, xy))
+        for suffix, payload in node.tick(t):
+            (plans if suffix == PLAN else setpoints if suffix == SETPOINT else []).append(payload)
+    # 10 Hz over 3 s, whatever the junk; a bad *first* state (nothing yet to judge it by) costs at most the
+    # 20 ticks (0.4 s) the timeline takes to follow the real clock again
+    assert len(plans) >= 30 - 4 - 1
+    lo, hi = WORLD.bounds_min, WORLD.bounds_max
+    for sp in setpoints:
+        m.validate("agpf.Setpoint", {**sp, "seq": 0})  # finite, well-formed
+        assert lo[0] <= sp["position"][0] <= hi[0] and lo[1] <= sp["position"][1] <= hi[1]
+
+
+# ------------------------------------------------------------------ planner_global's node and vehicle_sim's guard
+
+def test_a_goal_off_the_map_is_rejected_and_a_repeated_goal_is_not_replanned():
+    node = GlobalNode(WORLD)
+    [(suffix, event)] = node.on_goal({"stamp": 0.0, "seq": 0, "position": [1e6, 3.0]})
+    assert suffix == "event" and event["kind"] == "GOAL_REJECTED"
+    goal = {"stamp": 0.0, "seq": 1, "position": WORLD.goal[:2].tolist()}
+    [(suffix, path)] = node.on_goal(goal)
+    assert suffix == "plan/global" and path["success"]
+    assert node.is_current({**goal, "seq": 2})
+    node.on_state(_state(2.0, (3.0, 3.0)))  # the vehicle has moved on: the same goal is planned again
+    assert not node.is_current({**goal, "seq": 3})
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"position": [1e4, 0.0, 3.0]}, "bounds"), ({"position": [1.0, 1.0, 100.0]}, "altitude"),
+    ({"velocity": [30.0, 0.0, 0.0]}, "speed"), ({"acceleration": [0.0, 50.0, 0.0]}, "acceleration"),
+    ({"stamp": 1e6}, "ahead")])
+def test_the_guard_keeps_unsafe_setpoints_from_the_autopilot(change, words):
+    ok = {"stamp": 5.0, "seq": 0, "position": [1.0, 1.0, 3.0], "velocity": [1.0, 0.0, 0.0], "acceleration": None,
+          "yaw_rad": None, "mode": "FOLLOW_GLOBAL"}
+    assert setpoint_problem(ok, 5.0, WORLD) is None
+    assert words in setpoint_problem({**ok, **change}, 5.0, WORLD)
+
+
+def test_a_setpoint_is_flown_only_while_fresh():
+    assert is_fresh(5.0, 5.2, 0.5) and not is_fresh(5.0, 5.6, 0.5)
+    assert not is_fresh(1e6, 5.0, 0.5)  # from the future: never fresh (it used to be fresh forever)
