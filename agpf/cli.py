@@ -291,8 +291,9 @@ def cmd_inspect(args) -> int:
         raise InputError("recording", f"{args.recording!r} is not a readable MCAP file: {exc}") from None
     if not topics:
         raise InputError("recording", f"{args.recording!r} holds no complete message")
-    start = min(t["first_s"] for t in topics.values())
-    end = max(t["last_s"] for t in topics.values())
+    sim = [t for name, t in topics.items() if name.startswith("agpf/")] or list(topics.values())
+    start = min(t["first_s"] for t in sim)  # sim time: Foxglove channels are stamped with receive time
+    end = max(t["last_s"] for t in sim)
     for name, t in sorted(topics.items()):
         span = t["last_s"] - t["first_s"]
         t["rate_hz"] = (t["count"] - 1) / span if span > 0 else None
@@ -399,6 +400,25 @@ def cmd_export(args) -> int:
     if rec.count == 0:
         raise InputError("recording", f"{args.recording!r} holds no agpf message")
     emit({"recording": args.recording, "out": args.out, "messages": rec.count, "foxglove_messages": rec.derived})
+    return EXIT_OK
+
+
+def cmd_recover(args) -> int:
+    """Salvage a recording whose recorder was killed: every complete message into a finished file."""
+    from services.recorder.mcap_io import is_complete, recover
+
+    path = _recording_arg(args.recording)
+    out = Path(args.out) if args.out else path.with_suffix(".recovered.mcap")
+    if out.resolve() == path.resolve():
+        raise InputError("--out", "must differ from the recording")
+    complete = is_complete(path)
+    summary = recover(path, out)
+    if summary["messages"] == 0:
+        out.unlink(missing_ok=True)
+        raise InputError("recording", f"{args.recording!r} holds no complete message")
+    log.info("%s: %d messages recovered into %s (%s)", path, summary["messages"], out,
+             "the file was complete" if complete else "the file was cut short")
+    emit({"recording": str(path), "out": str(out), "was_complete": complete, **summary})
     return EXIT_OK
 
 
@@ -518,6 +538,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--until", type=float, help="keep the messages stamped up to this sim time (s)")
     p.add_argument("--out", required=True, help="the MCAP file to write")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("recover", help="salvage a recording cut short (recorder killed): a finished copy")
+    p.add_argument("recording")
+    p.add_argument("--out", help="the MCAP file to write (default: RECORDING.recovered.mcap)")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],

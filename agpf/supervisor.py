@@ -62,6 +62,7 @@ class Child:
     restarts: int = 0
     next_restart: float = 0.0
     pids: list[int] = field(default_factory=list)
+    part: int = 0  # the recorder: how many files it has begun
 
     def start(self) -> None:
         logf = open(self.log_path, "ab")
@@ -97,6 +98,9 @@ class Mission:
         self._last_mode_t: float | None = None
         self.cycle_ms: list[float] = []
         self.mission_t0: float | None = None  # when the vehicle began the mission at altitude (world time 0)
+        self.failsafes: list[list] = []  # [sim t, autopilot mode] each time the autopilot took over
+        self.rejected: dict[str, dict[str, int]] = {}  # service -> key -> messages it refused
+        self.last_state_wall: float | None = None
         self.lock = threading.Lock()
 
     def on_any(self, key, data, encoding) -> None:
@@ -105,6 +109,7 @@ class Mission:
     def on_state(self, key, msg) -> None:
         p = np.array(msg["position"], dtype=float)
         t = float(msg["stamp"])
+        self.last_state_wall = time.monotonic()
         if msg.get("mission_start_s") is not None:
             self.mission_t0 = float(msg["mission_start_s"])
         if p[2] < 0.5 * self.world.altitude_m:
@@ -130,7 +135,14 @@ class Mission:
                 self.mode_changes.append([t, mode])
 
     def on_event(self, key, msg) -> None:
-        if msg["kind"] == "GOAL_REACHED":
+        if msg["kind"] == "FAILSAFE":
+            with self.lock:
+                self.failsafes.append([float(msg["stamp"]), msg["detail"].get("mode")])
+            log.warning("t=%.2f the autopilot took over: %s", msg["stamp"], msg["detail"].get("mode"))
+        elif msg["kind"] == "REJECTED":
+            with self.lock:
+                self.rejected[msg["source"]] = dict(msg["detail"].get("counts", {}))
+        elif msg["kind"] == "GOAL_REACHED":
             self.goal_reached = True
         elif msg["kind"] == "LANDED":
             self.landed = True
@@ -193,8 +205,16 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                     {"stamp": mission.traj[-1][0], "source": "supervisor", "kind": "COLLISION",
                      "detail": {"min_clearance_m": min(mission.min_static, mission.min_dynamic)}})
                 break
+            lost = _vehicle_lost(children, mission, autopilot)
+            if lost:
+                reason = f"vehicle lost: {lost}"
+                log.error(reason)
+                break
             for child in children:
                 if child.proc.poll() is not None and time.monotonic() >= child.next_restart:
+                    if child.name == "recorder":  # a new file: what the killed one flushed stays as it is
+                        child.part += 1
+                        child.argv[child.argv.index("--out") + 1] = str(_part_path(Path(record), child.part))
                     child.restarts += 1
                     child.next_restart = time.monotonic() + min(2.0 ** child.restarts, 10.0)
                     log.warning("%s exited with %s: restart %d", child.name, child.proc.returncode, child.restarts)
@@ -219,6 +239,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         router.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    recorder_parts = next((c.part + 1 for c in children if c.name == "recorder"), 0)
     traj = np.array(mission.traj) if mission.traj else np.zeros((0, 4))
     flown = float(np.hypot(*np.diff(traj[:, 1:3], axis=0).T).sum()) if len(traj) > 1 else 0.0
     m_all = min(mission.min_static, mission.min_dynamic)
@@ -233,9 +254,30 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         "modes": {k: round(v, 3) for k, v in mission.modes.items()},
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
         "keys_seen": sorted(mission.keys), "record": record,
+        "record_parts": [str(_part_path(Path(record), k)) for k in range(recorder_parts)] if record else [],
+        "failsafes": mission.failsafes, "rejected": mission.rejected,
         "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,
                               "cpu_s": cpu.get(c.name)} for c in children},
     }
+
+
+VEHICLE_SILENT_S = 5.0
+
+
+def _vehicle_lost(children: list[Child], mission: Mission, autopilot: str) -> str | None:
+    """Why the vehicle is gone, if it is: the simulated one dies with vehicle_sim; any falls silent."""
+    vehicle = next((c for c in children if c.name == "vehicle_sim"), None)
+    if autopilot == "internal" and vehicle is not None and vehicle.proc.poll() is not None:
+        return (f"vehicle_sim exited ({vehicle.proc.returncode}); the internal autopilot and its vehicle went "
+                "with it, so it is not restarted")
+    if mission.last_state_wall is not None and time.monotonic() - mission.last_state_wall > VEHICLE_SILENT_S:
+        return f"no vehicle/state for {VEHICLE_SILENT_S:.0f} s (the MAVLink link or vehicle_sim is down)"
+    return None
+
+
+def _part_path(record: Path, part: int) -> Path:
+    """The recording's first file is as asked; a restarted recorder writes F.1.mcap, F.2.mcap, ..."""
+    return record if part == 0 else record.with_suffix(f".{part}{record.suffix}")
 
 
 def _cpu_seconds(pid: int) -> float | None:

@@ -139,6 +139,33 @@ class Latest:
         return out
 
 
+class _DedupeRing:
+    """The newest `capacity` distinct payloads; one equal to any of the last `memory` seen is dropped."""
+
+    def __init__(self, capacity: int, memory: int = 64):
+        self.ring: deque = deque(maxlen=capacity)
+        self.seen: deque = deque(maxlen=memory)
+        self.seen_set: set = set()
+        self.lock = threading.Lock()
+
+    def add(self, key: str, data: bytes) -> None:
+        h = hash(data)
+        with self.lock:
+            if h in self.seen_set:
+                return
+            if len(self.seen) == self.seen.maxlen:
+                self.seen_set.discard(self.seen[0])
+            self.seen.append(h)
+            self.seen_set.add(h)
+            self.ring.append((key, data))
+
+    def pull(self) -> list[tuple[str, bytes]]:
+        with self.lock:
+            out = list(self.ring)
+            self.ring.clear()
+        return out
+
+
 class ZenohBus(_BusBase):
     """The bus over a Zenoh session."""
 
@@ -167,7 +194,15 @@ class ZenohBus(_BusBase):
             self._deliver(str(sample.key_expr), sample.payload.to_bytes(), handler, name)
         self._keep.append(self.session.declare_subscriber(key_expr, on_sample))
 
-    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None) -> Latest:
+    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None,
+                         dedupe: bool = False) -> Latest:
+        """A bounded ring of the newest samples. `dedupe`: a payload seen lately is dropped on arrival, so
+        that a publisher repeating an old message cannot push a new one out (costs a Python call per sample)."""
+        if dedupe:
+            ring = _DedupeRing(capacity)
+            self._keep.append(self.session.declare_subscriber(
+                key_expr, lambda sample: ring.add(str(sample.key_expr), sample.payload.to_bytes())))
+            return Latest(self, name, ring.pull)
         sub = self.session.declare_subscriber(key_expr, self._zenoh.handlers.RingChannel(capacity))
         self._keep.append(sub)
 
@@ -260,15 +295,13 @@ class MemoryBus(_BusBase):
     def subscribe_raw(self, key_expr: str, handler) -> None:
         self._raw.append((key_expr, handler))
 
-    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None) -> Latest:
-        ring: deque = deque(maxlen=capacity)
-        self._raw.append((key_expr, lambda key, data, enc: ring.append((key, data))))
-
-        def pull() -> list[tuple[str, bytes]]:
-            out = list(ring)
-            ring.clear()
-            return out
-        return Latest(self, name, pull)
+    def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None,
+                         dedupe: bool = False) -> Latest:
+        ring = _DedupeRing(capacity, memory=64 if dedupe else 0)
+        if not dedupe:
+            ring.add = lambda key, data: ring.ring.append((key, data))
+        self._raw.append((key_expr, lambda key, data, enc: ring.add(key, data)))
+        return Latest(self, name, ring.pull)
 
     def token(self, key: str):
         self.tokens.add(key)

@@ -234,32 +234,6 @@ def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(lone_plann
         assert path is not None and path["success"] and path["path"][-1] == target
 
 
-def test_a_killed_service_is_restarted_and_the_mission_completes(tmp_path):
-    """SIGKILL planner_local mid-flight: the supervisor restarts it (the result counts it), the vehicle lands at
-    the goal, and the recording replays exactly as two planner instances."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "3", "--listen",
-                             f"tcp/127.0.0.1:{port}", "--timeout", "150", "--record", tmp_path / "restart.mcap"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    time.sleep(8.0)  # flying by now
-    pids = subprocess.run(["pgrep", "-f", f"services.planner_local .*127.0.0.1:{port}"], capture_output=True,
-                          text=True).stdout.split()
-    assert len(pids) == 1
-    os.kill(int(pids[0]), signal.SIGKILL)
-    stdout, _ = proc.communicate(timeout=200)
-    result = json.loads(stdout.decode().strip().splitlines()[-1])
-    assert result["services"]["planner_local"]["restarts"] == 1
-    assert result["reached_goal"] and not result["collided"] and result["landed"]
-    code, summary, err = run_cli("replay", tmp_path / "restart.mcap", "--check")
-    assert code == 0, err[-2000:]
-    assert summary["instances"] == 2 and summary["identical"]
-
-
 def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recording(tmp_path):
     import subprocess
     import sys

@@ -26,8 +26,9 @@ def main(ctx) -> int:
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PLAN, SETPOINT, EVENT)}
     keys = {name: ctx.key(f"agpf/{{vid}}/{suffix}") for name, suffix in (
         ("scan", "sensor/scan"), ("tracks", "sensor/tracks"), ("state", "vehicle/state"), ("global", "plan/global"))}
-    # scans, tracks and paths wait in bounded rings (Zenoh drops the oldest): a flood cannot queue up work
-    rings = {name: ctx.bus.subscribe_latest(keys[name], capacity)
+    # scans, tracks and paths wait in bounded rings (the oldest go): a flood cannot queue up work, and a
+    # repeated message cannot push a new one out
+    rings = {name: ctx.bus.subscribe_latest(keys[name], capacity, dedupe=True)
              for name, capacity in (("scan", 8), ("tracks", 8), ("global", 4))}
     feeds = {"scan": node.on_scan, "tracks": node.on_tracks, "global": on_global_path(node)}
     lock = threading.Lock()

@@ -81,7 +81,7 @@ class LocalParams:
     dyn_min_speed_mps: float = 0.1  # a track slower than this is treated as a static obstacle
     dyn_react_m: float = 1.5  # react to a dynamic obstacle whose closest approach comes within radius + this
     goal_tol_m: float = 0.2  # GOAL_REACHED within this distance of the goal
-    stale_s: float = 0.5  # HOLD when the scan or the state is older than this
+    stale_s: float = 0.3  # HOLD when the scan or the state is older than this (3 scan periods at 10 Hz)
     arc_samples: int = 181  # points on the half circle of Eq. 19
     repel_known: bool = True  # [decision] repel from every return, known obstacles too (the paper: unknown ones)
     memory_s: float = 10.0  # unknown static returns are remembered this long (0 = the latest scan only)

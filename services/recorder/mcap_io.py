@@ -71,6 +71,11 @@ class Recording:
                 self.derived += 1
         self.maybe_flush()
 
+    def add_raw(self, topic: str, schema_name: str | None, data: bytes, log_ns: int, publish_ns: int) -> None:
+        """A message copied as it is from another recording (agpf recover)."""
+        self._write(topic, schema_name, data, log_ns, publish_ns)
+        self.count += 1
+
     def _write(self, topic: str, name: str | None, data: bytes, log_ns: int, publish_ns: int) -> None:
         channel = self._channel(topic, name)
         seq = self._seq.get(topic, 0)
@@ -109,3 +114,28 @@ def read_messages(path: str | Path) -> Iterator[tuple[str, int, int, bytes, str 
                     (schema.name if schema is not None else None)
         except Exception:  # a cut-short file ends in an incomplete record: stop there
             return
+
+
+def is_complete(path: str | Path) -> bool:
+    """Whether a recording was finished (summary and footer written), not cut short."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            return make_reader(f).get_summary() is not None
+    except Exception:
+        return False
+
+
+def recover(path: str | Path, out: str | Path) -> dict:
+    """Copy every complete message of a cut-short (or any) recording into a finished file."""
+    rec = Recording(out, chunk_size=4 << 20)
+    last_ns, topics = None, {}
+    try:
+        for topic, log_ns, publish_ns, data, schema in read_messages(path):
+            rec.add_raw(topic, schema, data, log_ns, publish_ns)
+            topics[topic] = topics.get(topic, 0) + 1
+            last_ns = log_ns if last_ns is None else max(last_ns, log_ns)
+    finally:
+        rec.finish()
+    return {"messages": rec.count, "topics": topics, "last_log_time_ns": last_ns}

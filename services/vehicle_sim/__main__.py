@@ -4,8 +4,7 @@ Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
 (the autopilot's boot time), vehicle/state from LOCAL_POSITION_NED, ATTITUDE and
 HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
 the world's altitude; lands on GOAL_REACHED. When the planner's setpoints go
-stale (older than 0.5 s of sim time) it streams a hold at the current position
-itself; a setpoint off the map, too fast or from the future never reaches the
+stale (older than 0.3 s of sim time) it brakes and holds where it stopped; a setpoint off the map, too fast or from the future never reaches the
 autopilot (guard.py). Each state names when the mission started
 (`mission_start_s`, world time 0), so a restarted service knows it too. `--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL
 instead (PX4's offboard port is 14540).
@@ -29,7 +28,10 @@ from shared.types import Setpoint, VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
 SETPOINT_PERIOD_S = 0.02
-STALE_S = 0.5
+STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
+HOLD_LATCH_MPS = 0.2  # braking ends and the hold position is latched below this speed
+HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
+FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
 
 
 def main(ctx) -> int:
@@ -70,6 +72,8 @@ def main(ctx) -> int:
     ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
     next_tick = 0.0
     phase = None
+    last_mode = None
+    own_hold = None
     try:
         while not ctx.stop.is_set():
             client.poll(time.monotonic())
@@ -89,10 +93,29 @@ def main(ctx) -> int:
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
             if seq.phase == "FLY" and planner_sp is None:
-                planner_sp = Setpoint(client.position.copy(), np.zeros(3))  # our own hold
+                # like PX4's hold: brake where it is, then hold where it stopped
+                speed = float(np.hypot(*client.velocity[:2]))
+                if own_hold is None and speed > HOLD_LATCH_MPS:
+                    brake = np.zeros(3)
+                    brake[:2] = -HOLD_BRAKE_MPS2 * client.velocity[:2] / speed  # PX4's MPC_ACC_HOR
+                    planner_sp = Setpoint(client.position.copy(), np.zeros(3), brake)
+                else:
+                    if own_hold is None:
+                        own_hold = client.position.copy()
+                        log.warning("t=%.2f no fresh setpoint for %.2f s: holding at %s", t, STALE_S,
+                                    np.round(own_hold, 2).tolist())
+                    planner_sp = Setpoint(own_hold.copy(), np.zeros(3))
+            elif planner_sp is not None:
+                own_hold = None
             sp = seq.step(t, client, planner_sp)
             if sp is not None:
                 client.send_setpoint(sp, int(t * 1000))
+            if seq.phase == "FLY" and client.mode != last_mode and client.mode in FAILSAFE_MODES \
+                    and not seq.land_requested:
+                log.warning("t=%.2f the autopilot left OFFBOARD for %s", t, client.mode)
+                event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "FAILSAFE",
+                               "detail": {"mode": client.mode, "position": client.position.tolist()}})
+            last_mode = client.mode
             if seq.phase == "FLY" and now["mission_start"] is None:
                 now["mission_start"] = t  # world time 0: the vehicle at its altitude (DESIGN.md 3)
             if seq.phase != phase:
