@@ -416,5 +416,6 @@ def test_a_flood_on_scans_and_goals_keeps_the_planner_on_time(tmp_path):
     assert sent / flood_s >= 15000
     assert rate > 9.0
     assert "HOLD" not in modes  # the real scans kept coming through the flood
+    assert len(plans) == cycles  # and the recorder, flooded too, lost none of them
     assert all(peak[s] < rss0[s] + 100_000 for s in ("planner_local", "planner_global"))  # < 100 MB more
     assert all(v["restarts"] == 0 for v in result["services"].values())
