@@ -158,7 +158,7 @@ def cmd_up(args) -> int:
     if args.autopilot != "internal" and not re.fullmatch(r"udp:[\w.\-]+:\d+", args.autopilot):
         raise InputError("--autopilot", f"expected internal or udp:HOST:PORT, got {args.autopilot!r}")
     res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
-                 settings=args.set)
+                 settings=args.set, secure=args.secure)
     log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
              "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
@@ -216,13 +216,17 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
-def _tool_bus(endpoint: str):
+def _tool_bus(endpoint: str, config_file: str | None = None):
     from shared.bus import ZenohBus, zenoh_config
 
+    if config_file and not Path(config_file).is_file():
+        raise InputError("--zenoh-config", f"{config_file!r} is not a file")
     try:
-        return ZenohBus(zenoh_config("client", connect=[endpoint]))
-    except Exception as exc:  # zenoh.ZError: nobody listens there
-        raise InputError("--connect", f"no Zenoh router answers at {endpoint} ({str(exc).split('!')[0]})") from None
+        return ZenohBus(zenoh_config("client", connect=[endpoint], config_file=config_file))
+    except Exception as exc:  # zenoh.ZError: nobody listens there, or the router refused the login
+        where = config_file or endpoint
+        raise InputError("--connect", f"no Zenoh router answers (or it refused the login) at {where} "
+                                      f"({str(exc).split('!')[0]})") from None
 
 
 def cmd_echo(args) -> int:
@@ -230,7 +234,7 @@ def cmd_echo(args) -> int:
     import signal
     import threading
 
-    bus = _tool_bus(args.connect)
+    bus = _tool_bus(args.connect, args.zenoh_config)
     done = threading.Event()
     count = {"n": 0}
     lock = threading.Lock()
@@ -264,7 +268,7 @@ def cmd_goal(args) -> int:
     import time as _time
 
     xy = parse_xy(args.position, "position")
-    bus = _tool_bus(args.connect)
+    bus = _tool_bus(args.connect, args.zenoh_config)
     try:
         _time.sleep(0.3)  # let the session join the router before the one-shot put
         bus.publisher(f"agpf/{args.vid}/mission/goal").put({"stamp": 0.0, "position": xy.tolist()})
@@ -360,7 +364,7 @@ def _replay_live(args, messages) -> int:
 
     if not args.rate > 0:
         raise InputError("--rate", f"must be > 0, got {args.rate}")
-    bus = _tool_bus(args.connect)
+    bus = _tool_bus(args.connect, args.zenoh_config)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -419,6 +423,15 @@ def cmd_recover(args) -> int:
     log.info("%s: %d messages recovered into %s (%s)", path, summary["messages"], out,
              "the file was complete" if complete else "the file was cut short")
     emit({"recording": str(path), "out": str(out), "was_complete": complete, **summary})
+    return EXIT_OK
+
+
+def cmd_secure_config(args) -> int:
+    """The router's and every user's Zenoh config for a secured deployment, with fresh passwords."""
+    from shared.security import write_configs
+
+    paths = write_configs(args.out, args.listen)
+    emit({"out": args.out, "files": {k: str(v) for k, v in paths.items()}})
     return EXIT_OK
 
 
@@ -481,6 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot", default="internal", help="internal (default) or udp:HOST:PORT (PX4 SITL)")
     p.add_argument("--timeout", type=float, default=300.0, help="give up after this many wall seconds")
     p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the router's endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--secure", action="store_true",
+                   help="every session logs in (fresh passwords for the run) and each key is put only by its owner")
     p.add_argument("--set", action="append", metavar="SERVICE.NAME=VALUE",
                    help="a service's parameter, e.g. planner_local.plan_rate_hz=2")
     p.set_defaults(func=cmd_up)
@@ -502,12 +517,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, default=0, help="stop after this many messages (default: until Ctrl-C)")
     p.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (default: never)")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the router (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", help="a Zenoh JSON5 config (e.g. the tool login of agpf up --secure)")
     p.set_defaults(func=cmd_echo)
 
     p = sub.add_parser("goal", help="send a goal to a running system")
     p.add_argument("position", help="x,y[,z] in metres (ENU)")
     p.add_argument("--vid", default="uav0")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the router (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", help="a Zenoh JSON5 config (e.g. the tool login of agpf up --secure)")
     p.set_defaults(func=cmd_goal)
 
     p = sub.add_parser("inspect", help="topics, counts, rates, duration and schemas of an MCAP recording")
@@ -530,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inputs-of", choices=["planner_local", "planner_global"],
                    help="--live: republish exactly what this service subscribes to (to drive a running one)")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="--live: the router (default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", help="--live: a Zenoh JSON5 config instead of --connect")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("export", help="copy a recording: with or without the Foxglove channels, cut to a time")
@@ -543,6 +561,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording")
     p.add_argument("--out", help="the MCAP file to write (default: RECORDING.recovered.mcap)")
     p.set_defaults(func=cmd_recover)
+
+    p = sub.add_parser("secure-config", help="write Zenoh configs with logins and key ownership (ACL)")
+    p.add_argument("--out", required=True, help="directory to write (made private: mode 0700)")
+    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="the router's endpoint, as clients reach it")
+    p.set_defaults(func=cmd_secure_config)
 
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],

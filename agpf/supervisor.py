@@ -17,6 +17,8 @@ import os
 import signal
 import subprocess
 import sys
+import shutil
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -26,6 +28,7 @@ import numpy as np
 import yaml
 
 from shared.bus import ZenohBus, zenoh_config
+from shared.security import write_configs
 from shared.geometry import WorldClearance
 from shared.world import World
 
@@ -149,13 +152,24 @@ class Mission:
 
 
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
-           listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None) -> dict:
-    """Run the mission with every service as its own process; returns the result."""
+           listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None,
+           secure: bool = False) -> dict:
+    """Run the mission with every service as its own process; returns the result.
+
+    `secure`: every session authenticates with its own fresh password and the router lets each key be put only
+    by its owner (shared/security.py); the configs live in a private temporary directory for the run.
+    """
     wall0 = time.monotonic()
     log_dir = Path(log_dir or ROOT / "out" / "logs")
     log_dir.mkdir(parents=True, exist_ok=True)
-    router = ZenohBus(zenoh_config("router", listen=[listen]))
-    watcher = ZenohBus(zenoh_config("client", connect=[listen]))
+    secrets_dir = configs = None
+    if secure:
+        secrets_dir = Path(tempfile.mkdtemp(prefix="agpf-secure-"))
+        configs = write_configs(secrets_dir, listen)
+        log.info("secure: sessions authenticate, keys are owned; tools log in with --zenoh-config %s",
+                 configs["tool"])
+    router = ZenohBus(zenoh_config("router", listen=[listen], config_file=configs and configs["router"]))
+    watcher = ZenohBus(zenoh_config("client", connect=[listen], config_file=configs and configs["supervisor"]))
     mission = Mission(world, vid)
     watcher.subscribe_raw("agpf/**", mission.on_any)
     watcher.subscribe(f"agpf/{vid}/vehicle/state", mission.on_state)
@@ -167,6 +181,8 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             continue
         argv = [sys.executable, "-m", spec["module"], "--world", world_arg, "--vid", vid, "--connect", listen,
                 "--rate", str(rate)]
+        if configs:
+            argv += ["--zenoh-config", str(configs[name])]
         if name == "recorder":
             argv += ["--out", str(Path(record).resolve())]
         if name == "vehicle_sim":
@@ -237,6 +253,8 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                     child.proc.wait()
         watcher.close()
         router.close()
+        if secrets_dir is not None:
+            shutil.rmtree(secrets_dir, ignore_errors=True)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     recorder_parts = next((c.part + 1 for c in children if c.name == "recorder"), 0)
@@ -255,7 +273,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
         "keys_seen": sorted(mission.keys), "record": record,
         "record_parts": [str(_part_path(Path(record), k)) for k in range(recorder_parts)] if record else [],
-        "failsafes": mission.failsafes, "rejected": mission.rejected,
+        "failsafes": mission.failsafes, "rejected": mission.rejected, "secure": secure,
         "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,
                               "cpu_s": cpu.get(c.name)} for c in children},
     }

@@ -419,3 +419,67 @@ def test_a_flood_on_scans_and_goals_keeps_the_planner_on_time(tmp_path):
     assert len(plans) == cycles  # and the recorder, flooded too, lost none of them
     assert all(peak[s] < rss0[s] + 100_000 for s in ("planner_local", "planner_global"))  # < 100 MB more
     assert all(v["restarts"] == 0 for v in result["services"].values())
+
+
+# ------------------------------------------------------------------ security on a running mission
+
+def _listening(pids: set[int]) -> list[str]:
+    """Local addresses of the TCP sockets these processes listen on (ss)."""
+    out = subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True).stdout.splitlines()
+    return [line.split()[3] for line in out if any(f"pid={pid}," in line for pid in pids)]
+
+
+def test_secure_mission_ignores_a_logged_in_tool_that_sends_setpoints_and_refuses_strangers(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    record = tmp_path / "secure.mcap"
+    err_path = tmp_path / "up.err"
+    with open(err_path, "wb") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "3",
+                                 "--listen", endpoint, "--timeout", "150", "--record", str(record), "--secure"],
+                                stdout=subprocess.PIPE, stderr=err, cwd=ROOT)
+        end = time.monotonic() + 30
+        tool_conf = None
+        while tool_conf is None:
+            assert time.monotonic() < end and proc.poll() is None
+            for line in err_path.read_text(errors="replace").splitlines():
+                if "--zenoh-config" in line:
+                    tool_conf = line.rsplit(" ", 1)[1]
+            time.sleep(0.1)
+        tool = ZenohBus(zenoh_config(config_file=tool_conf))
+        states = []
+        tool.subscribe("agpf/uav0/vehicle/state", lambda k, msg: states.append(msg))
+        end = time.monotonic() + 60
+        while not (states and states[-1].get("mission_start_s") is not None):
+            assert time.monotonic() < end
+            time.sleep(0.05)
+        anonymous = tmp_path / "anonymous.json5"
+        anonymous.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 2000},
+                                         "scouting": {"multicast": {"enabled": False}}}))
+        with pytest.raises(Exception):
+            ZenohBus(zenoh_config(config_file=anonymous))
+        pids = {proc.pid} | {int(p) for p in subprocess.run(["pgrep", "-f", f"services\\..* .*{port}"],
+                                                           capture_output=True, text=True).stdout.split()}
+        listening = _listening(pids)
+        hijack = 0
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:  # a logged-in tool tries to steer the vehicle 3 m off its path
+            s = states[-1]
+            tool.put_raw("agpf/uav0/cmd/setpoint", json.dumps({
+                "stamp": s["stamp"], "seq": 10**9 + hijack, "position": [s["position"][0] + 3.0, s["position"][1],
+                                                                         3.0],
+                "velocity": None, "acceleration": None, "yaw_rad": None, "mode": "FOLLOW_GLOBAL"}).encode())
+            tool.put_raw("agpf/uav0/vehicle/state", json.dumps({**s, "seq": 10**9 + hijack,
+                                                                "position": [9.0, 9.0, 3.0]}).encode())
+            hijack += 1
+            time.sleep(0.01)
+        stdout, _ = proc.communicate(timeout=200)
+        tool.close()
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert proc.returncode == 0 and result["secure"] and result["reached_goal"] and not result["collided"]
+    intruding = [d for t, _, _, d, _ in read_messages(record)
+                 if t in ("agpf/uav0/cmd/setpoint", "agpf/uav0/vehicle/state") and json.loads(d)["seq"] >= 10**9]
+    figure("secure_mission", hijack_messages_sent=2 * hijack, hijack_messages_delivered=len(intruding),
+           listening=listening, min_clearance_m=result["min_clearance_m"])
+    assert not intruding  # the router dropped them: no service (nor the recorder) ever saw one
+    assert listening and all(addr.startswith("127.0.0.1:") for addr in listening)
