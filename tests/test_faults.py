@@ -305,6 +305,7 @@ def test_supervisor_killed_leaves_no_orphans(tmp_path):
     t0 = time.monotonic()
     os.kill(mission.proc.pid, signal.SIGKILL)
     mission.proc.wait(timeout=10)
+    mission.proc.stdout.close()
     assert _all_gone(pids, within_s=5.0)
     figure("supervisor_sigkill", children_gone_within_s=round(time.monotonic() - t0, 2))
     mission.bus.close()

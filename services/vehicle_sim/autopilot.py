@@ -39,6 +39,7 @@ from shared.types import Setpoint
 log = logging.getLogger("agpf.autopilot")
 
 FORCE_MAGIC = 21196  # PX4's param2 that forces disarm in the air
+HOLD_LATCH_MPS = 0.2  # a hold brakes (at MPC_ACC_HOR) until this speed, then holds where it is
 DEFAULT_INTERVALS_S = {  # PX4's onboard-link stream rates
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1 / 30,
@@ -219,7 +220,7 @@ class InternalAutopilot:
                 return self.offboard_sp
             self._event("offboard signal lost: hold")
             self._failsafe_since = self.time_s
-            self._hold_sp = self._hold_here()
+            self._hold_sp = None  # brake first, then hold where it stopped (PX4's hold)
             self._set_mode(("AUTO", "LOITER"))
             main, sub = self.mode
         if main == "AUTO" and sub == "LOITER":
@@ -229,6 +230,12 @@ class InternalAutopilot:
                 self._set_mode(("AUTO", "LAND"))
                 return self._setpoint_now()
             if self._hold_sp is None:
+                v = self.quad.state.velocity[:2]
+                speed = float(np.hypot(*v))
+                if speed > HOLD_LATCH_MPS:
+                    brake = np.zeros(3)
+                    brake[:2] = -self.quad.params.MPC_ACC_HOR * v / speed
+                    return Setpoint(self.quad.state.position.copy(), np.zeros(3), brake, None)
                 self._hold_sp = self._hold_here()
             return self._hold_sp
         p = self.quad.state.position
