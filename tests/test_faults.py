@@ -334,7 +334,7 @@ def _bad_payloads(rng, key: str, t: float):
 
 
 SUBSCRIBED = ["agpf/sim/clock", "agpf/uav0/vehicle/state", "agpf/uav0/sensor/scan", "agpf/uav0/sensor/tracks",
-              "agpf/uav0/plan/global", "agpf/uav0/mission/goal", "agpf/uav0/cmd/setpoint"]
+              "agpf/uav0/plan/global", "agpf/uav0/mission/goal", "agpf/uav0/cmd/setpoint", "agpf/uav0/event"]
 
 
 def test_bad_input_on_every_subscribed_key_during_a_mission(tmp_path):

@@ -234,3 +234,51 @@ def test_the_guard_keeps_unsafe_setpoints_from_the_autopilot(change, words):
 def test_a_setpoint_is_flown_only_while_fresh():
     assert is_fresh(5.0, 5.2, 0.5) and not is_fresh(5.0, 5.6, 0.5)
     assert not is_fresh(1e6, 5.0, 0.5)  # from the future: never fresh (it used to be fresh forever)
+
+
+# ------------------------------------------------------------------ bad files for the tools
+
+@pytest.fixture(scope="module")
+def bad_recordings(tmp_path_factory):
+    """Broken copies of a recorder-written file (256 kB chunks, so a cut keeps some): name -> (path, usable)."""
+    from services.recorder.mcap_io import Recording
+    from tests.test_replay import GOLDEN
+    from agpf.replay import load_recording
+
+    d = tmp_path_factory.mktemp("bad")
+    whole = d / "whole.mcap"
+    rec = Recording(whole, chunk_size=64 * 1024)
+    for msg in load_recording(GOLDEN["map3"]):
+        rec.add(msg.key, msg.data, log_time_ns=msg.log_ns)
+    rec.finish()
+    data = whole.read_bytes()
+    flipped = bytearray(data)
+    for i in range(len(data) // 2, len(data) // 2 + 64):
+        flipped[i] ^= 0xFF
+    files = {"empty": (b"", False), "text": (b"hello, not a recording\n", False), "header_only": (data[:40], False),
+             "cut_in_half": (data[: len(data) // 2], True), "bit_flipped": (bytes(flipped), True)}
+    out = {}
+    for name, (content, usable) in files.items():
+        (d / f"{name}.mcap").write_bytes(content)
+        out[name] = (d / f"{name}.mcap", usable)
+    out["missing"] = (d / "missing.mcap", False)
+    out["whole"] = rec.count
+    return out
+
+
+@pytest.mark.parametrize("command", [["inspect"], ["recover"], ["replay", "--check"], ["plot", "--out", "x.png"],
+                                     ["export", "--out", "x.mcap"]])
+def test_broken_recordings_give_one_line_or_what_is_readable(bad_recordings, command, tmp_path):
+    from tests.conftest import run_cli
+
+    for name, (path, usable) in ((k, v) for k, v in bad_recordings.items() if k != "whole"):
+        args = [command[0], path, *[str(tmp_path / a) if a.startswith("x.") else a for a in command[1:]]]
+        code, result, err = run_cli(*args)
+        assert "Traceback" not in err, (command, name, err[-1500:])
+        assert result is not None, (command, name)
+        if not usable:
+            assert code == 2 and "recording" in result["error"], (command, name, result)
+        else:  # what precedes the damage is read, and only that
+            assert code == 0, (command, name, result)
+            if "messages" in result:
+                assert 0 < result["messages"] < bad_recordings["whole"], (command, name, result["messages"])
