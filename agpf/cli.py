@@ -314,8 +314,8 @@ def cmd_replay(args) -> int:
     """Offline --check of one service against a recording, or --live republishing onto Zenoh."""
     from agpf import replay as rp
 
-    if args.check == args.live:
-        raise InputError("usage", "say --check (offline, compare outputs) or --live (republish onto Zenoh)")
+    if args.check and args.live:
+        raise InputError("usage", "--check replays offline, --live onto Zenoh: one or the other")
     messages = rp.load_recording(args.recording)
     if args.live:
         return _replay_live(args, messages)
@@ -327,7 +327,7 @@ def cmd_replay(args) -> int:
         summary["out"] = args.out
         log.info("replayed outputs written to %s (%d messages)", args.out, summary["written"])
     emit(summary)
-    return EXIT_OK if summary["identical"] else EXIT_FAILED
+    return EXIT_OK if summary["identical"] or not args.check else EXIT_FAILED
 
 
 def _print_replay(s: dict) -> None:
@@ -531,11 +531,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recording")
     p.set_defaults(func=cmd_inspect)
 
-    p = sub.add_parser("replay", help="replay a recording into a planner (--check) or onto Zenoh (--live)")
+    p = sub.add_parser("replay", help="replay a recording into a planner offline (compare outputs) or onto "
+                                      "Zenoh (--live)")
     p.add_argument("recording")
     p.add_argument("--check", action="store_true",
-                   help="offline: feed the service's recorded inputs to its code, compare every output (exit 1 "
-                        "on any difference)")
+                   help="exit 1 on any difference between replayed and recorded outputs (without it: a report, "
+                        "exit 0)")
     p.add_argument("--service", default="planner_local", help="--check: planner_local (default) or planner_global")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="--check: change a parameter and report what it changes")

@@ -34,6 +34,25 @@ def figure(name: str, **values) -> None:
     print(f"\nFIGURE {name}: {json.dumps(values)}")
 
 
+RUNNING: list = []
+
+
+@pytest.fixture(autouse=True)
+def _stop_leftover_missions():
+    yield
+    while RUNNING:
+        proc = RUNNING.pop()
+        if proc.poll() is None:  # a test failed mid-mission: stop it as Ctrl-C would
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc.stdout:
+            proc.stdout.close()
+
+
 class Mission:
     """`agpf up` in a subprocess on a free port, recorded, with a watcher on its router."""
 
@@ -48,6 +67,7 @@ class Mission:
             argv += ["--record", str(self.record)]
         self.stderr = open(tmp_path / "up.err", "wb")
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.stderr, cwd=ROOT)
+        RUNNING.append(self.proc)
         self.states: list[dict] = []
         self.events: list[dict] = []
         self.bus = None
@@ -338,12 +358,13 @@ SUBSCRIBED = ["agpf/sim/clock", "agpf/uav0/vehicle/state", "agpf/uav0/sensor/sca
 
 
 def test_bad_input_on_every_subscribed_key_during_a_mission(tmp_path):
-    """~2000 bad messages over 4 s on every key a service subscribes to: nothing dies, rates hold, refusals
-    are counted in REJECTED events, the flight is safe and no setpoint the planner sends is off the map."""
-    mission = Mission(tmp_path)
+    """400 property-based (hypothesis) and ~2700 hand-made bad messages on every key a service subscribes to:
+    nothing dies, rates hold, refusals are counted in REJECTED events, the flight is safe and no setpoint the
+    planner sends is off the map."""
+    mission = Mission(tmp_path, rate=2.0)
     mission.wait_flying(1.0)
+    sent = _hypothesis_junk(mission)
     rng = np.random.default_rng(3)
-    sent = 0
     end = time.monotonic() + 4.0
     while time.monotonic() < end:
         t = mission.states[-1]["stamp"]
@@ -368,6 +389,41 @@ def test_bad_input_on_every_subscribed_key_during_a_mission(tmp_path):
     figure("bad_input", sent=sent, refused=refused, plan_rate_hz=round(rate, 2),
            min_clearance_m=result["min_clearance_m"])
     assert rate > 9.0
+
+
+def _hypothesis_junk(mission: Mission, examples: int = 400) -> int:
+    """Property-based junk (tests/test_robustness.py's strategies) on every subscribed key, the services
+    checked alive as it goes; bounded in count (and so in time: a few seconds)."""
+    from hypothesis import HealthCheck, Phase, assume, given, settings
+    from hypothesis import strategies as st
+
+    from shared import messages as m
+    from tests.test_messages import SAMPLES
+    from tests.test_robustness import as_bytes, json_values, mutations
+
+    pids = [mission.pid(s) for s in ("planner_global", "planner_local", "sensor_sim", "vehicle_sim")]
+    payloads = {key: st.one_of(st.binary(max_size=300), json_values.map(as_bytes),
+                               mutations(SAMPLES[m.type_of_key(key)]).map(as_bytes)) for key in SUBSCRIBED}
+    count = {"n": 0}
+
+    @settings(max_examples=examples, deadline=None, phases=[Phase.generate], database=None,
+              suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+    @given(st.sampled_from(SUBSCRIBED).flatmap(lambda k: st.tuples(st.just(k), payloads[k])))
+    def publish(key_payload):
+        key, payload = key_payload
+        try:  # a mutation can land on a valid message: that is a different test (spoofing, see --secure)
+            m.decode(m.type_of_key(key), payload)
+            assume(False)
+        except m.MessageError:
+            pass
+        mission.bus.put_raw(key, payload)
+        count["n"] += 1
+        if count["n"] % 50 == 0:
+            for pid in pids:
+                os.kill(pid, 0)  # raises if a service died
+
+    publish()
+    return count["n"]
 
 
 def _rss_kb(pid: int, field: str) -> int:

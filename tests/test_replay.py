@@ -107,8 +107,10 @@ def test_bad_recordings_fail_with_one_line(tmp_path):
     assert code == 2 and "--service" in result["error"]
     code, result, err = run_cli("replay", GOLDEN["map3"], "--check", "--set", "no_such_coefficient=1")
     assert code == 2 and "no_such_coefficient" in result["error"] and "Traceback" not in err
-    code, result, err = run_cli("replay", GOLDEN["map3"])
+    code, result, err = run_cli("replay", GOLDEN["map3"], "--check", "--live")
     assert code == 2 and "--check" in result["error"]
+    code, result, err = run_cli("replay", GOLDEN["map3"], "--set", "K_O=3")  # without --check: a report
+    assert code == 0 and result["outputs_differing"] > 0
 
 
 def test_a_recording_without_inputs_is_refused(tmp_path):
