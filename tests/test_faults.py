@@ -386,9 +386,11 @@ def test_bad_input_on_every_subscribed_key_during_a_mission(tmp_path):
                and world.bounds_min[1] <= s["position"][1] <= world.bounds_max[1] for s in planner_sp)
     plans = [m.msg["stamp"] for m in msgs if m.key.endswith("/plan/local")]
     rate = len(plans) / (plans[-1] - plans[0])
-    figure("bad_input", sent=sent, refused=refused, plan_rate_hz=round(rate, 2),
+    scans = [m.msg["stamp"] for m in msgs if m.key.endswith("/sensor/scan") and m.msg["seq"] < 10**9]
+    scan_rate = len(scans) / (scans[-1] - scans[0])
+    figure("bad_input", sent=sent, refused=refused, plan_rate_hz=round(rate, 2), scan_rate_hz=round(scan_rate, 2),
            min_clearance_m=result["min_clearance_m"])
-    assert rate > 9.0
+    assert rate > 9.0 and scan_rate > 9.0
 
 
 def _hypothesis_junk(mission: Mission, examples: int = 400) -> int:
