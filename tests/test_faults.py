@@ -163,13 +163,13 @@ def test_planner_local_killed_the_vehicle_holds_and_the_mission_completes(tmp_pa
 
 def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path):
     mission = Mission(tmp_path)
-    mission.wait_flying(2.0)
+    t_kill = mission.wait_flying(2.0)["stamp"]
     os.kill(mission.pid("sensor_sim"), signal.SIGKILL)
     code, result = mission.result()
     assert code == 0 and result["reached_goal"] and not result["collided"]
     assert result["services"]["sensor_sim"]["restarts"] == 1
     msgs = rp.load_recording(mission.record)
-    scans = [m.msg["stamp"] for m in msgs if m.key.endswith("/sensor/scan")]
+    scans = [m.msg["stamp"] for m in msgs if m.key.endswith("/sensor/scan") and m.msg["stamp"] >= t_kill - 0.5]
     gaps = np.diff(scans)
     i = int(np.argmax(gaps))
     t_lost, t_back = scans[i], scans[i + 1]
@@ -184,7 +184,7 @@ def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path
                  for s in states if t_lost <= s["stamp"] <= t_back)
     figure("sensor_sim_sigkill", scan_gap_s=round(t_back - t_lost, 2), hold_cycles=len(during),
            travel_while_blind_m=round(travel, 3), min_clearance_m=result["min_clearance_m"])
-    assert travel < 1.3  # 0.5 s (stale_s) at 1 m/s before the HOLD, then braking along the last free path
+    assert travel < 1.1  # 0.3 s (stale_s) at 1 m/s before the HOLD, then braking at 2 m/s^2 on the last path
 
 
 def test_vehicle_sim_killed_the_supervisor_reports_the_vehicle_lost(tmp_path):

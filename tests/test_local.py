@@ -199,7 +199,11 @@ def test_hold_brakes_to_a_stop_along_the_last_path():
     held = lp.step(PlannerInputs(1.0, inp.position, inp.velocity, 1.0, inp.scan, ()))
     assert held.mode == "HOLD" and held.stop_at_end
     assert np.allclose(held.local_path[0], [2.0, 2.0])
-    assert np.allclose(held.local_path[-1], flying.local_path[-1])  # no farther than the last free path
+    # it stops within the braking distance at stale_brake_mps2 (1 m/s: 0.25 m, +0.05), on the last free path
+    stop = held.local_path[-1]
+    assert np.hypot(*(stop - [2.0, 2.0])) <= 1.0 / (2 * lp.params.stale_brake_mps2) + 0.05 + 1e-9
+    assert np.min(np.hypot(*(flying.local_path - stop).T)) < 0.02
     assert held.setpoint_at(1.0).velocity[0] > 0.5  # it does not slam to a stop...
+    assert held.setpoint_at(1.05).acceleration[0] < -0.5  # ... it brakes, and says so to the controller
     end = held.setpoint_at(10.0)
-    assert np.allclose(end.velocity, 0.0, atol=1e-9) and np.allclose(end.position[:2], flying.local_path[-1])
+    assert np.allclose(end.velocity, 0.0, atol=1e-9) and np.allclose(end.position[:2], stop)

@@ -71,6 +71,7 @@ class LocalParams:
     K_G: float = 10.0  # APF baseline: attraction to the goal (Table 1)
     cruise_mps: float = 1.0  # speed along the local path ([decision], the paper gives none)
     brake_mps2: float = 0.8  # deceleration towards the goal
+    stale_brake_mps2: float = 2.0  # deceleration of a HOLD on stale input (the planner is blind)
     return_gain: float = 1.0  # return target return_gain x d_N ahead of the nearest path point (Fig. 18)
     global_spacing_m: float = 0.1  # the global path is resampled to waypoints at this spacing
     known_margin_m: float = 0.25  # a return within this of a known obstacle belongs to it
@@ -93,7 +94,7 @@ class LocalParams:
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v}")
         for name in ("cell_m", "map_size_m", "lidar_range_m", "local_path_length_m", "l_O", "d_O", "delta_m",
-                     "d_m", "cruise_mps", "brake_mps2", "global_spacing_m", "goal_tol_m", "stale_s"):
+                     "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "global_spacing_m", "goal_tol_m", "stale_s"):
             if not getattr(self, name) > 0:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         if not self.map_size_m > 2 * self.lidar_range_m:
@@ -156,6 +157,12 @@ class LocalPlan:
         i = min(int(np.searchsorted(s, travelled)), len(s) - 1)
         speed = float(np.interp(travelled, s, v_limit))
         vel = np.array([speed * tangents[i, 0], speed * tangents[i, 1], 0.0])
+        if self.mode == "HOLD" and self.reason.startswith("stale"):  # braking blind: the along-track
+            # deceleration v dv/ds as feed-forward, and no turn
+            # feed-forward, which would take the acceleration the brake needs (MPC_ACC_HOR)
+            dv_ds = float(np.interp(travelled, s, np.gradient(v_limit, s))) if len(s) >= 2 else 0.0
+            along = speed * dv_ds * tangents[i]
+            return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([along[0], along[1], 0.0]))
         normal = np.array([-tangents[i, 1], tangents[i, 0]])
         acc = speed * speed * curvature[i] * normal
         return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([acc[0], acc[1], 0.0]))
@@ -194,6 +201,17 @@ def _path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_x
     if stop_at_end:
         v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.maximum(s[-1] - s, 0.0)))
     return s, pts, tangents, curvature, v_limit
+
+
+def _cut_polyline(path: np.ndarray, length_m: float) -> np.ndarray:
+    """The first length_m of a polyline (all of it when shorter)."""
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= length_m:
+        return path
+    k = int(np.searchsorted(s, length_m))
+    f = (length_m - s[k - 1]) / max(seg[k - 1], 1e-12)
+    return np.vstack([path[:k], path[k - 1] + f * (path[k] - path[k - 1])])
 
 
 def _angle_between(a, b) -> float:
@@ -681,23 +699,35 @@ class LocalPlanner:
         last = self._last_plan
         if last is not None and len(last.local_path) >= 2 and last.mode != "GOAL_REACHED":
             k = int(np.argmin(np.hypot(*(last.local_path - xy).T)))
-            rest = np.vstack([xy, last.local_path[k + 1:]])
+            ahead = last.local_path[k + 1:]
+            brake = None
+            if why.startswith("stale"):
+                # blind: stop sooner than for a blocked way (no further than the braking distance from the
+                # vehicle's speed), along the path last found free, without a kink where the vehicle is a
+                # little off it
+                brake = self.params.stale_brake_mps2
+                ahead = ahead[np.hypot(*(ahead - xy).T) > 0.1]
+                speed = float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
+                rest = _cut_polyline(np.vstack([xy, ahead]), speed * speed / (2.0 * brake) + 0.05)
+            else:
+                rest = np.vstack([xy, ahead])
             if len(rest) >= 2 and float(np.hypot(*np.diff(rest, axis=0).T).sum()) > 0.02:
                 self._hold_at = None
                 return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), rest, None, why,
-                                  stop_at_end=True)
+                                  stop_at_end=True, brake_mps2=brake)
         if self._hold_at is None:
             self._hold_at = xy.copy()
         return self._plan(inputs, "HOLD", 0, 0, None, np.zeros((0, 2)), self._hold_at[None, :], None, why)
 
     def _plan(self, inputs, mode, scenario, case, target, astar_wps, path, u_here, why,
-              stop_at_end: bool = False) -> LocalPlan:
+              stop_at_end: bool = False, brake_mps2: float | None = None) -> LocalPlan:
         P = self.params
         path = np.asarray(path, dtype=float)
         self._last_plan = LocalPlan(t_s=float(inputs.t_s), mode=mode, scenario=scenario, case=case, local_target=target,
                          local_astar=np.asarray(astar_wps, dtype=float), local_path=path, altitude_m=self.altitude_m,
                          u_do=u_here, reason=why,
                          stop_at_end=stop_at_end,
-                         _profile=_path_profile(path, P.cruise_mps, P.brake_mps2, self.goal, stop_at_end)
+                         _profile=_path_profile(path, P.cruise_mps, brake_mps2 or P.brake_mps2, self.goal,
+                                                stop_at_end)
                          if len(path) >= 2 else ())
         return self._last_plan
