@@ -149,6 +149,10 @@ class _DedupeRing:
         self.lock = threading.Lock()
 
     def add(self, key: str, data: bytes) -> None:
+        if not self.seen.maxlen:  # memory 0: a plain ring
+            with self.lock:
+                self.ring.append((key, data))
+            return
         h = hash(data)
         with self.lock:
             if h in self.seen_set:
@@ -298,8 +302,6 @@ class MemoryBus(_BusBase):
     def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None,
                          dedupe: bool = False) -> Latest:
         ring = _DedupeRing(capacity, memory=64 if dedupe else 0)
-        if not dedupe:
-            ring.add = lambda key, data: ring.ring.append((key, data))
         self._raw.append((key_expr, lambda key, data, enc: ring.add(key, data)))
         return Latest(self, name, ring.pull)
 

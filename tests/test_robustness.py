@@ -282,3 +282,15 @@ def test_broken_recordings_give_one_line_or_what_is_readable(bad_recordings, com
             assert code == 0, (command, name, result)
             if "messages" in result:
                 assert 0 < result["messages"] < bad_recordings["whole"], (command, name, result["messages"])
+
+
+def test_a_deduplicating_ring_keeps_a_new_message_through_a_flood_of_an_old_one():
+    bus = MemoryBus()
+    ring = bus.subscribe_latest("agpf/uav0/sensor/scan", capacity=2, dedupe=True)
+    old = m.encode("agpf.Scan", {**SAMPLES["agpf.Scan"], "stamp": 1.0})
+    new = m.encode("agpf.Scan", {**SAMPLES["agpf.Scan"], "stamp": 1.1})
+    bus.put_raw("agpf/uav0/sensor/scan", old)
+    bus.put_raw("agpf/uav0/sensor/scan", new)
+    for _ in range(1000):  # a stuck driver repeating the old scan
+        bus.put_raw("agpf/uav0/sensor/scan", old)
+    assert [msg["stamp"] for _, msg in ring.drain()] == [1.0, 1.1]
