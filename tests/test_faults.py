@@ -98,6 +98,9 @@ class Mission:
         assert len(pids) == 1, (service, pids)
         return int(pids[0])
 
+    def kill(self, service: str) -> None:
+        os.kill(self.pid(service), signal.SIGKILL)
+
     def result(self, timeout_s: float = 200.0) -> tuple[int, dict]:
         stdout, _ = self.proc.communicate(timeout=timeout_s)
         self.bus.close()
@@ -135,7 +138,7 @@ def _all_gone(pids, within_s=5.0) -> bool:
 def test_planner_local_killed_the_vehicle_holds_and_the_mission_completes(tmp_path):
     mission = Mission(tmp_path)
     mission.wait_flying(2.0)
-    os.kill(mission.pid("planner_local"), signal.SIGKILL)
+    mission.kill("planner_local")
     code, result = mission.result()
     assert code == 0 and result["reached_goal"] and not result["collided"] and result["landed"]
     assert result["services"]["planner_local"]["restarts"] == 1
@@ -164,7 +167,7 @@ def test_planner_local_killed_the_vehicle_holds_and_the_mission_completes(tmp_pa
 def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path):
     mission = Mission(tmp_path)
     t_kill = mission.wait_flying(2.0)["stamp"]
-    os.kill(mission.pid("sensor_sim"), signal.SIGKILL)
+    mission.kill("sensor_sim")
     code, result = mission.result()
     assert code == 0 and result["reached_goal"] and not result["collided"]
     assert result["services"]["sensor_sim"]["restarts"] == 1
@@ -190,7 +193,7 @@ def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path
 def test_vehicle_sim_killed_the_supervisor_reports_the_vehicle_lost(tmp_path):
     mission = Mission(tmp_path)
     mission.wait_flying(1.0)
-    os.kill(mission.pid("vehicle_sim"), signal.SIGKILL)
+    mission.kill("vehicle_sim")
     t0 = time.monotonic()
     code, result = mission.result()
     stopped_s = time.monotonic() - t0
@@ -288,7 +291,7 @@ def test_mavlink_uplink_lost_the_autopilot_holds_then_lands_and_the_mission_resu
 def test_recorder_killed_its_file_is_recovered_and_the_next_one_continues(tmp_path):
     mission = Mission(tmp_path)
     mission.wait_flying(2.0)
-    os.kill(mission.pid("recorder"), signal.SIGKILL)
+    mission.kill("recorder")
     t_kill_ns = time.time_ns()
     code, result = mission.result()
     assert code == 0 and result["reached_goal"]

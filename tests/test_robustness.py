@@ -294,3 +294,14 @@ def test_a_deduplicating_ring_keeps_a_new_message_through_a_flood_of_an_old_one(
     for _ in range(1000):  # a stuck driver repeating the old scan
         bus.put_raw("agpf/uav0/sensor/scan", old)
     assert [msg["stamp"] for _, msg in ring.drain()] == [1.0, 1.1]
+
+
+def test_a_braking_hold_brakes_then_latches_where_it_stopped():
+    from services.vehicle_sim.hold import braking_hold
+
+    sp, latched = braking_hold([1.0, 2.0, 3.0], [1.0, 0.0, 0.0], None, acc_mps2=3.0)
+    assert latched is None and np.allclose(sp.acceleration, [-3.0, 0.0, 0.0]) and np.allclose(sp.velocity, 0.0)
+    sp, latched = braking_hold([1.3, 2.0, 3.0], [0.1, 0.0, 0.0], None)
+    assert np.allclose(latched, [1.3, 2.0, 3.0]) and sp.acceleration is None
+    sp, again = braking_hold([1.35, 2.0, 3.0], [0.5, 0.0, 0.0], latched)  # once latched, it stays
+    assert np.allclose(again, latched) and np.allclose(sp.position, latched)

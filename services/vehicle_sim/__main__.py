@@ -4,10 +4,12 @@ Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
 (the autopilot's boot time), vehicle/state from LOCAL_POSITION_NED, ATTITUDE and
 HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
 the world's altitude; lands on GOAL_REACHED. When the planner's setpoints go
-stale (older than 0.3 s of sim time) it brakes and holds where it stopped; a setpoint off the map, too fast or from the future never reaches the
-autopilot (guard.py). Each state names when the mission started
-(`mission_start_s`, world time 0), so a restarted service knows it too. `--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL
-instead (PX4's offboard port is 14540).
+stale (older than 0.3 s of sim time) it brakes and holds where it stopped
+(hold.py); a setpoint off the map, too fast or from the future never reaches
+the autopilot (guard.py). Each state names when the mission started
+(`mission_start_s`, world time 0), so a restarted service knows it too.
+`--autopilot udp:HOST:PORT` binds that port and talks to PX4 SITL instead
+(PX4's offboard port is 14540).
 """
 
 from __future__ import annotations
@@ -22,14 +24,14 @@ import numpy as np
 from services.common import run_service
 from services.vehicle_sim.autopilot import InternalAutopilot
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
+from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared import messages as m
-from shared.types import Setpoint, VehicleState
+from shared.types import VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
 SETPOINT_PERIOD_S = 0.02
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
-HOLD_LATCH_MPS = 0.2  # braking ends and the hold position is latched below this speed
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
 FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
 
@@ -93,18 +95,11 @@ def main(ctx) -> int:
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
             if seq.phase == "FLY" and planner_sp is None:
-                # like PX4's hold: brake where it is, then hold where it stopped
-                speed = float(np.hypot(*client.velocity[:2]))
-                if own_hold is None and speed > HOLD_LATCH_MPS:
-                    brake = np.zeros(3)
-                    brake[:2] = -HOLD_BRAKE_MPS2 * client.velocity[:2] / speed  # PX4's MPC_ACC_HOR
-                    planner_sp = Setpoint(client.position.copy(), np.zeros(3), brake)
-                else:
-                    if own_hold is None:
-                        own_hold = client.position.copy()
-                        log.warning("t=%.2f no fresh setpoint for %.2f s: holding at %s", t, STALE_S,
-                                    np.round(own_hold, 2).tolist())
-                    planner_sp = Setpoint(own_hold.copy(), np.zeros(3))
+                was_latched = own_hold is not None
+                planner_sp, own_hold = braking_hold(client.position, client.velocity, own_hold, HOLD_BRAKE_MPS2)
+                if own_hold is not None and not was_latched:
+                    log.warning("t=%.2f no fresh setpoint for %.2f s: holding at %s", t, STALE_S,
+                                np.round(own_hold, 2).tolist())
             elif planner_sp is not None:
                 own_hold = None
             sp = seq.step(t, client, planner_sp)

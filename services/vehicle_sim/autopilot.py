@@ -33,13 +33,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from services.vehicle_sim.mavlink_link import (PX4_LOCAL_PORT, PX4_MAIN, PX4_OFFBOARD_PORT, UdpMavlink,
                                                enu_to_ned, ned_to_enu, px4_custom_mode, px4_mode_name,
                                                yaw_ned_to_enu)
+from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.types import Setpoint
 
 log = logging.getLogger("agpf.autopilot")
 
 FORCE_MAGIC = 21196  # PX4's param2 that forces disarm in the air
-HOLD_LATCH_MPS = 0.2  # a hold brakes (at MPC_ACC_HOR) until this speed, then holds where it is
 DEFAULT_INTERVALS_S = {  # PX4's onboard-link stream rates
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1 / 30,
@@ -230,13 +230,11 @@ class InternalAutopilot:
                 self._set_mode(("AUTO", "LAND"))
                 return self._setpoint_now()
             if self._hold_sp is None:
-                v = self.quad.state.velocity[:2]
-                speed = float(np.hypot(*v))
-                if speed > HOLD_LATCH_MPS:
-                    brake = np.zeros(3)
-                    brake[:2] = -self.quad.params.MPC_ACC_HOR * v / speed
-                    return Setpoint(self.quad.state.position.copy(), np.zeros(3), brake, None)
-                self._hold_sp = self._hold_here()
+                sp, latched = braking_hold(self.quad.state.position, self.quad.state.velocity, None,
+                                           self.quad.params.MPC_ACC_HOR)
+                if latched is None:
+                    return sp
+                self._hold_sp = sp
             return self._hold_sp
         p = self.quad.state.position
         if main == "AUTO" and sub == "TAKEOFF":
