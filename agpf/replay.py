@@ -306,7 +306,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
         raise InputError("recording", "its plan/global messages do not name their inputs "
                                       "(recorded before replay support): it cannot be replayed exactly")
     states = _index(messages, "vehicle/state")
-    goals = [r for r in messages if r.key == base + "mission/goal"]
+    goals = _index(messages, base + "mission/goal")  # (stamp, seq) -> goal
     settings = (paths[0].msg if paths else {}).get("settings", [])
     result = ReplayResult("planner_global", settings, overrides)
     nodes: dict[tuple, GlobalNode] = {}
@@ -317,7 +317,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
         goal_ref, state_ref = inputs.get("goal"), inputs.get("state")
         ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref))
         if ident not in replayed:
-            goal = next((g.msg for g in goals if _ref_key(goal_ref) == (g.msg.get("stamp"), g.msg.get("seq"))), None)
+            goal = goals.get(_ref_key(goal_ref)) if goal_ref else None
             state = states.get(_ref_key(state_ref)) if state_ref else None
             if goal is None or (state_ref and state is None):
                 replayed[ident] = None
@@ -334,7 +334,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
         result.comparisons.append(Comparison(rec.key[len(base):], rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                              payload, rec.log_ns))
     answered = {ident[1] for ident in replayed}
-    result.unanswered = sum((g.msg.get("stamp"), g.msg.get("seq")) not in answered for g in goals)
+    result.unanswered = sum(k not in answered for k in goals)
     result.segments = len(_segments(paths)) if paths else 1
     result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
     return result

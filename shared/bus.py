@@ -122,8 +122,9 @@ class _BusBase:
 class Latest:
     """The newest `capacity` samples of a key expression, decoded and validated when drained.
 
-    Older samples are dropped as newer ones arrive (Zenoh's ring channel: no Python runs per sample), so a
-    flood costs the receiver nothing and a reader that takes what is there never falls behind.
+    Older samples are dropped as newer ones arrive, so a reader that takes what is there never falls behind:
+    in Zenoh's ring channel (no Python runs per sample, a flood costs the receiver nothing), or with `dedupe`
+    in a Python ring that also drops payloads seen lately (one short call per sample).
     """
 
     def __init__(self, bus: "_BusBase", name: str | None, pull: Callable[[], list[tuple[str, bytes]]]):

@@ -55,11 +55,10 @@ def main(ctx) -> int:
     state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
     latest: dict = {"sp": None, "sp_stamp": -1.0}
-    now = {"t": 0.0, "mission_start": None}
     lock = threading.Lock()
 
     def on_setpoint(key, msg):
-        why = setpoint_problem(msg, now["t"], world)
+        why = setpoint_problem(msg, ctx.t, world)
         if why:
             ctx.reject(key, why)  # never to the autopilot: the vehicle keeps the last good one, then holds
             return
@@ -76,6 +75,7 @@ def main(ctx) -> int:
     phase = None
     last_mode = None
     own_hold = None
+    mission_start = None  # sim time of world time 0
     try:
         while not ctx.stop.is_set():
             client.poll(time.monotonic())
@@ -84,13 +84,13 @@ def main(ctx) -> int:
                 client.link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
-            now["t"] = ctx.t = t
+            ctx.t = t
             state = VehicleState(client.position, client.velocity, *client.attitude,
                                  landed=client.landed_state == 1)
             # the state of tick t before the tick itself: one session delivers in order, so whoever acts on
             # tick t (planner_local, sensor_sim) holds the state of t, in the live system and in a replay
             state_pub.put(m.vehicle_state_payload(t, 0, state, client.armed, client.mode or "UNKNOWN",
-                                                  now["mission_start"]))
+                                                  mission_start))
             clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
@@ -111,8 +111,8 @@ def main(ctx) -> int:
                 event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "FAILSAFE",
                                "detail": {"mode": client.mode, "position": client.position.tolist()}})
             last_mode = client.mode
-            if seq.phase == "FLY" and now["mission_start"] is None:
-                now["mission_start"] = t  # world time 0: the vehicle at its altitude (DESIGN.md 3)
+            if seq.phase == "FLY" and mission_start is None:
+                mission_start = t  # world time 0: the vehicle at its altitude (DESIGN.md 3)
             if seq.phase != phase:
                 event_pub.put({"stamp": t, "source": "vehicle_sim", "kind": "PHASE",
                                "detail": {"phase": seq.phase, "mode": client.mode}})
