@@ -240,17 +240,11 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             reason = "interrupted"
     finally:
         cpu = {c.name: _cpu_seconds(c.proc.pid) for c in children if c.proc and c.proc.poll() is None}
-        for child in children:
-            if child.proc and child.proc.poll() is None:
-                child.proc.terminate()
-        grace = time.monotonic() + 5.0
-        for child in children:
-            if child.proc:
-                try:
-                    child.proc.wait(timeout=max(grace - time.monotonic(), 0.1))
-                except subprocess.TimeoutExpired:
-                    child.proc.kill()
-                    child.proc.wait()
+        # the services first, the recorder last: what they sent while stopping is still routed to it, so every
+        # input a recorded plan names is in the file too
+        _stop([c for c in children if c.name != "recorder"])
+        time.sleep(0.2)
+        _stop([c for c in children if c.name == "recorder"])
         watcher.close()
         router.close()
         if secrets_dir is not None:
@@ -280,6 +274,21 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
 
 
 VEHICLE_SILENT_S = 5.0
+
+
+def _stop(children: list[Child], grace_s: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL what is still running after grace_s."""
+    for child in children:
+        if child.proc and child.proc.poll() is None:
+            child.proc.terminate()
+    grace = time.monotonic() + grace_s
+    for child in children:
+        if child.proc:
+            try:
+                child.proc.wait(timeout=max(grace - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                child.proc.kill()
+                child.proc.wait()
 
 
 def _vehicle_lost(children: list[Child], mission: Mission, autopilot: str) -> str | None:

@@ -30,6 +30,13 @@ Handler = Callable[[str, dict], None]
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+# Zenoh drops a message that cannot enter a link's queue within this long (its default: 1 ms). On two busy cores
+# a recorder or planner stalls longer than that now and then, and lost a message; 50 ms keeps latency bounded
+# under congestion and drops only for a link that is really stuck.
+WAIT_BEFORE_DROP_KEY = "transport/link/tx/queue/congestion_control/drop/wait_before_drop"
+WAIT_BEFORE_DROP_US = 50_000
+
+
 def zenoh_config(mode: str = "client", listen=(), connect=(), config_file: str | Path | None = None):
     """A zenoh.Config obeying the network rule; a user's config file (JSON5) overrides it."""
     import zenoh
@@ -44,6 +51,7 @@ def zenoh_config(mode: str = "client", listen=(), connect=(), config_file: str |
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("transport/shared_memory/enabled", "false")
+    conf.insert_json5(WAIT_BEFORE_DROP_KEY, str(WAIT_BEFORE_DROP_US))
     if mode == "client":
         conf.insert_json5("connect/timeout_ms", "10000")  # wait up to 10 s for the router to come up
     return conf

@@ -20,6 +20,8 @@ import os
 import secrets
 from pathlib import Path
 
+from shared.bus import WAIT_BEFORE_DROP_US
+
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
 USERS = (*SERVICES, "supervisor", "tool")
 
@@ -50,9 +52,13 @@ def access_control() -> dict:
             "policies": policies}
 
 
+# the same drop policy as the default configs (shared/bus.py)
+_LINK = {"tx": {"queue": {"congestion_control": {"drop": {"wait_before_drop": WAIT_BEFORE_DROP_US}}}}}
+
+
 def router_config(listen: str, dictionary: Path) -> dict:
     return {"mode": "router", "listen": {"endpoints": [listen]}, "scouting": {"multicast": {"enabled": False}},
-            "transport": {"shared_memory": {"enabled": False},
+            "transport": {"shared_memory": {"enabled": False}, "link": _LINK,
                           "auth": {"usrpwd": {"dictionary_file": str(dictionary)}}},
             "access_control": access_control()}
 
@@ -60,7 +66,7 @@ def router_config(listen: str, dictionary: Path) -> dict:
 def client_config(connect: str, user: str, password: str) -> dict:
     return {"mode": "client", "connect": {"endpoints": [connect], "timeout_ms": 10000},
             "scouting": {"multicast": {"enabled": False}},
-            "transport": {"shared_memory": {"enabled": False},
+            "transport": {"shared_memory": {"enabled": False}, "link": _LINK,
                           "auth": {"usrpwd": {"user": user, "password": password}}}}
 
 
