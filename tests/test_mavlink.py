@@ -63,23 +63,109 @@ def test_heartbeat_is_a_px4_quadrotor_in_hold(link):
     assert client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
 
 
-def test_offboard_needs_a_second_of_setpoints(link):
+def test_offboard_is_accepted_while_the_last_setpoint_is_younger_than_com_of_loss_t(link):
+    """PX4's offboardCheck.cpp: one recent setpoint makes offboard available (MAVSDK starts offboard so)."""
     ap, client = link
     run(ap, client, 0.2)
     client.set_offboard()
     run(ap, client, 0.1)
-    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # none yet
     ground = Setpoint(np.array([1.0, 2.0, 0.0]))
-    run(ap, client, 0.5, ground)
+    client.send_setpoint(ground)  # a single setpoint, then the request at once
     client.set_offboard()
-    run(ap, client, 0.1, ground)
-    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    run(ap, client, 0.6, ground)
-    client.set_offboard()
-    run(ap, client, 0.1, ground)
-    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_ACCEPTED
+    run(ap, client, 0.1)
+    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_ACCEPTED and ap.mode_name == "OFFBOARD"
     run(ap, client, 1.1, ground)
-    assert client.heartbeat.custom_mode >> 16 & 0xFF == 6 and client.mode == "OFFBOARD"
+    assert client.mode == "OFFBOARD"
+    run(ap, client, 1.2)  # the stream stops for longer than COM_OF_LOSS_T (1 s): offboard is lost ...
+    assert ap.mode_name == "AUTO.LOITER"
+    client.set_offboard()
+    run(ap, client, 0.1)
+    assert client.acks[mavlink.MAV_CMD_DO_SET_MODE] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED  # ... and stale
+
+
+def _param_values(client) -> dict:
+    return {m.param_id: m for m in client.link.receive() if m.get_type() == "PARAM_VALUE"}
+
+
+def _param_set(client, name, value, ptype=mavlink.MAV_PARAM_TYPE_REAL32):
+    client.link.send(client.link.mav.param_set_encode(1, 1, name.encode(), value, ptype))
+
+
+def test_parameter_protocol_answers_as_px4(link):
+    """PARAM_REQUEST_LIST / READ / SET -> PARAM_VALUE with PX4's names, types and bytewise INT32."""
+    import struct
+
+    from services.vehicle_sim.px4_params import TABLE
+
+    ap, client = link
+    run(ap, client, 0.1)
+    client.link.receive()
+    client.link.send(client.link.mav.param_request_list_encode(1, 1))
+    for _ in range(10):
+        ap.advance(0.004)
+    got = _param_values(client)
+    assert got["_HASH_CHECK"].param_index == 0xFFFF and got["_HASH_CHECK"].param_type == mavlink.MAV_PARAM_TYPE_UINT32
+    assert set(got) - {"_HASH_CHECK"} == set(TABLE) and len(TABLE) >= 25
+    assert {got[n].param_count for n in TABLE} == {len(TABLE)}
+    assert sorted(got[n].param_index for n in TABLE) == list(range(len(TABLE)))
+    assert got["MPC_ACC_HOR"].param_type == mavlink.MAV_PARAM_TYPE_REAL32 and got["MPC_ACC_HOR"].param_value == 3.0
+    sys_id = got["MAV_SYS_ID"]
+    assert sys_id.param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", sys_id.param_value))[0] == 1  # the int's bytes, as PX4 sends
+    # read by name and by index
+    client.link.send(client.link.mav.param_request_read_encode(1, 1, b"MPC_LAND_SPEED", -1))
+    client.link.send(client.link.mav.param_request_read_encode(1, 1, b"", got["COM_OF_LOSS_T"].param_index))
+    ap.advance(0.004)
+    got = _param_values(client)
+    assert got["MPC_LAND_SPEED"].param_value == pytest.approx(0.7) and got["COM_OF_LOSS_T"].param_value == 1.0
+    # set: answered with the new value, and the model uses it at once
+    _param_set(client, "MIS_TAKEOFF_ALT", 3.0)
+    _param_set(client, "MPC_ACC_HOR", 2.0)
+    ap.advance(0.004)
+    got = _param_values(client)
+    assert got["MIS_TAKEOFF_ALT"].param_value == 3.0 and got["MPC_ACC_HOR"].param_value == 2.0
+    assert ap.quad.params.MPC_ACC_HOR == 2.0 and ap.px4.get("MIS_TAKEOFF_ALT") == 3.0
+    # unknown name, wrong type: no answer at all (PX4 logs and stays silent); out of range: the value held
+    client.link.send(client.link.mav.param_request_read_encode(1, 1, b"NOT_A_PARAM", -1))
+    _param_set(client, "NOT_A_PARAM", 1.0)
+    _param_set(client, "MPC_XY_P", 1.0, mavlink.MAV_PARAM_TYPE_INT32)
+    _param_set(client, "MPC_TILTMAX_AIR", 95.0)
+    ap.advance(0.004)
+    got = _param_values(client)
+    assert set(got) == {"MPC_TILTMAX_AIR"} and got["MPC_TILTMAX_AIR"].param_value == 45.0
+    assert ap.quad.params.MPC_XY_P == 0.95
+    # the take-off altitude parameter is what NAV_TAKEOFF without an altitude climbs to
+    client.arm()
+    run(ap, client, 0.1)
+    client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan"))
+    run(ap, client, 5.0)
+    assert abs(client.position[2] - 3.0) < 0.15
+
+
+def test_auto_land_descends_at_mpc_land_speed_then_detects_landing_then_disarms(link):
+    ap, client = link
+    run(ap, client, 0.1)
+    client.arm()
+    run(ap, client, 0.1)
+    client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
+    run(ap, client, 5.0)
+    assert abs(client.position[2] - 3.0) < 0.15
+    client.land()
+    heights, events = [], []
+    for _ in range(500):  # 10 s
+        run(ap, client, 0.02)
+        heights.append((ap.time_s, ap.quad.state.position[2]))
+    t, z = np.array(heights).T
+    mid = (z < 2.5) & (z > 0.5)
+    rate = -np.polyfit(t[mid], z[mid], 1)[0]
+    assert rate == pytest.approx(0.7, abs=0.05)  # MPC_LAND_SPEED below MPC_LAND_ALT2
+    events = {e: t for t, e in ap.events}
+    touchdown = t[np.argmax(z <= 0.0)]
+    assert events["land detected"] - touchdown == pytest.approx(1.0, abs=0.05)  # LNDMC_TRIG_TIME
+    assert events["landed: disarmed"] - events["land detected"] == pytest.approx(2.0, abs=0.05)  # COM_DISARM_LAND
+    assert not client.armed and client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert events["landed: disarmed"] - events["mode AUTO.LAND"] > 3.0 / 0.7  # not the 1.9 s descent of before
 
 
 def test_offboard_mission_takes_off_flies_setpoints_and_lands(link):
@@ -106,7 +192,8 @@ def test_offboard_mission_takes_off_flies_setpoints_and_lands(link):
     events = [e for _, e in ap.events]
     assert seq.phase == "DONE", events
     assert events[:2] == ["mode OFFBOARD", "armed"] and "mode AUTO.LAND" in events and events[-2] == "landed: disarmed"
-    assert np.allclose(ap.quad.state.position[:2], goal[:2], atol=0.1) and ap.quad.state.position[2] == 0.0
+    # AUTO.LAND holds x, y where it began; the vehicle passed the goal at ~0.9 m/s (a raw position step)
+    assert np.allclose(ap.quad.state.position[:2], goal[:2], atol=0.25) and ap.quad.state.position[2] == 0.0
     assert t < 40
 
 
@@ -147,7 +234,7 @@ def test_setpoint_loss_holds_then_lands(link):
     assert np.linalg.norm(client.position - held_at) < 0.3  # it holds where the stream stopped
     run(ap, client, 6.0)
     assert client.mode in ("AUTO.LAND", "AUTO.LOITER") and "failsafe: land" in [e for _, e in ap.events]
-    run(ap, client, 3.0)
+    run(ap, client, 5.0)  # 2 m at MPC_LAND_SPEED, LNDMC_TRIG_TIME, COM_DISARM_LAND
     assert not client.armed and client.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
 
 

@@ -9,10 +9,22 @@ towards an offboard companion (DESIGN.md section 5).
   the ground, position valid; disarm only on the ground unless forced with
   21196), NAV_TAKEOFF (param7 = altitude above home, m), NAV_LAND,
   SET_MESSAGE_INTERVAL, REQUEST_MESSAGE (AUTOPILOT_VERSION); others UNSUPPORTED.
-- OFFBOARD is accepted only after SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED,
-  type_mask honoured) has streamed for `offboard_warmup_s` (~1 s). When setpoints
-  stop for longer than COM_OF_LOSS_T (1.0 s) it leaves OFFBOARD: hold
-  (AUTO.LOITER) for `failsafe_hold_s`, then land and disarm.
+- OFFBOARD is accepted while the latest SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED,
+  type_mask honoured) is younger than COM_OF_LOSS_T, as PX4's offboardCheck.cpp
+  decides (`data_is_recent`; one setpoint is enough). When setpoints stop for
+  longer than COM_OF_LOSS_T (1.0 s) it leaves OFFBOARD: hold (AUTO.LOITER) for
+  `failsafe_hold_s`, then land and disarm.
+- The parameter protocol as PX4's mavlink_parameters.cpp answers it
+  (px4_params.py): PARAM_REQUEST_LIST (the _HASH_CHECK first, then every
+  parameter), PARAM_REQUEST_READ by name or index and PARAM_SET, each answered
+  with PARAM_VALUE; an unknown name or a wrong type gets no PARAM_VALUE. A set
+  value takes effect at once (the quad core's gains and limits, take-off
+  altitude, land speed, offboard loss time).
+- AUTO.LAND as PX4's FlightTaskAuto: x, y held where the landing began, descent
+  at gradual(altitude, MPC_LAND_ALT2, MPC_LAND_ALT1, MPC_LAND_SPEED,
+  MPC_Z_V_AUTO_DN) (0.7 m/s below 5 m); the land detector says landed after
+  LNDMC_TRIG_TIME of ground contact, and the vehicle disarms COM_DISARM_LAND
+  later.
 - Telemetry at PX4's onboard-link rates: HEARTBEAT 1 Hz, LOCAL_POSITION_NED 30 Hz,
   ATTITUDE 100 Hz, SYS_STATUS and EXTENDED_SYS_STATE 5 Hz.
 Time is simulated: `advance(dt)` moves the vehicle; `run(rate, stop)` paces it
@@ -34,6 +46,8 @@ from services.vehicle_sim.mavlink_link import (PX4_LOCAL_PORT, PX4_MAIN, PX4_OFF
                                                enu_to_ned, ned_to_enu, px4_custom_mode, px4_mode_name,
                                                yaw_ned_to_enu)
 from services.vehicle_sim.hold import braking_hold
+from services.vehicle_sim.px4_params import (HASH_CHECK, INT32, UINT32, ParameterStore, TABLE, decode_value,
+                                             encode_value, gradual)
 from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.types import Setpoint
 
@@ -51,11 +65,8 @@ DEFAULT_INTERVALS_S = {  # PX4's onboard-link stream rates
 
 @dataclass(frozen=True)
 class AutopilotParams:
-    COM_OF_LOSS_T: float = 1.0  # s without setpoints before offboard is left (PX4 default)
-    offboard_warmup_s: float = 1.0  # setpoints must have streamed this long before OFFBOARD is accepted
+    """What is not a PX4 parameter; PX4's own (COM_OF_LOSS_T, MPC_LAND_SPEED, ...) are in px4_params.py."""
     failsafe_hold_s: float = 5.0  # after offboard loss: hold this long, then land
-    takeoff_speed_mps: float = 1.0  # climb rate of AUTO.TAKEOFF
-    land_speed_mps: float = 0.7  # descent rate of AUTO.LAND (PX4's MPC_LAND_SPEED)
     system_id: int = 1
     component_id: int = 1
 
@@ -65,9 +76,13 @@ class InternalAutopilot:
 
     def __init__(self, home_enu=(0.0, 0.0, 0.0), quad_params: QuadParams | None = None,
                  params: AutopilotParams | None = None, local_port: int = PX4_LOCAL_PORT,
-                 remote_port: int = PX4_OFFBOARD_PORT):
+                 remote_port: int = PX4_OFFBOARD_PORT, px4_params: dict[str, float] | None = None):
         self.params = params or AutopilotParams()
-        self.quad = Quadrotor(quad_params, position=home_enu)
+        base = quad_params or QuadParams()
+        self.px4 = ParameterStore({**{n: getattr(base, n) for n in TABLE if hasattr(base, n)},
+                                   "MAV_SYS_ID": self.params.system_id, **(px4_params or {})})
+        self._quad_base = base
+        self.quad = Quadrotor(self.px4.quad_params(base), position=home_enu)
         self.home = np.array(home_enu, dtype=float)
         self.link = UdpMavlink(local_port, remote_port, self.params.system_id, self.params.component_id)
         self.armed = False
@@ -81,13 +96,13 @@ class InternalAutopilot:
         self._hold_sp: Setpoint | None = None
         self._failsafe_since: float | None = None
         self._takeoff_alt: float | None = None
+        self._land_xy: np.ndarray | None = None  # where AUTO.LAND began: x, y are held there
+        self.landed = True  # the land detector's verdict (PX4 boots on the ground)
+        self._contact_since: float | None = 0.0  # ground contact began (None: in the air)
+        self._landed_since: float | None = None  # when a landing after a flight was detected
         self.events: list[tuple[float, str]] = []
 
     # ---------------------------------------------------------------- state
-
-    @property
-    def landed(self) -> bool:
-        return self.quad.state.landed
 
     @property
     def mode_name(self) -> str:
@@ -128,7 +143,7 @@ class InternalAutopilot:
                 return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
             main = int(msg.param2)
             if main == PX4_MAIN["OFFBOARD"]:
-                if not self._offboard_signal_ok(warm=True):
+                if not self._offboard_signal_ok():
                     return self._ack(c, M.MAV_RESULT_TEMPORARILY_REJECTED)
                 self._set_mode(("OFFBOARD", None))
                 self._failsafe_since = None  # a companion that takes over again ends the failsafe
@@ -137,6 +152,9 @@ class InternalAutopilot:
                 sub = {3: "LOITER", 6: "LAND", 2: "TAKEOFF"}.get(int(msg.param3))
                 if sub is None:
                     return self._ack(c, M.MAV_RESULT_UNSUPPORTED)
+                if sub == "TAKEOFF" and self._takeoff_alt is None:
+                    self._takeoff_alt = self.home[2] + self.px4.get("MIS_TAKEOFF_ALT")
+                self._land_xy = None
                 if sub == "LOITER":
                     self._hold_sp = self._hold_here()
                 self._set_mode(("AUTO", sub))
@@ -145,11 +163,12 @@ class InternalAutopilot:
         if c == M.MAV_CMD_NAV_TAKEOFF:
             if not self.armed:
                 return self._ack(c, M.MAV_RESULT_TEMPORARILY_REJECTED)
-            alt = msg.param7 if math.isfinite(msg.param7) and msg.param7 > 0 else 2.5
+            alt = msg.param7 if math.isfinite(msg.param7) and msg.param7 > 0 else self.px4.get("MIS_TAKEOFF_ALT")
             self._takeoff_alt = self.home[2] + float(alt)
             self._set_mode(("AUTO", "TAKEOFF"))
             return self._ack(c, M.MAV_RESULT_ACCEPTED)
         if c == M.MAV_CMD_NAV_LAND:
+            self._land_xy = None
             self._set_mode(("AUTO", "LAND"))
             return self._ack(c, M.MAV_RESULT_ACCEPTED)
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -189,15 +208,67 @@ class InternalAutopilot:
             return  # PX4 ignores setpoints it cannot use
         if pos is None:  # velocity control: track a point moving with the commanded velocity
             pos = self.quad.state.position + (vel if vel is not None else 0.0) * 0.1
-        if self.time_s - self._sp_last_s > self.params.COM_OF_LOSS_T or self._sp_first_s is None:
-            self._sp_first_s = self.time_s
         self._sp_last_s = self.time_s
         self.offboard_sp = Setpoint(pos, vel, acc, yaw)
 
-    def _offboard_signal_ok(self, warm: bool = False) -> bool:
-        if self.offboard_sp is None or self.time_s - self._sp_last_s > self.params.COM_OF_LOSS_T:
-            return False
-        return not warm or self.time_s - self._sp_first_s >= self.params.offboard_warmup_s - 1e-9
+    def _offboard_signal_ok(self) -> bool:
+        """PX4's offboardCheck.cpp: available while the latest setpoint is younger than COM_OF_LOSS_T."""
+        return self.offboard_sp is not None and self.time_s - self._sp_last_s <= self.px4.get("COM_OF_LOSS_T")
+
+    # ---------------------------------------------------------------- parameters (PX4's mavlink_parameters.cpp)
+
+    def _param_value(self, name: str):
+        p = TABLE[name]
+        return self.link.mav.param_value_encode(name.encode(), encode_value(self.px4.get(name), p.type), p.type,
+                                                len(TABLE), self.px4.index(name))
+
+    def _for_me(self, msg) -> bool:
+        return msg.target_system == self.params.system_id and msg.target_component in (0, self.params.component_id)
+
+    def _handle_param(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            self._param_queue = [HASH_CHECK] + self.px4.names  # sent a burst per step, like PX4's send()
+            return
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode().rstrip("\x00")
+        if kind == "PARAM_REQUEST_READ":
+            if msg.param_index >= 0:
+                name = self.px4.names[msg.param_index] if msg.param_index < len(TABLE) else None
+            elif name == HASH_CHECK:
+                return self.link.send(self._hash_value())
+            if name in TABLE:
+                self.link.send(self._param_value(name))
+            else:
+                log.warning("unknown parameter %r requested: no answer (as PX4)", name)
+            return
+        if kind == "PARAM_SET":
+            why = self.px4.set(name, decode_value(msg.param_value, msg.param_type), msg.param_type) \
+                if name in TABLE else "unknown parameter"
+            if why == "unknown parameter" or (why or "").startswith("type mismatch"):
+                log.warning("PARAM_SET %s refused: %s (no answer, as PX4)", name, why)
+                return
+            if why:
+                log.warning("PARAM_SET %s refused: %s (the current value is sent back)", name, why)
+            else:
+                self._event(f"param {name} = {self.px4.get(name):g}")
+                self._apply_params()
+            self.link.send(self._param_value(name))  # the spec: always answer a write with the value now held
+
+    def _hash_value(self):
+        import struct
+        wire = struct.unpack("<f", struct.pack("<I", self.px4.hash()))[0]
+        return self.link.mav.param_value_encode(HASH_CHECK.encode(), wire, UINT32, len(TABLE), 0xFFFF)  # -1 as uint16
+
+    def _apply_params(self) -> None:
+        """A set parameter takes effect at once: the quad core's gains and limits are rebuilt."""
+        self.quad.set_params(self.px4.quad_params(self._quad_base))
+
+    def _send_params(self, burst: int = 20) -> None:
+        queue = getattr(self, "_param_queue", None)
+        while queue and burst > 0:
+            name = queue.pop(0)
+            self.link.send(self._hash_value() if name == HASH_CHECK else self._param_value(name))
+            burst -= 1
 
     # ---------------------------------------------------------------- the loop
 
@@ -210,6 +281,9 @@ class InternalAutopilot:
             elif kind == "SET_POSITION_TARGET_LOCAL_NED":
                 if msg.target_system in (0, self.params.system_id):
                     self._handle_setpoint(msg)
+            elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                if self._for_me(msg):
+                    self._handle_param(msg)
 
     def _setpoint_now(self) -> Setpoint:
         """What the vehicle flies in its current mode (offboard failsafe included)."""
@@ -243,10 +317,41 @@ class InternalAutopilot:
                 self._set_mode(("AUTO", "LOITER"))
                 return self._hold_sp
             target = np.array([p[0], p[1], min(self._takeoff_alt, p[2] + 0.5)])
-            return Setpoint(target, np.array([0, 0, P.takeoff_speed_mps]))
+            return Setpoint(target, np.array([0, 0, self.px4.get("MPC_TKO_SPEED")]))
         if main == "AUTO" and sub == "LAND":
-            return Setpoint(np.array([p[0], p[1], p[2] - 0.5]), np.array([0, 0, -P.land_speed_mps]))
+            if self._land_xy is None:
+                self._land_xy = p[:2].copy()
+            # FlightTaskAuto::_prepareLandSetpoints: x, y held, z by velocity only (its position is the vehicle's)
+            speed = gradual(p[2] - self.home[2], self.px4.get("MPC_LAND_ALT2"), self.px4.get("MPC_LAND_ALT1"),
+                            self.px4.get("MPC_LAND_SPEED"), self.px4.get("MPC_Z_V_AUTO_DN"))
+            return Setpoint(np.array([*self._land_xy, p[2]]), np.array([0.0, 0.0, -speed]))
         return self._hold_here()
+
+    def _detect_landing(self) -> None:
+        """PX4's land detector, simplified: landed after LNDMC_TRIG_TIME of ground contact, in the air at once
+        when the vehicle leaves the ground; auto-disarm COM_DISARM_LAND after landing."""
+        contact = self.quad.state.landed
+        if not contact:
+            self._contact_since = None
+            if self.landed:
+                self.landed = False
+                self._landed_since = None
+            return
+        if self._contact_since is None:
+            self._contact_since = self.time_s
+        if not self.landed and self.time_s - self._contact_since >= self.px4.get("LNDMC_TRIG_TIME") - 1e-9:
+            self.landed = True
+            self._landed_since = self.time_s
+            self._event("land detected")
+        disarm_after = self.px4.get("COM_DISARM_LAND")
+        if self.armed and self._landed_since is not None and disarm_after >= 0 \
+                and self.time_s - self._landed_since >= disarm_after - 1e-9:
+            self.armed = False
+            self._landed_since = None
+            self._event("landed: disarmed")
+            if self.mode == ("AUTO", "LAND"):
+                self._set_mode(("AUTO", "LOITER"))
+                self._hold_sp = None
 
     def advance(self, dt_s: float) -> None:
         """Move simulated time on by dt_s: commands, physics, auto-disarm after landing, telemetry."""
@@ -254,12 +359,9 @@ class InternalAutopilot:
         sp = self._setpoint_now()
         self.quad.advance(sp, dt_s, armed=self.armed)
         self.time_s = self.quad.time_s
-        if self.armed and self.landed and self.mode == ("AUTO", "LAND"):
-            self.armed = False
-            self._event("landed: disarmed")
-            self._set_mode(("AUTO", "LOITER"))
-            self._hold_sp = None
+        self._detect_landing()
         self._send_telemetry()
+        self._send_params()
 
     def _send_telemetry(self) -> None:
         for mid, interval in self.intervals.items():

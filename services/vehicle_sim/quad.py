@@ -218,6 +218,13 @@ class Quadrotor:
     def time_s(self) -> float:
         return self.steps * self.dt_s
 
+    def set_params(self, params: QuadParams) -> None:
+        """New gains and limits from the next step on (the autopilot's PARAM_SET); the rate stays."""
+        if params.rate_hz != self.params.rate_hz:
+            raise ParameterError("rate_hz", "cannot change in flight")
+        self.params = params.validate()
+        self._p = self.params.as_array()
+
     def advance(self, setpoint: Setpoint, duration_s: float, armed: bool = True) -> None:
         """Integrate `duration_s` (rounded to whole steps) holding `setpoint`."""
         n = int(round(duration_s / self.dt_s))
