@@ -3,11 +3,14 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+WARM   := $(VENV)/.warm
+# the files with numba kernels: a change recompiles them once, here, not in a user's first mission
+KERNEL_SRC := $(shell grep -rl --include='*.py' njit shared services 2>/dev/null)
 DEMO_OUT ?= out/demo
 
 .PHONY: setup demo test test-heavy bench golden clean
 
-setup: $(STAMP)
+setup: $(STAMP) $(WARM)
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python 3.11+ is required")'
@@ -15,6 +18,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	touch $(STAMP)
+
+$(WARM): $(STAMP) $(KERNEL_SRC)
+	$(BIN)/agpf warm > /dev/null
+	touch $(WARM)
 
 demo: setup
 	mkdir -p $(DEMO_OUT)

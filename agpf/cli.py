@@ -166,6 +166,20 @@ def cmd_up(args) -> int:
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
 
 
+def cmd_warm(args) -> int:
+    """Compile every numba kernel into numba's disk cache (make setup runs it): no JIT on a first mission."""
+    from agpf.warm import warm
+
+    log.info("compiling the numba kernels into their on-disk cache (once per change of the code) ...")
+    res = warm()
+    if res["ok"]:
+        log.info("%d kernels compiled and cached in %.1f s", res["kernels"], res["seconds"])
+    else:
+        log.error("kernels no warm-up reaches: %s; not in the cache: %s", res["not_compiled"], res["not_cached"])
+    emit(res)
+    return EXIT_OK if res["ok"] else EXIT_FAILED
+
+
 def cmd_autopilot(args) -> int:
     """The internal autopilot alone, with PX4 SITL's port layout, until Ctrl-C."""
     import signal
@@ -323,7 +337,9 @@ def cmd_replay(args) -> int:
     summary = {"recording": args.recording, **result.summary()}
     _print_replay(summary)
     if args.out:
-        summary["written"] = rp.write_replayed(messages, result, args.out)
+        from services.recorder.mcap_io import read_world
+
+        summary["written"] = rp.write_replayed(messages, result, args.out, world=read_world(args.recording))
         summary["out"] = args.out
         log.info("replayed outputs written to %s (%d messages)", args.out, summary["written"])
     emit(summary)
@@ -388,13 +404,13 @@ def _replay_live(args, messages) -> int:
 
 def cmd_export(args) -> int:
     """A copy of a recording: up to sim time --until, with (--foxglove) or without the Foxglove channels."""
-    from services.recorder.mcap_io import Recording, read_messages
+    from services.recorder.mcap_io import Recording, read_messages, read_world
 
     path = _recording_arg(args.recording)
     if Path(args.out).resolve() == path.resolve():
         raise InputError("--out", "must differ from the recording")
     until_ns = math.inf if args.until is None else args.until * 1e9
-    rec = Recording(args.out, chunk_size=4 << 20, foxglove=args.foxglove)  # a file, not a live stream: big chunks compress best
+    rec = Recording(args.out, chunk_size=4 << 20, foxglove=args.foxglove, world=read_world(path))  # a file, not a live stream: big chunks compress best
     try:
         for topic, log_ns, pub_ns, data, _schema in read_messages(path):
             if topic.startswith("agpf/") and pub_ns <= until_ns:
@@ -469,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenarios", help="list the built-in worlds")
     p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser("warm", help="compile every numba kernel into its disk cache (make setup does it)")
+    p.set_defaults(func=cmd_warm)
 
     p = sub.add_parser("report", help="reproduce the paper's Fig. 21-23 and Table 2")
     p.add_argument("--out", required=True, help="output folder")

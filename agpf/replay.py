@@ -388,7 +388,8 @@ def path_deviation(a, b) -> float:
     return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
 
 
-def write_replayed(messages: list[Message], result: ReplayResult, out: str | Path, foxglove: bool = True) -> int:
+def write_replayed(messages: list[Message], result: ReplayResult, out: str | Path, foxglove: bool = True,
+                   world: dict | None = None) -> int:
     """A new recording: the recorded inputs with the replayed outputs in place of the recorded ones."""
     from services.recorder.mcap_io import Recording
 
@@ -403,7 +404,7 @@ def write_replayed(messages: list[Message], result: ReplayResult, out: str | Pat
             payload = {**c.replayed, "seq": c.recorded.get("seq") or 0}
             rows.append((c.log_ns, key, m.encode(m.type_of_key(key), payload)))
     rows.sort(key=lambda row: row[0])
-    rec = Recording(out, foxglove=foxglove)
+    rec = Recording(out, foxglove=foxglove, world=world)
     try:
         for log_ns, key, data in rows:
             rec.add(key, data, log_time_ns=log_ns)

@@ -6,6 +6,13 @@ their own log file; their stderr lines are echoed with a `name |` prefix. A
 child that dies is restarted with backoff. The result has `agpf sim`'s keys
 (computed from vehicle/state and the world's FCL geometry at each stamp) plus
 `services: {name: {pid, restarts}}`.
+
+The mission goal is state, not a one-shot message: the supervisor holds the
+current goal (the world's, then the newest any tool puts on mission/goal) and
+answers `get agpf/<vid>/mission/goal` with it, so a planner_global that starts
+or restarts late asks for it and plans it. `reached_goal` is physical: the
+vehicle landed and disarmed within GOAL_TOLERANCE_M of the current goal; no
+event decides it.
 """
 
 from __future__ import annotations
@@ -30,9 +37,11 @@ import yaml
 from shared.bus import ZenohBus, zenoh_config
 from shared.security import write_configs
 from shared.geometry import WorldClearance
+from shared.params import LANDING_GOAL_TOL_M
 from shared.world import World
 
 log = logging.getLogger("agpf.up")
+GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
 
@@ -95,8 +104,10 @@ class Mission:
         self.collided = False
         self.mode_changes: list[list] = []
         self.modes: dict[str, float] = {}
-        self.goal_reached = False
-        self.landed = False
+        self.goal_reached = False  # a GOAL_REACHED event was heard (reported, not trusted)
+        self.landed = False  # landed and disarmed after a flight (from vehicle/state)
+        self.landed_at: np.ndarray | None = None
+        self.flown = False
         self.keys: set[str] = set()
         self._last_mode_t: float | None = None
         self.cycle_ms: list[float] = []
@@ -115,8 +126,15 @@ class Mission:
         self.last_state_wall = time.monotonic()
         if msg.get("mission_start_s") is not None:
             self.mission_t0 = float(msg["mission_start_s"])
+        on_ground = bool(msg.get("landed")) and not msg["armed"]
+        with self.lock:
+            if self.flown and on_ground and not self.landed:
+                self.landed, self.landed_at = True, p
+            elif not on_ground:
+                self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
         if p[2] < 0.5 * self.world.altitude_m:
             return  # take-off and landing are not part of the planned flight
+        self.flown = True
         d_s = self.clearance.static.point(p)
         world_t = max(t - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
         d_m = self.clearance.moving(p, world_t) if self.clearance.has_moving else math.inf
@@ -147,8 +165,41 @@ class Mission:
                 self.rejected[msg["source"]] = dict(msg["detail"].get("counts", {}))
         elif msg["kind"] == "GOAL_REACHED":
             self.goal_reached = True
-        elif msg["kind"] == "LANDED":
-            self.landed = True
+
+
+class GoalRegistry:
+    """The mission's current goal: answers `get` on mission/goal; follows every goal put there (newest wins)."""
+
+    def __init__(self, bus, vid: str, goal_xy):
+        self.key = f"agpf/{vid}/mission/goal"
+        self.goal = {"stamp": 0.0, "position": [float(v) for v in goal_xy[:2]]}
+        self._lock = threading.Lock()
+        self._pub = bus.publisher(self.key)
+        bus.subscribe(self.key, self._on_goal)
+        bus.queryable(self.key, self._answer)
+
+    def _on_goal(self, key, msg) -> None:
+        with self._lock:
+            if msg["position"][:2] != self.goal["position"]:
+                log.info("new mission goal %s", msg["position"][:2])
+            self.goal = {"stamp": float(msg["stamp"]), "position": [float(v) for v in msg["position"][:2]]}
+
+    def _answer(self) -> bytes:
+        from shared.messages import encode
+
+        with self._lock:
+            return encode("agpf.Goal", {**self.goal, "seq": 0})
+
+    @property
+    def position(self) -> np.ndarray:
+        with self._lock:
+            return np.array(self.goal["position"], dtype=float)
+
+    def announce(self) -> None:
+        """Put the current goal once, for whoever listens now (late joiners ask with `get`)."""
+        with self._lock:
+            goal = dict(self.goal)
+        self._pub.put(goal)
 
 
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
@@ -171,6 +222,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     router = ZenohBus(zenoh_config("router", listen=[listen], config_file=configs and configs["router"]))
     watcher = ZenohBus(zenoh_config("client", connect=[listen], config_file=configs and configs["supervisor"]))
     mission = Mission(world, vid)
+    goals = GoalRegistry(watcher, vid, world.goal)  # before any service starts: planner_global asks it
     watcher.subscribe_raw("agpf/**", mission.on_any)
     watcher.subscribe(f"agpf/{vid}/vehicle/state", mission.on_state)
     watcher.subscribe(f"agpf/{vid}/plan/local", mission.on_plan)
@@ -192,6 +244,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     reason = "timeout"
+    services_up_s = None
     try:
         # the recorder first, so that it hears everything
         for child in sorted(children, key=lambda c: c.name != "recorder"):
@@ -204,15 +257,12 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             time.sleep(0.1)
         else:
             reason = "services did not come up"
-        log.info("services up in %.1f s: %s", time.monotonic() - wall0, ", ".join(c.name for c in children))
-        goal_pub = watcher.publisher(f"agpf/{vid}/mission/goal")
+        services_up_s = time.monotonic() - wall0
+        log.info("services up in %.1f s: %s", services_up_s, ", ".join(c.name for c in children))
+        goals.announce()
         deadline = time.monotonic() + timeout_s
-        last_goal = -math.inf
         while reason == "timeout" and not stop.is_set() and time.monotonic() < deadline:
-            if not mission.traj and time.monotonic() - last_goal > 2.0:  # until the flight starts
-                goal_pub.put({"stamp": 0.0, "position": world.goal[:2].tolist()})
-                last_goal = time.monotonic()
-            if mission.landed and mission.goal_reached:
+            if mission.landed and _at_goal(mission.landed_at, goals.position):
                 reason = "landed at the goal"
                 break
             if mission.collided:
@@ -255,8 +305,9 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     traj = np.array(mission.traj) if mission.traj else np.zeros((0, 4))
     flown = float(np.hypot(*np.diff(traj[:, 1:3], axis=0).T).sum()) if len(traj) > 1 else 0.0
     m_all = min(mission.min_static, mission.min_dynamic)
+    reached = mission.landed and _at_goal(mission.landed_at, goals.position)
     return {
-        "reached_goal": mission.goal_reached, "collided": mission.collided,
+        "reached_goal": bool(reached), "collided": mission.collided,
         "min_clearance_m": m_all if math.isfinite(m_all) else None,
         "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
         "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
@@ -265,6 +316,9 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                              for key, q in (("p50", 50), ("p99", 99), ("max", 100))},
         "modes": {k: round(v, 3) for k, v in mission.modes.items()},
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
+        "landed_at": None if mission.landed_at is None else mission.landed_at.tolist(),
+        "goal": goals.position.tolist(), "goal_reached_event": mission.goal_reached,
+        "services_up_s": services_up_s,
         "keys_seen": sorted(mission.keys), "record": record,
         "record_parts": [str(_part_path(Path(record), k)) for k in range(recorder_parts)] if record else [],
         "failsafes": mission.failsafes, "rejected": mission.rejected, "secure": secure,
@@ -274,6 +328,11 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
 
 
 VEHICLE_SILENT_S = 5.0
+
+
+def _at_goal(position, goal_xy, tol_m: float = GOAL_TOLERANCE_M) -> bool:
+    """Whether a landing position lies within tol_m of the goal (horizontally)."""
+    return position is not None and float(np.hypot(*(np.asarray(position[:2]) - goal_xy))) <= tol_m
 
 
 def _stop(children: list[Child], grace_s: float = 5.0) -> None:

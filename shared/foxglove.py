@@ -85,11 +85,16 @@ def _primitive(obstacle: dict, centre, color: dict) -> tuple[str, dict]:
 
 
 class FoxgloveDeriver:
-    """Turns bus messages into Foxglove messages; remembers the world so truth updates know sizes."""
+    """Turns bus messages into Foxglove messages; remembers the world so truth updates know sizes.
 
-    def __init__(self):
+    `world`: the simulated world file (every obstacle, as the recorder knows it); the scene shows it whenever
+    world/known (known obstacles only) arrives. Without it the scene is what world/known holds.
+    """
+
+    def __init__(self, world: dict | None = None):
         self.obstacles: dict[str, dict] = {}
         self.altitude_m = 0.0
+        self.world = world
 
     def derive(self, key: str, msg: dict, time_ns: int) -> list[tuple[str, str, dict]]:
         parts = key.split("/")
@@ -114,7 +119,7 @@ class FoxgloveDeriver:
                           "ranges": [0.0 if r is None else float(r) for r in msg["ranges"]],
                           "intensities": []})]
             if what == "world/known":
-                return self._world(msg["world"], t)
+                return self._world(self.world or msg["world"], t)
             if key == "agpf/sim/truth":
                 return self._truth(msg, t)
             if what == "plan/global":

@@ -7,6 +7,10 @@ from dataclasses import dataclass
 
 from shared.errors import ParameterError
 
+# A landing within this of the goal (horizontally) is a landing at the goal: planner_local says GOAL_REACHED at
+# 0.2 m (goal_tol_m), AUTO.LAND holds x, y where it began, and the vehicle may drift ~0.1-0.2 m while it stops
+LANDING_GOAL_TOL_M = 0.5
+
 
 @dataclass(frozen=True)
 class PlannerParams:

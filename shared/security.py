@@ -5,8 +5,11 @@ authentication against the router's dictionary file): a session without them,
 or with a wrong password, is refused at connection. The router's access
 control then lets each key be put only by the service that owns it (DESIGN.md
 section 4): only planner_local may put `cmd/setpoint` and `plan/local`, only
-vehicle_sim the clock and the vehicle state, and so on. Goals and events may
-come from any authenticated session (the supervisor, the `tool` user).
+vehicle_sim the clock and the vehicle state, and so on. Events come from the
+services and the supervisor only (a `tool` cannot put a GOAL_REACHED; Zenoh's
+access control is per key, so among the services the event's `source` and a
+physical check decide: vehicle_sim lands only on planner_local's GOAL_REACHED
+near the goal). Goals may come from any authenticated session.
 
 `write_configs(dir, listen)` writes the router's config, its dictionary and
 one client config per user, with fresh random passwords, readable by the
@@ -25,7 +28,7 @@ from shared.bus import WAIT_BEFORE_DROP_US
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
 USERS = (*SERVICES, "supervisor", "tool")
 
-# who may put on each key (any other user is refused); keys not listed (mission/goal, event) are open to every
+# who may put on each key (any other user is refused); a key not listed (mission/goal) is open to every
 # authenticated user
 OWNERS: dict[str, tuple[str, ...]] = {
     "agpf/sim/clock": ("vehicle_sim",),
@@ -37,6 +40,7 @@ OWNERS: dict[str, tuple[str, ...]] = {
     "agpf/*/plan/global": ("planner_global",),
     "agpf/*/plan/local": ("planner_local",),
     "agpf/*/cmd/setpoint": ("planner_local",),
+    "agpf/*/event": (*SERVICES, "supervisor"),
 }
 
 

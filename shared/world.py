@@ -268,3 +268,13 @@ def world_document(path_or_name: str | Path) -> dict:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise WorldError("world", f"{source}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def known_world_document(path_or_name: str | Path) -> dict:
+    """The world file as the planners know it (world/known, DESIGN.md 4): its known static obstacles only."""
+    doc = world_document(path_or_name)
+    obstacles = doc.get("obstacles") if isinstance(doc, dict) else None
+    if isinstance(obstacles, list):
+        doc = {**doc, "obstacles": [o for o in obstacles if isinstance(o, dict) and o.get("known", True)
+                                    and not o.get("motion")]}
+    return doc

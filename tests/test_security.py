@@ -154,3 +154,12 @@ def test_the_shipped_tls_configs_carry_messages_and_refuse_a_client_without_cert
             ZenohBus(zenoh_config(config_file=bare))
     finally:
         router.close()
+
+
+def test_a_tool_cannot_put_events_so_it_cannot_forge_goal_reached(secured):
+    sessions, _, _ = secured
+    listener = sessions["vehicle_sim"]
+    key = "agpf/uav0/event"
+    forged = b'{"stamp": 1, "seq": 0, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}}'
+    assert not _heard(listener, key, lambda: sessions["tool"].put_raw(key, forged))
+    assert _heard(listener, key, lambda: sessions["planner_local"].put_raw(key, forged))

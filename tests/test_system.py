@@ -5,6 +5,7 @@ import json
 import os
 import socket
 
+import numpy as np
 import pytest
 
 from agpf.simulate import run_sim
@@ -270,3 +271,50 @@ def test_goal_from_the_command_line_replans(lone_planner_global):
 def test_tools_without_a_router_fail_with_one_line():
     code, result, err = run_cli("goal", "1,1", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert code == 2 and result["field"] == "--connect" and "Traceback" not in err
+
+
+def test_a_planner_global_started_after_the_goal_gets_it_and_plans_it():
+    """The goal is state: a service that starts (or restarts) late asks the mission's registry for it."""
+    import subprocess
+    import sys
+    import time
+
+    import numpy as np
+
+    from agpf.supervisor import GoalRegistry
+    from shared.bus import ZenohBus, zenoh_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = ZenohBus(zenoh_config("router", listen=[endpoint]))
+    supervisor = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    tool = ZenohBus(zenoh_config("client", connect=[endpoint]))
+    registry = GoalRegistry(supervisor, "uav0", np.array([10.0, 10.0]))
+    registry.announce()  # nobody listens yet: a one-shot message would be lost here
+    tool.publisher("agpf/uav0/mission/goal").put({"stamp": 0.0, "position": [9.0, 1.0]})  # a newer goal
+    time.sleep(0.5)
+    assert registry.position.tolist() == [9.0, 1.0]
+    proc = subprocess.Popen([sys.executable, "-m", "services.planner_global", "--world", "map1", "--connect",
+                             endpoint], stderr=subprocess.DEVNULL)
+    try:
+        path = _path_for(tool, (9.0, 1.0), timeout_s=30.0)
+        assert path is not None and path["success"] and path["path"][-1] == [9.0, 1.0]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        for bus in (tool, supervisor, router):
+            bus.close()
+
+
+def test_world_known_carries_the_known_obstacles_only_and_the_recording_the_whole_world(map3_run):
+    from services.recorder.mcap_io import read_world
+    from shared.world import world_document
+
+    _, result, _, _ = map3_run
+    known = [json.loads(data)["world"] for topic, _, _, data, _ in read_messages(result["record"])
+             if topic == "agpf/uav0/world/known"]
+    full = world_document("map3")
+    assert known and all(o.get("known", True) and not o.get("motion") for w in known for o in w["obstacles"])
+    assert {o["id"] for o in known[0]["obstacles"]} == {o["id"] for o in full["obstacles"] if o.get("known", True)}
+    assert read_world(result["record"]) == full  # attached for plots and evaluation, as sim/truth is
+    assert result["landed_at"] is not None and result["goal"] == [10.0, 10.0]
+    assert np.hypot(*(np.array(result["landed_at"][:2]) - result["goal"])) <= 0.5

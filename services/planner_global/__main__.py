@@ -1,23 +1,31 @@
-"""Global planner service: AGPF on the known map for every goal; publishes the known world and the path."""
+"""Global planner service: AGPF on the known map for every goal; publishes the known world and the path.
+
+The goal is state: on start (and after a restart) the service asks for the
+current one (`get agpf/<vid>/mission/goal`, answered by the supervisor) until
+it has a goal, and then plans every newer goal put on that key. world/known
+carries the known obstacles only (DESIGN.md 4).
+"""
 
 from __future__ import annotations
 
 import logging
 import sys
 import threading
+import time
 
 from services.common import run_service
 from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
 from shared import messages as m
 from shared.timeline import Timeline
-from shared.world import world_document
+from shared.messages import MessageError, decode
+from shared.world import known_world_document
 
 log = logging.getLogger("agpf.planner_global")
 
 
 def main(ctx) -> int:
-    # the whole world file goes out on world/known: tools (agpf plot, agpf replay) take the world from there
-    node = GlobalNode(ctx.world, ctx.settings, world_document(ctx.args.world))
+    # world/known: the world file with its known obstacles only (agpf replay takes the planners' world from it)
+    node = GlobalNode(ctx.world, ctx.settings, known_world_document(ctx.args.world))
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PATH, WORLD, EVENT)}
     lock = threading.Lock()
     goals = ctx.bus.subscribe_latest(ctx.key("agpf/{vid}/mission/goal"), capacity=1)  # only the newest counts
@@ -43,10 +51,28 @@ def main(ctx) -> int:
             else:
                 ctx.reject(key, f"stamp {msg['stamp']:.3f} is not on the clock's timeline")
 
+    goal_key = ctx.key("agpf/{vid}/mission/goal")
+
+    def current_goal() -> list[tuple[str, dict]]:
+        """The mission's current goal from whoever holds it (the supervisor), while this service has none."""
+        out = []
+        for key, data in ctx.bus.get(goal_key, timeout_s=0.5):
+            try:
+                out.append((key, decode("agpf.Goal", data)))
+            except MessageError as exc:
+                ctx.reject(key, f"answer to the goal query: {exc}")
+        return out[-1:]
+
     def plan_goals():
         """Plans the newest goal, at the planner's own pace: a flood of goals costs one plan at a time."""
+        next_ask = 0.0
         while not ctx.stop.wait(0.05):
-            for key, msg in goals.drain():
+            pending = goals.drain()
+            if not pending and node.latest_path is None and time.monotonic() >= next_ask:
+                pending, next_ask = current_goal(), time.monotonic() + 1.0
+                if pending:
+                    log.info("current goal from the mission: %s", pending[0][1]["position"])
+            for key, msg in pending:
                 with lock:
                     if node.is_current(msg):
                         continue  # the same goal again from where the last plan started: nothing new

@@ -18,12 +18,13 @@ from collections import deque
 
 from services.common import run_service
 from services.recorder.mcap_io import Recording
+from shared.world import world_document
 
 log = logging.getLogger("agpf.recorder")
 
 
 def main(ctx) -> int:
-    rec = Recording(ctx.args.out, foxglove=ctx.args.foxglove)
+    rec = Recording(ctx.args.out, foxglove=ctx.args.foxglove, world=world_document(ctx.args.world))
     queue: deque = deque()
     ready = threading.Condition()
     limit = ctx.args.queue

@@ -24,7 +24,8 @@ from shared.messages import SCHEMAS, type_of_key
 
 
 class Recording:
-    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, flush_s: float = 1.0, foxglove: bool = False):
+    def __init__(self, path: str | Path, chunk_size: int = 256 * 1024, flush_s: float = 1.0, foxglove: bool = False,
+                 world: dict | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -38,7 +39,10 @@ class Recording:
         self.count = 0  # bus messages
         self.derived = 0  # Foxglove messages made from them
         self.finished = False
-        self.foxglove = FoxgloveDeriver() if foxglove else None
+        self.foxglove = FoxgloveDeriver(world) if foxglove else None
+        if world is not None:  # the simulated world, every obstacle: for plots and evaluation, like sim/truth
+            data = json.dumps(world).encode()
+            self.writer.add_attachment(time.time_ns(), time.time_ns(), WORLD_ATTACHMENT, "application/json", data)
 
     def _channel(self, key: str, name: str | None = None) -> int:
         channel = self._channels.get(key)
@@ -96,6 +100,20 @@ class Recording:
 
 
 MAGIC = b"\x89MCAP0\r\n"
+WORLD_ATTACHMENT = "world.json"
+
+
+def read_world(path: str | Path) -> dict | None:
+    """The simulated world file the recorder attached (every obstacle), or None (older recordings, replays)."""
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f, record_size_limit=None)
+        try:
+            for record in reader.iter_attachments():
+                if record.name == WORLD_ATTACHMENT:
+                    return json.loads(record.data)
+        except Exception:  # cut short, or not JSON
+            return None
+    return None
 
 
 def is_mcap(path: str | Path) -> bool:

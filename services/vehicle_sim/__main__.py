@@ -3,7 +3,12 @@
 Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
 (the autopilot's boot time), vehicle/state from LOCAL_POSITION_NED, ATTITUDE and
 HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
-the world's altitude; lands on GOAL_REACHED. When the planner's setpoints go
+the world's altitude; lands on planner_local's GOAL_REACHED once the vehicle
+is within GOAL_TOLERANCE_M of the goal of the current global path (a GOAL_REACHED
+from anyone else, or away from the goal, is refused and counted). It takes off
+only when the system can fly it: a plan/local that names a global path (so
+planner_local is up, warm and has a path for the current goal), newer than
+READY_FRESH_S. When the planner's setpoints go
 stale (older than 0.3 s of sim time) it brakes and holds where it stopped
 (hold.py); a setpoint off the map, too fast or from the future never reaches
 the autopilot (guard.py). Each state names when the mission started
@@ -27,6 +32,7 @@ from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared import messages as m
+from shared.params import LANDING_GOAL_TOL_M
 from shared.types import VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
@@ -34,6 +40,8 @@ SETPOINT_PERIOD_S = 0.02
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
 FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
+READY_FRESH_S = 1.0  # a plan/local with a global path at most this old (sim s) opens the first take-off
+GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M  # GOAL_REACHED is believed only this close to the goal
 
 
 def main(ctx) -> int:
@@ -50,11 +58,11 @@ def main(ctx) -> int:
         _, host, port = spec.split(":")
         client = OffboardClient(local_port=int(port), origin_enu=origin)
         autopilot = None
-    seq = MissionSequencer(altitude_m=world.altitude_m)
+    seq = MissionSequencer(altitude_m=world.altitude_m, ready=False)
     clock_pub = ctx.bus.publisher("agpf/sim/clock")
     state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
-    latest: dict = {"sp": None, "sp_stamp": -1.0}
+    latest: dict = {"sp": None, "sp_stamp": -1.0, "planner_ready_t": None, "goal": None}
     lock = threading.Lock()
 
     def on_setpoint(key, msg):
@@ -65,11 +73,31 @@ def main(ctx) -> int:
         with lock:
             latest["sp"], latest["sp_stamp"] = m.setpoint_from_payload(msg), float(msg["stamp"])
 
+    def on_plan(key, msg):
+        if msg.get("inputs", {}).get("global") is not None:  # planner_local is up and has a global path
+            with lock:
+                latest["planner_ready_t"] = float(msg["stamp"])
+
+    def on_global(key, msg):
+        if msg["success"]:
+            with lock:
+                latest["goal"] = np.array(msg["goal"][:2], dtype=float)
+
     def on_event(key, msg):
-        if msg["kind"] == "GOAL_REACHED":
+        if msg["kind"] != "GOAL_REACHED":
+            return
+        with lock:
+            goal = latest["goal"]
+        why = goal_reached_problem(msg, goal, client.position)
+        if why:
+            ctx.reject(key, why)
+            log.warning("GOAL_REACHED refused: %s", why)
+        else:
             seq.land_requested = True
 
     ctx.bus.subscribe(ctx.key("agpf/{vid}/cmd/setpoint"), on_setpoint)
+    ctx.bus.subscribe(ctx.key("agpf/{vid}/plan/local"), on_plan)
+    ctx.bus.subscribe(ctx.key("agpf/{vid}/plan/global"), on_global)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
     next_tick = 0.0
     phase = None
@@ -94,6 +122,10 @@ def main(ctx) -> int:
             clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
+                ready_t = latest["planner_ready_t"]
+            if not seq.ready and ready_t is not None and is_fresh(ready_t, t, READY_FRESH_S):
+                seq.ready = True
+                log.info("t=%.2f planner_local flies a global path: taking off", t)
             if seq.phase == "FLY" and planner_sp is None:
                 was_latched = own_hold is not None
                 planner_sp, own_hold = braking_hold(client.position, client.velocity, own_hold, HOLD_BRAKE_MPS2)
@@ -126,6 +158,18 @@ def main(ctx) -> int:
             autopilot.close()
         client.close()
     return 0
+
+
+def goal_reached_problem(msg: dict, goal_xy, position) -> str | None:
+    """Why a GOAL_REACHED event must not land the vehicle (None: land)."""
+    if msg.get("source") != "planner_local":
+        return f"GOAL_REACHED from {msg.get('source')!r}: only planner_local says it"
+    if goal_xy is None or position is None:
+        return "GOAL_REACHED before any global path"
+    d = float(np.hypot(*(np.asarray(position[:2], dtype=float) - goal_xy)))
+    if d > GOAL_TOLERANCE_M:
+        return f"GOAL_REACHED {d:.2f} m from the goal (more than {GOAL_TOLERANCE_M} m)"
+    return None
 
 
 def cli(argv=None) -> int:

@@ -122,14 +122,16 @@ class OffboardClient:
 class MissionSequencer:
     """The offboard recipe, one `step(now, client, planner_setpoint)` per setpoint period.
 
-    Phases: CONNECT (wait for a heartbeat) -> PREFLIGHT (stream the ground setpoint,
-    request OFFBOARD, then arm; retried every `retry_s` until acked) -> TAKEOFF
+    Phases: CONNECT (wait for a heartbeat) -> PREFLIGHT (stream the ground setpoint;
+    once `ready` says the system can fly the vehicle, request OFFBOARD, then arm;
+    retried every `retry_s` until acked) -> TAKEOFF
     (the setpoint climbs at `climb_mps` to `altitude_m`) -> FLY (the planner's
     setpoints; the hover point while there is none) -> LAND -> DONE.
     """
 
-    def __init__(self, altitude_m: float, climb_mps: float = 1.0, retry_s: float = 0.5):
+    def __init__(self, altitude_m: float, climb_mps: float = 1.0, retry_s: float = 0.5, ready: bool = True):
         self.altitude_m = altitude_m
+        self.ready = ready  # the shell's explicit condition for the first take-off (planner and path in place)
         self.climb_mps = climb_mps
         self.retry_s = retry_s
         self.phase = "CONNECT"
@@ -153,7 +155,7 @@ class MissionSequencer:
             if client.mode == "OFFBOARD" and client.armed:
                 self.phase = "TAKEOFF"
                 self._climb_z = float(client.position[2])
-            elif now_s - self._last_try >= self.retry_s:
+            elif self.ready and now_s - self._last_try >= self.retry_s:
                 self._last_try = now_s
                 if client.mode != "OFFBOARD":
                     client.set_offboard()

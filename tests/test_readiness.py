@@ -1,0 +1,68 @@
+"""Readiness and an honest outcome, without processes: the vehicle waits for the system, the outcome is physical."""
+
+import numpy as np
+import pytest
+
+from agpf.supervisor import Mission, _at_goal
+from services.vehicle_sim.__main__ import goal_reached_problem
+from services.vehicle_sim.offboard import MissionSequencer
+from shared.world import known_world_document, load_world, world_document
+from tests.test_mavlink import link, run  # noqa: F401  (the fixture: autopilot and client over real UDP)
+
+
+def test_the_vehicle_does_not_arm_before_the_system_can_fly_it(link):  # noqa: F811
+    ap, client = link
+    seq = MissionSequencer(altitude_m=3.0, ready=False)
+
+    def fly(seconds):
+        for _ in range(int(seconds / 0.02)):
+            for _ in range(5):
+                ap.advance(0.004)
+            client.poll(ap.time_s)
+            sp = seq.step(ap.time_s, client, None)
+            if sp is not None:
+                client.send_setpoint(sp, int(ap.time_s * 1000))
+
+    fly(10.0)  # however long the planners take (a cold cache took 8-9 s): on the ground, disarmed
+    assert seq.phase == "PREFLIGHT" and not ap.armed and ap.quad.state.position[2] == 0.0
+    assert not ap.events  # not even OFFBOARD was asked for
+    seq.ready = True
+    fly(6.0)
+    assert seq.phase == "FLY" and ap.armed and abs(ap.quad.state.position[2] - 3.0) < 0.2
+
+
+def test_goal_reached_lands_only_from_planner_local_near_the_goal():
+    goal = np.array([10.0, 10.0])
+    ok = {"kind": "GOAL_REACHED", "source": "planner_local"}
+    assert goal_reached_problem(ok, goal, np.array([10.1, 9.9, 3.0])) is None
+    assert "only planner_local" in goal_reached_problem({**ok, "source": "tool"}, goal, np.array([10, 10, 3]))
+    assert "from the goal" in goal_reached_problem(ok, goal, np.array([4.0, 4.0, 3.0]))
+    assert "before any global path" in goal_reached_problem(ok, None, np.array([10, 10, 3]))
+
+
+def _state(t, p, armed=True, landed=False):
+    return {"stamp": t, "seq": 0, "position": list(p), "velocity": [0, 0, 0], "armed": armed, "mode": "OFFBOARD",
+            "landed": landed, "mission_start_s": 0.0}
+
+
+@pytest.mark.parametrize("where, reached", [((10.1, 9.8), True), ((3.0, 4.0), False)])
+def test_reached_goal_is_where_the_vehicle_lands_not_an_event(where, reached):
+    mission = Mission(load_world("map3"), "uav0")
+    mission.on_event("agpf/uav0/event", {"stamp": 1.0, "source": "tool", "kind": "GOAL_REACHED", "detail": {}})
+    for k in range(20):  # a flight at altitude, then down and disarmed at `where`
+        mission.on_state("k", _state(0.1 * k, (where[0], where[1], 3.0)))
+    assert not mission.landed
+    mission.on_state("k", _state(3.0, (where[0], where[1], 0.0), armed=False, landed=True))
+    assert mission.landed and _at_goal(mission.landed_at, np.array([10.0, 10.0])) == reached
+    mission.on_state("k", _state(4.0, (where[0], where[1], 0.5)))  # re-armed and airborne: not landed any more
+    assert not mission.landed
+
+
+def test_known_world_document_has_the_known_static_obstacles_only():
+    for name in ("map3", "map4", "dyn1"):
+        full, known = world_document(name), known_world_document(name)
+        kept = {o["id"] for o in known["obstacles"]}
+        assert kept == {o["id"] for o in full["obstacles"] if o.get("known", True) and not o.get("motion")}
+        assert {k: v for k, v in known.items() if k != "obstacles"} == \
+            {k: v for k, v in full.items() if k != "obstacles"}
+        assert len(kept) < len(full["obstacles"])
