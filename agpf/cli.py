@@ -278,19 +278,37 @@ def cmd_echo(args) -> int:
 
 
 def cmd_goal(args) -> int:
-    """Send a goal to a running system (agpf/<vid>/mission/goal)."""
+    """Send a goal to a running system (agpf/<vid>/mission/goal) until planner_global has planned it."""
     import time as _time
+
+    from shared import messages as m
 
     xy = parse_xy(args.position, "position")
     bus = _tool_bus(args.connect, args.zenoh_config)
+    planned, rejected = None, []
     try:
-        _time.sleep(0.3)  # let the session join the router before the one-shot put
-        bus.publisher(f"agpf/{args.vid}/mission/goal").put({"stamp": 0.0, "position": xy.tolist()})
-        _time.sleep(0.2)
+        bus.subscribe(f"agpf/{args.vid}/event", lambda key, msg: rejected.append(msg["detail"]) if
+                      msg["kind"] == "GOAL_REJECTED" and msg["detail"].get("goal") == xy.tolist() else None)
+        pub = bus.publisher(f"agpf/{args.vid}/mission/goal")
+        end = _time.monotonic() + args.timeout
+        while planned is None and not rejected and _time.monotonic() < end:  # again until planned
+            pub.put({"stamp": 0.0, "position": xy.tolist()})
+            _time.sleep(0.3)
+            for _, data in bus.get(f"agpf/{args.vid}/plan/global", timeout_s=1.0):
+                path = m.decode("agpf.GlobalPath", data)
+                if path["goal"] == xy.tolist():
+                    planned = {k: path[k] for k in ("success", "reason", "length_m")}
     finally:
         bus.close()
-    emit({"goal": xy.tolist(), "vid": args.vid})
-    return EXIT_OK
+    if rejected:
+        log.error("planner_global refused %s: %s", xy.tolist(), rejected[0].get("why"))
+    elif planned is None:
+        log.error("no planner_global planned %s within %.0f s (is the system running?)", xy.tolist(), args.timeout)
+    else:
+        log.info("planned: %s, %.2f m", planned["reason"], planned["length_m"])
+    emit({"goal": xy.tolist(), "vid": args.vid, "planned": planned,
+          "rejected": rejected[0].get("why") if rejected else None})
+    return EXIT_OK if planned is not None and planned["success"] else EXIT_FAILED
 
 
 def cmd_inspect(args) -> int:
@@ -544,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vid", default="uav0")
     p.add_argument("--connect", default="tcp/127.0.0.1:7447", help="the router (default tcp/127.0.0.1:7447)")
     p.add_argument("--zenoh-config", help="a Zenoh JSON5 config (e.g. the tool login of agpf up --secure)")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the plan (default 10)")
     p.set_defaults(func=cmd_goal)
 
     p = sub.add_parser("inspect", help="topics, counts, rates, duration and schemas of an MCAP recording")

@@ -148,6 +148,8 @@ class Mission:
         with self.lock:
             if "cycle_ms" in msg:
                 self.cycle_ms.append(float(msg["cycle_ms"]))
+            if self.mission_t0 is None or t < self.mission_t0:
+                return  # plans on the ground, before the take-off: not part of the flight's modes (as in sim)
             if self._last_mode_t is not None and self.mode_changes:
                 prev = self.mode_changes[-1][1]
                 self.modes[prev] = self.modes.get(prev, 0.0) + max(t - self._last_mode_t, 0.0)
@@ -168,10 +170,12 @@ class Mission:
 
 
 class GoalRegistry:
-    """The mission's current goal: answers `get` on mission/goal; follows every goal put there (newest wins)."""
+    """The mission's current goal: answers `get` on mission/goal; follows every goal on the map put there (newest
+    wins). A goal off the map is no mission goal (planner_global refuses it too): it changes nothing."""
 
-    def __init__(self, bus, vid: str, goal_xy):
+    def __init__(self, bus, vid: str, goal_xy, world: World | None = None):
         self.key = f"agpf/{vid}/mission/goal"
+        self.world = world
         self.goal = {"stamp": 0.0, "position": [float(v) for v in goal_xy[:2]]}
         self._lock = threading.Lock()
         self._pub = bus.publisher(self.key)
@@ -179,6 +183,8 @@ class GoalRegistry:
         bus.queryable(self.key, self._answer)
 
     def _on_goal(self, key, msg) -> None:
+        if self.world is not None and not self.world.contains_xy(msg["position"][:2]):
+            return
         with self._lock:
             if msg["position"][:2] != self.goal["position"]:
                 log.info("new mission goal %s", msg["position"][:2])
@@ -222,7 +228,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     router = ZenohBus(zenoh_config("router", listen=[listen], config_file=configs and configs["router"]))
     watcher = ZenohBus(zenoh_config("client", connect=[listen], config_file=configs and configs["supervisor"]))
     mission = Mission(world, vid)
-    goals = GoalRegistry(watcher, vid, world.goal)  # before any service starts: planner_global asks it
+    goals = GoalRegistry(watcher, vid, world.goal, world)  # before any service starts: planner_global asks it
     watcher.subscribe_raw("agpf/**", mission.on_any)
     watcher.subscribe(f"agpf/{vid}/vehicle/state", mission.on_state)
     watcher.subscribe(f"agpf/{vid}/plan/local", mission.on_plan)

@@ -289,6 +289,7 @@ class MemoryBus(_BusBase):
         self._raw: list[tuple[str, Callable]] = []
         self.tokens: set[str] = set()
         self.log: list[tuple[str, bytes]] = []
+        self._queryables: list[tuple[str, Callable[[], bytes | None]]] = []
 
     def _put(self, key: str, name: str, data: bytes) -> None:
         self.put_raw(key, data, name)
@@ -313,6 +314,13 @@ class MemoryBus(_BusBase):
         ring = _DedupeRing(capacity, memory=64 if dedupe else 0)
         self._raw.append((key_expr, lambda key, data, enc: ring.add(key, data)))
         return Latest(self, name, ring.pull)
+
+    def queryable(self, key: str, latest: Callable[[], bytes | None]) -> None:
+        self._queryables.append((key, latest))
+
+    def get(self, key: str, timeout_s: float = 0.0) -> list[tuple[str, bytes]]:
+        replies = ((k, latest()) for k, latest in self._queryables if key_matches(key, k))
+        return [(k, data) for k, data in replies if data is not None]
 
     def token(self, key: str):
         self.tokens.add(key)

@@ -190,6 +190,32 @@ def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path
     assert travel < 1.1  # 0.3 s (stale_s) at 1 m/s before the HOLD, then braking at 2 m/s^2 on the last path
 
 
+def test_planner_global_killed_its_restart_asks_for_the_current_goal_and_plans_from_the_vehicle(tmp_path):
+    """The goal is state: a restarted planner_global gets it from the supervisor's registry (nobody re-sends
+    it) and plans from where the vehicle is, so planner_local's path does not jump back to the start."""
+    mission = Mission(tmp_path)
+    mission.wait_flying(3.0)
+    t_kill = mission.states[-1]["stamp"]
+    mission.kill("planner_global")
+    code, result = mission.result()
+    assert code == 0 and result["reached_goal"] and not result["collided"]
+    assert result["services"]["planner_global"]["restarts"] == 1
+    msgs = rp.load_recording(mission.record)
+    paths = [m.msg for m in msgs if m.key.endswith("/plan/global")]
+    restarted = next(i for i in range(1, len(paths)) if paths[i]["seq"] < paths[i - 1]["seq"])
+    fresh = paths[restarted]
+    states = _states_of(mission.record)
+    assert fresh["inputs"]["state"] is not None  # it waited for a vehicle state before asking for the goal
+    t_plan = fresh["inputs"]["state"]["stamp"]
+    here = _position_at(states, t_plan)
+    figure("planner_global_sigkill", replanned_after_s=round(t_plan - t_kill, 2),
+           path_start_to_vehicle_m=round(float(np.hypot(*(np.array(fresh["path"][0]) - here[:2]))), 3),
+           goal=fresh["goal"])
+    assert fresh["goal"] == mission.world.goal[:2].tolist() and fresh["success"]
+    assert np.hypot(*(np.array(fresh["path"][0]) - here[:2])) < 1.0  # from the vehicle, not from the start
+    assert np.hypot(*(np.array(fresh["path"][0]) - mission.world.start[:2])) > 1.0
+
+
 def test_vehicle_sim_killed_the_supervisor_reports_the_vehicle_lost(tmp_path):
     mission = Mission(tmp_path)
     mission.wait_flying(1.0)

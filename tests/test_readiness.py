@@ -66,3 +66,23 @@ def test_known_world_document_has_the_known_static_obstacles_only():
         assert {k: v for k, v in known.items() if k != "obstacles"} == \
             {k: v for k, v in full.items() if k != "obstacles"}
         assert len(kept) < len(full["obstacles"])
+
+
+def test_the_goal_registry_answers_the_newest_goal_on_the_map():
+    from agpf.supervisor import GoalRegistry
+    from shared import messages as m
+    from shared.bus import MemoryBus
+
+    bus, world = MemoryBus(), load_world("map3")
+    registry = GoalRegistry(bus, "uav0", world.goal, world)
+    tool = bus.publisher("agpf/uav0/mission/goal")
+
+    def answer():
+        [(_, data)] = bus.get("agpf/uav0/mission/goal")
+        return m.decode("agpf.Goal", data)["position"]
+
+    assert answer() == [10.0, 10.0]
+    tool.put({"stamp": 0.0, "position": [8.0, 2.0]})
+    assert answer() == [8.0, 2.0] and registry.position.tolist() == [8.0, 2.0]
+    tool.put({"stamp": 0.0, "position": [1e6, -1e6]})  # off the map: no mission goal, nothing changes
+    assert answer() == [8.0, 2.0]

@@ -262,8 +262,11 @@ def test_goal_from_the_command_line_replans(lone_planner_global):
     tool, endpoint = lone_planner_global
     code, result, _ = run_cli("goal", "8,2", "--connect", endpoint)
     assert code == 0 and result["goal"] == [8.0, 2.0]
+    assert result["planned"]["success"] and result["planned"]["length_m"] > 0  # it waits for the plan
     path = _path_for(tool, (8.0, 2.0))
     assert path is not None and path["success"]
+    code, result, _ = run_cli("goal", "50,50", "--connect", endpoint)
+    assert code == 1 and result["planned"] is None and result["rejected"] == "outside the map"
     code, result, _ = run_cli("goal", "a,b", "--connect", endpoint)
     assert code == 2 and result["field"] == "position"
 

@@ -21,6 +21,7 @@ from shared.messages import MessageError, decode
 from shared.world import known_world_document
 
 log = logging.getLogger("agpf.planner_global")
+NO_VEHICLE_S = 2.0  # asking for the current goal waits this long for a vehicle state (none: plan from the start)
 
 
 def main(ctx) -> int:
@@ -66,9 +67,13 @@ def main(ctx) -> int:
     def plan_goals():
         """Plans the newest goal, at the planner's own pace: a flood of goals costs one plan at a time."""
         next_ask = 0.0
+        started = time.monotonic()
         while not ctx.stop.wait(0.05):
             pending = goals.drain()
-            if not pending and node.latest_path is None and time.monotonic() >= next_ask:
+            with lock:
+                placed = node.state is not None  # plan from where the vehicle is, not from the world's start
+            if not pending and node.latest_path is None and time.monotonic() >= next_ask \
+                    and (placed or time.monotonic() - started > NO_VEHICLE_S):
                 pending, next_ask = current_goal(), time.monotonic() + 1.0
                 if pending:
                     log.info("current goal from the mission: %s", pending[0][1]["position"])
