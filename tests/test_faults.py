@@ -117,6 +117,14 @@ def _position_at(states, t) -> np.ndarray:
     return np.array(s["position"])
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+
+
 def _all_gone(pids, within_s=5.0) -> bool:
     end = time.monotonic() + within_s
     while time.monotonic() < end:
@@ -355,7 +363,8 @@ def test_supervisor_killed_leaves_no_orphans(tmp_path):
     os.kill(mission.proc.pid, signal.SIGKILL)
     mission.proc.wait(timeout=10)
     mission.proc.stdout.close()
-    assert _all_gone(pids, within_s=5.0)
+    names = dict(zip(pids, ("planner_global", "planner_local", "sensor_sim", "vehicle_sim")))
+    assert _all_gone(pids, within_s=5.0), [names[p] for p in pids if _alive(p)]
     figure("supervisor_sigkill", children_gone_within_s=round(time.monotonic() - t0, 2))
     mission.bus.close()
     mission.stderr.close()
