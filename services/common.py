@@ -100,8 +100,25 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
         code = 2
     finally:
         stop.set()
-        bus.close()
+        _close_or_exit(bus, code)
     return code
+
+
+CLOSE_WAIT_S = 2.0
+
+
+def _close_or_exit(bus, code: int) -> None:
+    """Close the bus; a close that hangs (a router killed under it: Zenoh may wait for it) ends the process
+    anyway after CLOSE_WAIT_S, so a stopped service never outlives its supervisor."""
+    import os
+
+    closer = threading.Thread(target=bus.close, name="bus-close", daemon=True)
+    closer.start()
+    closer.join(CLOSE_WAIT_S)
+    if closer.is_alive():
+        logging.getLogger("agpf.service").warning("the bus did not close within %.0f s: exiting", CLOSE_WAIT_S)
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def _report_rejections(ctx: ServiceContext, period_s: float = 1.0) -> None:

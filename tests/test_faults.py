@@ -364,10 +364,15 @@ def test_supervisor_killed_leaves_no_orphans(tmp_path):
     mission.proc.wait(timeout=10)
     mission.proc.stdout.close()
     names = dict(zip(pids, ("planner_global", "planner_local", "sensor_sim", "vehicle_sim")))
-    assert _all_gone(pids, within_s=5.0), [names[p] for p in pids if _alive(p)]
-    figure("supervisor_sigkill", children_gone_within_s=round(time.monotonic() - t0, 2))
-    mission.bus.close()
-    mission.stderr.close()
+    try:
+        assert _all_gone(pids, within_s=5.0), [names[p] for p in pids if _alive(p)]
+        figure("supervisor_sigkill", children_gone_within_s=round(time.monotonic() - t0, 2))
+    finally:  # a session left open to a dead router kept pytest itself from exiting
+        mission.bus.close()
+        mission.stderr.close()
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 # ------------------------------------------------------------------ bad input and load on a running mission
