@@ -270,7 +270,9 @@ def cmd_echo(args) -> int:
                 done.set()
 
     bus.subscribe_raw(args.keyexpr, on_raw)
-    done.wait(args.timeout if args.timeout > 0 else None)
+    end = time.monotonic() + args.timeout if args.timeout > 0 else math.inf
+    while not done.wait(min(0.25, max(end - time.monotonic(), 0.0))) and time.monotonic() < end:
+        pass  # short waits: a signal that lands on a Zenoh thread is still seen here
     done.set()
     bus.close()
     emit({"messages": count["n"], "keyexpr": args.keyexpr})

@@ -62,7 +62,8 @@ def main(ctx) -> int:
 
     ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
     ctx.bus.subscribe("agpf/sim/clock", on_clock)
-    ctx.stop.wait()
+    while not ctx.stop.wait(0.25):  # with a timeout: SIGTERM may land on a Zenoh thread, and a wait without
+        pass                        # one would never see the handler run (it kept an orphan alive once)
     return 0
 
 
