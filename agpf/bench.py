@@ -16,11 +16,11 @@ from dataclasses import replace
 import numpy as np
 
 from agpf.timing import timed
-from shared.generate import random_world
-from shared.planners import KnownMap, astar_path, path_length, plan, search_problem, step_budget, warm_up
-from shared.params import PlannerParams
-from shared.rollout import AGPF, reference_rollout, rollout
-from shared.world import load_world
+from shared.world.generate import random_world
+from shared.planning.planners import KnownMap, astar_path, path_length, plan, search_problem, step_budget, warm_up
+from shared.planning.params import PlannerParams
+from shared.planning.rollout import AGPF, reference_rollout, rollout
+from shared.world.model import load_world
 
 log = logging.getLogger("agpf.bench")
 
@@ -159,8 +159,8 @@ def _stats(values, *pcts) -> dict:
 def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -> dict:
     """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios."""
     from agpf.simulate import Settings, run_sim
-    from shared.generate import random_scenario_doc
-    from shared.world import parse_world
+    from shared.world.generate import random_scenario_doc
+    from shared.world.model import parse_world
 
     from agpf.simulate import warm_up as warm_up_loop
 
@@ -228,8 +228,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     """The local planner's cycle, one LiDAR scan on a 200-obstacle world, and the simulator's speed on map3."""
     from agpf.simulate import run_sim
     from services.sensor_sim.lidar import LidarSim
-    from shared.generate import random_scenario_doc
-    from shared.world import parse_world
+    from shared.world.generate import random_scenario_doc
+    from shared.world.model import parse_world
 
     from agpf.simulate import warm_up as warm_up_loop
 
@@ -304,7 +304,7 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
 
     from services.sensor_sim.lidar import LidarSim
     from shared import messages as m
-    from shared.bus import ZenohBus, zenoh_config
+    from runtime.bus import ZenohBus, zenoh_config
     from shared.types import VehicleState
 
     with socket.socket() as s:

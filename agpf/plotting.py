@@ -201,8 +201,8 @@ def plot_recording(mcap_path: Path, png: Path) -> dict:
     """Draw a recorded flight (`agpf up --record`): map, global path, flown path by mode, local targets."""
     import json as _json
 
-    from services.recorder.mcap_io import read_messages, read_world
-    from shared.world import parse_world
+    from runtime.mcap_io import read_messages, read_world
+    from shared.world.model import parse_world
 
     # the recorder attaches the simulated world (unknown obstacles too); world/known holds the known ones only
     world_doc, gpath, traj, plans = read_world(mcap_path), None, [], []

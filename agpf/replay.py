@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from shared import messages as m
-from shared.bus import key_matches
+from runtime.bus import key_matches
 from shared.errors import InputError
-from shared.world import parse_world
+from shared.world.model import parse_world
 
 log = logging.getLogger("agpf.replay")
 
@@ -49,7 +49,7 @@ class Message:
 
 def load_recording(path: str | Path) -> list[Message]:
     """The valid agpf/** messages of a recording (each against its schema), in receive (log time) order."""
-    from services.recorder.mcap_io import is_mcap, read_messages
+    from runtime.mcap_io import is_mcap, read_messages
 
     path = Path(path)
     if not path.is_file():
@@ -209,7 +209,7 @@ def _vid_of(messages: list[Message]) -> str:
 
 
 def _merge(settings: list[str], overrides: list[str]) -> list[str]:
-    from shared.params import parse_settings
+    from shared.planning.params import parse_settings
 
     merged = {**parse_settings(settings), **parse_settings(overrides)}
     return [f"{k}={v}" for k, v in merged.items()]
@@ -388,10 +388,39 @@ def path_deviation(a, b) -> float:
     return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
 
 
+def format_report(s: dict) -> str:
+    """The replay summary as a person reads it (agpf replay prints it on stderr)."""
+    lines = []
+    out = lines.append
+    out(f"{s['service']}: {s['instances']} instance(s), {s['inputs_replayed']} input messages replayed, "
+        f"{s['outputs_compared']} outputs compared, {s['outputs_differing']} differ"
+        + (f" (settings changed: {' '.join(s['overrides'])})" if s["overrides"] else ""))
+    for k, c in s["by_key"].items():
+        out(f"  {k:14s} {c['compared']:6d} compared {c['differing']:6d} differ")
+    if s["identical"]:
+        out("identical to the recording")
+        return "\n".join(lines)
+    d = s["first_divergence"]
+    out(f"first divergence at t = {d['stamp']:.3f} s on {d['key']} (seq {d['seq']}), field {d['field']}:\n"
+        f"  recorded {json.dumps(d['recorded'])}\n  replayed {json.dumps(d['replayed'])}")
+    e = s["effect"]
+    if e["mode_spans"]:
+        out("  from_s    to_s  cycles  recorded mode    replayed mode")
+        for span in e["mode_spans"][:20]:
+            out(f"  {span['from_s']:6.2f}  {span['to_s']:6.2f}  {span['cycles']:6d}  {span['recorded']:15s}  "
+                f"{span['replayed']}")
+        if len(e["mode_spans"]) > 20:
+            out(f"  … {len(e['mode_spans']) - 20} more spans")
+    out(f"largest path deviation {e['largest_path_deviation_m']:.3f} m"
+        + (f" at t = {e['at_s']:.2f} s" if e["at_s"] is not None else "")
+        + f"; largest setpoint deviation {e['largest_setpoint_deviation_m']:.3f} m")
+    return "\n".join(lines)
+
+
 def write_replayed(messages: list[Message], result: ReplayResult, out: str | Path, foxglove: bool = True,
                    world: dict | None = None) -> int:
     """A new recording: the recorded inputs with the replayed outputs in place of the recorded ones."""
-    from services.recorder.mcap_io import Recording
+    from runtime.mcap_io import Recording
 
     vid = _vid_of(messages)
     replaced = {(f"agpf/{vid}/{c.key}", c.recorded.get("stamp"), c.recorded.get("seq"))

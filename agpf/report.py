@@ -11,11 +11,11 @@ import numpy as np
 
 from agpf.timing import timed
 from agpf.plotting import COLORS, LABELS, draw_endpoints, draw_map, draw_path, plt, save
-from shared.geometry import Clearance
-from shared.metrics import jerk_samples, path_metrics
-from shared.params import PlannerParams
-from shared.planners import ALGOS, KnownMap, plan, warm_up
-from shared.world import load_world
+from shared.world.geometry import Clearance
+from shared.planning.metrics import jerk_samples, path_metrics
+from shared.planning.params import PlannerParams
+from shared.planning.planners import ALGOS, KnownMap, plan, warm_up
+from shared.world.model import load_world
 
 log = logging.getLogger("agpf.report")
 

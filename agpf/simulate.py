@@ -19,10 +19,10 @@ from services.planner_local.core import LocalParams, LocalPlan, LocalPlanner, Pl
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.errors import ParameterError
-from shared.geometry import WorldClearance
-from shared.params import PlannerParams, parse_settings, replace_from_strings
-from shared.planners import KnownMap, path_length, plan
-from shared.world import World
+from shared.world.geometry import WorldClearance
+from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
+from shared.planning.planners import KnownMap, path_length, plan
+from shared.world.model import World
 
 
 @dataclass(frozen=True)
@@ -251,8 +251,8 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
 
 def warm_up() -> None:
     """Load every compiled kernel of the closed loop (numba's on-disk cache) so that timings measure work only."""
-    from shared.planners import warm_up as warm_up_global
-    from shared.world import parse_world
+    from shared.planning.planners import warm_up as warm_up_global
+    from shared.world.model import parse_world
 
     warm_up_global()
     world = parse_world({"name": "warm-up", "bounds": {"min": [0, 0], "max": [8, 4]}, "altitude": 1.0,

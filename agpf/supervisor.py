@@ -34,11 +34,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from shared.bus import ZenohBus, zenoh_config
-from shared.security import write_configs
-from shared.geometry import WorldClearance
-from shared.params import LANDING_GOAL_TOL_M
-from shared.world import World
+from runtime.bus import ZenohBus, zenoh_config
+from runtime.security import write_configs
+from shared.world.geometry import WorldClearance
+from shared.planning.params import LANDING_GOAL_TOL_M
+from shared.world.model import World
 
 log = logging.getLogger("agpf.up")
 GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M
@@ -108,6 +108,8 @@ class Mission:
         self.landed = False  # landed and disarmed after a flight (from vehicle/state)
         self.landed_at: np.ndarray | None = None
         self.flown = False
+        self.last_t = 0.0  # the latest airborne state's stamp
+        self.landing = False  # the autopilot is in AUTO.LAND
         self.keys: set[str] = set()
         self._last_mode_t: float | None = None
         self.cycle_ms: list[float] = []
@@ -127,29 +129,35 @@ class Mission:
         if msg.get("mission_start_s") is not None:
             self.mission_t0 = float(msg["mission_start_s"])
         on_ground = bool(msg.get("landed")) and not msg["armed"]
+        self.landing = msg["mode"] == "AUTO.LAND"
         with self.lock:
             if self.flown and on_ground and not self.landed:
                 self.landed, self.landed_at = True, p
             elif not on_ground:
                 self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
         if p[2] < 0.5 * self.world.altitude_m:
-            return  # take-off and landing are not part of the planned flight
+            return  # near the ground: take-off and touch-down are not checked against the obstacles
         self.flown = True
         d_s = self.clearance.static.point(p)
         world_t = max(t - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
         d_m = self.clearance.moving(p, world_t) if self.clearance.has_moving else math.inf
+        # the flown path: from the mission's start at altitude to the landing, as agpf sim counts it
+        in_mission = self.mission_t0 is not None and t >= self.mission_t0 and msg["mode"] != "AUTO.LAND"
         with self.lock:
-            self.traj.append((t, *p))
+            if in_mission:
+                self.traj.append((t, *p))
             self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
             self.collided |= min(d_s, d_m) < self.radius_m
+            self.last_t = t
 
     def on_plan(self, key, msg) -> None:
         t, mode = float(msg["stamp"]), msg["mode"]
         with self.lock:
             if "cycle_ms" in msg:
                 self.cycle_ms.append(float(msg["cycle_ms"]))
-            if self.mission_t0 is None or t < self.mission_t0:
-                return  # plans on the ground, before the take-off: not part of the flight's modes (as in sim)
+            if self.mission_t0 is None or t < self.mission_t0 or self.landing:
+                self._last_mode_t = None  # before the take-off, during a landing: not the flight's modes
+                return
             if self._last_mode_t is not None and self.mode_changes:
                 prev = self.mode_changes[-1][1]
                 self.modes[prev] = self.modes.get(prev, 0.0) + max(t - self._last_mode_t, 0.0)
@@ -214,7 +222,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     """Run the mission with every service as its own process; returns the result.
 
     `secure`: every session authenticates with its own fresh password and the router lets each key be put only
-    by its owner (shared/security.py); the configs live in a private temporary directory for the run.
+    by its owner (runtime/security.py); the configs live in a private temporary directory for the run.
     """
     wall0 = time.monotonic()
     log_dir = Path(log_dir or ROOT / "out" / "logs")
@@ -274,7 +282,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             if mission.collided:
                 reason = "collision"
                 watcher.publisher(f"agpf/{vid}/event").put(
-                    {"stamp": mission.traj[-1][0], "source": "supervisor", "kind": "COLLISION",
+                    {"stamp": mission.last_t, "source": "supervisor", "kind": "COLLISION",
                      "detail": {"min_clearance_m": min(mission.min_static, mission.min_dynamic)}})
                 break
             lost = _vehicle_lost(children, mission, autopilot)

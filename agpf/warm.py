@@ -55,7 +55,7 @@ def run_warm_ups() -> None:
     from services.planner_local.__main__ import _warm_up as warm_up_planner_local
     from services.planner_local.node import LocalNode
     from services.vehicle_sim.autopilot import InternalAutopilot
-    from shared.world import load_world
+    from shared.world.model import load_world
 
     warm_up_closed_loop()
     world = load_world("map3")

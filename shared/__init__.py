@@ -1,5 +1,6 @@
-"""The AGPF-UAV library: world model, grids, A*, potential fields, planners, metrics.
+"""The AGPF-UAV library: world/ (world files, FCL geometry), planning/ (grid, A*, fields, rollouts, planners,
+metrics) and the message vocabulary (messages, types, timeline, errors).
 
 Pure and clock-free: nothing here reads the wall clock, touches the network or
-prints (DESIGN.md section 1). Services and the CLI wrap it.
+prints (DESIGN.md section 1). The runtime (runtime/), the services and the CLI wrap it.
 """

@@ -9,8 +9,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="session")
 def known_maps():
     """map1 and map2 prepared once with Table 1's coefficients."""
-    from shared.planners import KnownMap
-    from shared.world import load_world
+    from shared.planning.planners import KnownMap
+    from shared.world.model import load_world
 
     return {name: KnownMap.build(load_world(name)) for name in ("map1", "map2")}
 

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from shared.bus import MemoryBus, ZenohBus, key_matches, zenoh_config
+from runtime.bus import MemoryBus, ZenohBus, key_matches, zenoh_config
 
 CLOCK = "agpf/sim/clock"
 GOAL = "agpf/uav0/mission/goal"

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from agpf import replay as rp
-from services.recorder.mcap_io import is_complete, read_messages
-from shared.bus import ZenohBus, zenoh_config
-from shared.world import load_world
+from runtime.mcap_io import is_complete, read_messages
+from runtime.bus import ZenohBus, zenoh_config
+from shared.world.model import load_world
 from tests.conftest import ROOT, run_cli
 from tests.test_system import free_port
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from shared.fields import build_cloud, repulsion_at
-from shared.world import parse_world
+from shared.planning.fields import build_cloud, repulsion_at
+from shared.world.model import parse_world
 
 OBSTACLES = [
     {"id": "b", "shape": "box", "center": [2, 2, 2.0], "size": [1.5, 1.0, 3.4], "yaw_deg": 30},

@@ -9,8 +9,8 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from services.recorder.mcap_io import read_messages
-from shared.foxglove import SCHEMA_NAMES
+from runtime.mcap_io import read_messages
+from runtime.foxglove import SCHEMA_NAMES
 from tests.conftest import ROOT, run_cli
 
 GOLDEN = ROOT / "tests" / "data" / "golden_dyn1.mcap"
@@ -112,8 +112,8 @@ def test_foxglove_messages_carry_the_recorded_data(exported):
 
 
 def test_static_obstacles_are_one_scene_entity_per_world(tmp_path):
-    from shared.foxglove import FoxgloveDeriver
-    from shared.world import world_document
+    from runtime.foxglove import FoxgloveDeriver
+    from shared.world.model import world_document
 
     doc = world_document("map3")
     [(topic, name, update)] = FoxgloveDeriver().derive("agpf/uav0/world/known", {"world": doc}, 1_500_000_000)
@@ -127,7 +127,7 @@ def test_static_obstacles_are_one_scene_entity_per_world(tmp_path):
 
 
 def test_a_malformed_message_has_no_foxglove_view():
-    from shared.foxglove import FoxgloveDeriver
+    from runtime.foxglove import FoxgloveDeriver
 
     d = FoxgloveDeriver()
     assert d.derive("agpf/uav0/sensor/scan", {"ranges": "nope"}, 0) == []

@@ -7,10 +7,10 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from shared.astar import astar
+from shared.planning.astar import astar
 from shared.errors import NoPath
-from shared.grid import rasterize
-from shared.world import parse_world
+from shared.planning.grid import rasterize
+from shared.world.model import parse_world
 
 
 def test_rasterize_box_and_inflation():

@@ -7,8 +7,8 @@ import pytest
 
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared.types import scan_points
-from shared.geometry import Clearance
-from shared.world import parse_world
+from shared.world.geometry import Clearance
+from shared.world.model import parse_world
 
 
 def random_scene(seed: int) -> dict:

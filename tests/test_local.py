@@ -9,8 +9,8 @@ from agpf.simulate import Settings, run_sim
 from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs, Scan, u_do
 from services.sensor_sim.lidar import LidarSim, Track
 from shared.errors import ParameterError
-from shared.planners import KnownMap, plan
-from shared.world import load_world, parse_world
+from shared.planning.planners import KnownMap, plan
+from shared.world.model import load_world, parse_world
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +152,7 @@ def test_bad_local_parameters_are_named():
 
 
 def test_scenario_generator_is_seeded_and_keeps_a_way_round():
-    from shared.generate import _surface_gap, random_scenario_doc
+    from shared.world.generate import _surface_gap, random_scenario_doc
     a, b = random_scenario_doc(3), random_scenario_doc(3)
     assert a == b
     obstacles = a["obstacles"]

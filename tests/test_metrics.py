@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from shared.metrics import jerk_samples, max_heading_change_deg_per_m, path_metrics
+from shared.planning.metrics import jerk_samples, max_heading_change_deg_per_m, path_metrics
 
 
 def test_straight_line_has_no_jerk():

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from shared.errors import InsideObstacle, OutsideMap, ParameterError
-from shared.geometry import Clearance
-from shared.metrics import path_metrics
-from shared.params import PlannerParams
-from shared.planners import ALGOS, KnownMap, path_length, plan, step_budget
-from shared.rollout import AGPF, reference_rollout, rollout
-from shared.world import parse_world
+from shared.world.geometry import Clearance
+from shared.planning.metrics import path_metrics
+from shared.planning.params import PlannerParams
+from shared.planning.planners import ALGOS, KnownMap, path_length, plan, step_budget
+from shared.planning.rollout import AGPF, reference_rollout, rollout
+from shared.world.model import parse_world
 
 # the paper's outcomes with Table 1's coefficients: which planner reaches the goal on which map
 EXPECTED = {
@@ -113,7 +113,7 @@ def test_coefficients_are_settable_and_validated(known_maps):
 
 def test_agpf_handles_a_generated_world():
     """On a generated 30 m world with 40 obstacles AGPF reaches the goal without touching an obstacle."""
-    from shared.generate import random_world
+    from shared.world.generate import random_world
 
     world = random_world(11, size_m=30.0, n_obstacles=40)
     known = KnownMap.build(world)
@@ -129,7 +129,7 @@ def test_d_A_sweep_without_repulsion(known_maps, name):
 
     from scipy.spatial import cKDTree
 
-    from shared.geometry import resample_polyline
+    from shared.world.geometry import resample_polyline
 
     known = known_maps[name]
     tree = cKDTree(resample_polyline(plan("astar", known).path, 0.01))

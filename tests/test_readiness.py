@@ -6,8 +6,8 @@ import pytest
 from agpf.supervisor import Mission, _at_goal
 from services.vehicle_sim.__main__ import goal_reached_problem
 from services.vehicle_sim.offboard import MissionSequencer
-from shared.world import known_world_document, load_world, world_document
-from tests.test_mavlink import link, run  # noqa: F401  (the fixture: autopilot and client over real UDP)
+from shared.world.model import known_world_document, load_world, world_document
+from tests.test_mavlink import link  # noqa: F401  (the fixture: autopilot and client over real UDP)
 
 
 def test_the_vehicle_does_not_arm_before_the_system_can_fly_it(link):  # noqa: F811
@@ -71,7 +71,7 @@ def test_known_world_document_has_the_known_static_obstacles_only():
 def test_the_goal_registry_answers_the_newest_goal_on_the_map():
     from agpf.supervisor import GoalRegistry
     from shared import messages as m
-    from shared.bus import MemoryBus
+    from runtime.bus import MemoryBus
 
     bus, world = MemoryBus(), load_world("map3")
     registry = GoalRegistry(bus, "uav0", world.goal, world)

@@ -114,7 +114,7 @@ def test_bad_recordings_fail_with_one_line(tmp_path):
 
 
 def test_a_recording_without_inputs_is_refused(tmp_path):
-    from services.recorder.mcap_io import Recording
+    from runtime.mcap_io import Recording
 
     out = tmp_path / "old.mcap"
     rec = Recording(out)
@@ -130,7 +130,7 @@ def test_a_recording_without_inputs_is_refused(tmp_path):
 
 def test_live_replay_drives_a_separate_planner_to_the_recorded_outputs():
     """`agpf replay --live --inputs-of planner_local` into a planner_local process started on its own."""
-    from shared.bus import ZenohBus, zenoh_config
+    from runtime.bus import ZenohBus, zenoh_config
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
@@ -170,7 +170,7 @@ def test_live_replay_drives_a_separate_planner_to_the_recorded_outputs():
 
 def test_a_corrupt_message_in_a_recording_is_left_out_and_named(tmp_path):
     """A scan that fails its schema cannot be replayed: the cycles that used it are reported, nothing crashes."""
-    from services.recorder.mcap_io import Recording
+    from runtime.mcap_io import Recording
 
     out = tmp_path / "corrupt.mcap"
     rec = Recording(out)

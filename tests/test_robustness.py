@@ -16,10 +16,10 @@ from services.planner_global.node import GlobalNode
 from services.planner_local.node import PLAN, SETPOINT, LocalNode
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from shared import messages as m
-from shared.bus import MemoryBus
-from shared.planners import plan
+from runtime.bus import MemoryBus
+from shared.planning.planners import plan
 from shared.timeline import Timeline
-from shared.world import load_world
+from shared.world.model import load_world
 from tests.test_messages import SAMPLES
 
 FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -115,7 +115,7 @@ def _scan(t, xy=(0.0, 0.0), r=None):
 
 @pytest.fixture(scope="module")
 def global_path():
-    from shared.planners import KnownMap
+    from shared.planning.planners import KnownMap
 
     result = plan("agpf", KnownMap.build(WORLD))
     return {"stamp": 0.0, "seq": 0, "goal": result.path[-1].tolist(), "path": result.path.tolist(), "astar": [],
@@ -241,7 +241,7 @@ def test_a_setpoint_is_flown_only_while_fresh():
 @pytest.fixture(scope="module")
 def bad_recordings(tmp_path_factory):
     """Broken copies of a recorder-written file (256 kB chunks, so a cut keeps some): name -> (path, usable)."""
-    from services.recorder.mcap_io import Recording
+    from runtime.mcap_io import Recording
     from tests.test_replay import GOLDEN
     from agpf.replay import load_recording
 

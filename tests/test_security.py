@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import ZenohBus, zenoh_config
-from shared.security import OWNERS, USERS, write_configs
+from runtime.bus import ZenohBus, zenoh_config
+from runtime.security import OWNERS, USERS, write_configs
 from tests.conftest import ROOT, run_cli
 from tests.test_system import free_port
 
@@ -97,7 +97,7 @@ def test_configs_are_private_and_passwords_fresh(tmp_path):
 def test_defaults_listen_on_loopback_only():
     compose = (ROOT / "compose.yaml").read_text()
     assert "--listen" not in compose.split("zenohd:")[0]  # services connect, they never listen
-    for path in [ROOT / "services" / "common.py", *(ROOT / "services").glob("*/__main__.py")]:
+    for path in [ROOT / "runtime" / "service.py", *(ROOT / "services").glob("*/__main__.py")]:
         code = path.read_text()
         assert "listen=" not in code and "--listen" not in code and '"router"' not in code, path  # clients only
     from agpf.cli import build_parser

@@ -3,8 +3,8 @@
 import pytest
 
 from agpf.simulate import run_sim
-from shared.generate import random_scenario_doc
-from shared.world import parse_world
+from shared.world.generate import random_scenario_doc
+from shared.world.model import parse_world
 
 N = 100
 

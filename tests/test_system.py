@@ -10,9 +10,9 @@ import pytest
 
 from agpf.simulate import run_sim
 from agpf.supervisor import SERVICES, compose_services
-from services.recorder.mcap_io import read_messages
+from runtime.mcap_io import read_messages
 from shared import messages as m
-from shared.world import load_world
+from shared.world.model import load_world
 from tests.conftest import run_cli
 
 RATE = "5"
@@ -133,7 +133,7 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
     import sys
     import time
 
-    from shared.bus import ZenohBus, zenoh_config
+    from runtime.bus import ZenohBus, zenoh_config
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -197,7 +197,7 @@ def lone_planner_global():
     import sys
     import time
 
-    from shared.bus import ZenohBus, zenoh_config
+    from runtime.bus import ZenohBus, zenoh_config
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
@@ -285,7 +285,7 @@ def test_a_planner_global_started_after_the_goal_gets_it_and_plans_it():
     import numpy as np
 
     from agpf.supervisor import GoalRegistry
-    from shared.bus import ZenohBus, zenoh_config
+    from runtime.bus import ZenohBus, zenoh_config
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = ZenohBus(zenoh_config("router", listen=[endpoint]))
@@ -309,8 +309,8 @@ def test_a_planner_global_started_after_the_goal_gets_it_and_plans_it():
 
 
 def test_world_known_carries_the_known_obstacles_only_and_the_recording_the_whole_world(map3_run):
-    from services.recorder.mcap_io import read_world
-    from shared.world import world_document
+    from runtime.mcap_io import read_world
+    from shared.world.model import world_document
 
     _, result, _, _ = map3_run
     known = [json.loads(data)["world"] for topic, _, _, data, _ in read_messages(result["record"])

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from shared.errors import WorldError
-from shared.geometry import Clearance
-from shared.world import builtin_world_names, load_world, parse_world
+from shared.world.geometry import Clearance
+from shared.world.model import builtin_world_names, load_world, parse_world
 
 
 def doc(**changes):

@@ -13,12 +13,12 @@ import sys
 import threading
 import time
 
-from services.common import run_service
+from runtime.service import run_service
 from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
 from shared import messages as m
 from shared.timeline import Timeline
 from shared.messages import MessageError, decode
-from shared.world import known_world_document
+from shared.world.model import known_world_document
 
 log = logging.getLogger("agpf.planner_global")
 NO_VEHICLE_S = 2.0  # asking for the current goal waits this long for a vehicle state (none: plan from the start)

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from services.planner_local.node import ref
-from shared.params import PlannerParams
-from shared.planners import KnownMap, plan
+from shared.planning.params import PlannerParams
+from shared.planning.planners import KnownMap, plan
 
 PATH, WORLD, EVENT = "plan/global", "world/known", "event"
 

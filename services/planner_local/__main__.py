@@ -13,7 +13,7 @@ import threading
 
 import numpy as np
 
-from services.common import run_service
+from runtime.service import run_service
 from services.planner_local.core import LocalPlanner, PlannerInputs
 from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
 
@@ -79,7 +79,7 @@ def on_global_path(node):
 
 def _warm_up(known, world, params, planner_kind) -> None:
     """One throw-away cycle with an obstacle in view, so that the first real cycle does not load the kernels."""
-    from shared.planners import warm_up
+    from shared.planning.planners import warm_up
     from shared.types import Scan
 
     warm_up()

@@ -32,13 +32,13 @@ import numpy as np
 from scipy.ndimage import binary_dilation, label
 
 from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
-from shared.astar import astar
+from shared.planning.astar import astar
 from shared.errors import NoPath, ParameterError
-from shared.fields import cloud_from_points
-from shared.geometry import resample_polyline
-from shared.grid import Grid
-from shared.params import PlannerParams, replace_from_strings
-from shared.rollout import AGPF, APF, rollout
+from shared.planning.fields import cloud_from_points
+from shared.world.geometry import resample_polyline
+from shared.planning.grid import Grid
+from shared.planning.params import PlannerParams, replace_from_strings
+from shared.planning.rollout import AGPF, APF, rollout
 from shared.types import Scan, Setpoint, Track, scan_points
 
 _EIGHT = np.ones((3, 3), dtype=bool)

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 from scipy.ndimage import distance_transform_edt
 
-from shared.grid import Grid
+from shared.planning.grid import Grid
 
 
 @dataclass(frozen=True)

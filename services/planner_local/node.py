@@ -24,8 +24,8 @@ import numpy as np
 
 from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs
 from shared import messages as m
-from shared.params import parse_settings, replace_from_strings
-from shared.planners import KnownMap
+from shared.planning.params import parse_settings, replace_from_strings
+from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
 from shared.types import Setpoint
 

@@ -1,1 +1,1 @@
-"""Recorder service: MCAP writing and reading (`mcap_io.py`) and its shell (`__main__.py`)."""
+"""Recorder service: its shell (`__main__.py`); MCAP writing and reading live in runtime/mcap_io.py."""

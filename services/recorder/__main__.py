@@ -16,9 +16,9 @@ import threading
 import time
 from collections import deque
 
-from services.common import run_service
-from services.recorder.mcap_io import Recording
-from shared.world import world_document
+from runtime.service import run_service
+from runtime.mcap_io import Recording
+from shared.world.model import world_document
 
 log = logging.getLogger("agpf.recorder")
 

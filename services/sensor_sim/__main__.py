@@ -8,11 +8,11 @@ import threading
 
 import numpy as np
 
-from services.common import run_service
+from runtime.service import run_service
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared import messages as m
 from shared.timeline import Timeline
-from shared.params import parse_settings, replace_from_strings
+from shared.planning.params import parse_settings, replace_from_strings
 
 
 def main(ctx) -> int:

@@ -17,9 +17,9 @@ import fcl
 import numpy as np
 
 from shared.errors import ParameterError
-from shared.geometry import fcl_object
+from shared.world.geometry import fcl_object
 from shared.types import Track
-from shared.world import World
+from shared.world.model import World
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,9 @@ HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
 the world's altitude; lands on planner_local's GOAL_REACHED once the vehicle
 is within GOAL_TOLERANCE_M of the goal of the current global path (a GOAL_REACHED
 from anyone else, or away from the goal, is refused and counted). It takes off
-only when the system can fly it: a plan/local that names a global path (so
-planner_local is up, warm and has a path for the current goal), newer than
-READY_FRESH_S. When the planner's setpoints go
+only when the system can fly it: a fresh setpoint from planner_local, which
+streams them only once it is up, warm and has a global path for the current
+goal. When the planner's setpoints go
 stale (older than 0.3 s of sim time) it brakes and holds where it stopped
 (hold.py); a setpoint off the map, too fast or from the future never reaches
 the autopilot (guard.py). Each state names when the mission started
@@ -26,13 +26,13 @@ import time
 
 import numpy as np
 
-from services.common import run_service
+from runtime.service import run_service
 from services.vehicle_sim.autopilot import InternalAutopilot
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared import messages as m
-from shared.params import LANDING_GOAL_TOL_M
+from shared.planning.params import LANDING_GOAL_TOL_M
 from shared.types import VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
@@ -40,7 +40,6 @@ SETPOINT_PERIOD_S = 0.02
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
 FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
-READY_FRESH_S = 1.0  # a plan/local with a global path at most this old (sim s) opens the first take-off
 GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M  # GOAL_REACHED is believed only this close to the goal
 
 
@@ -62,7 +61,7 @@ def main(ctx) -> int:
     clock_pub = ctx.bus.publisher("agpf/sim/clock")
     state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
-    latest: dict = {"sp": None, "sp_stamp": -1.0, "planner_ready_t": None, "goal": None}
+    latest: dict = {"sp": None, "sp_stamp": -1.0, "global": None}
     lock = threading.Lock()
 
     def on_setpoint(key, msg):
@@ -73,22 +72,23 @@ def main(ctx) -> int:
         with lock:
             latest["sp"], latest["sp_stamp"] = m.setpoint_from_payload(msg), float(msg["stamp"])
 
-    def on_plan(key, msg):
-        if msg.get("inputs", {}).get("global") is not None:  # planner_local is up and has a global path
-            with lock:
-                latest["planner_ready_t"] = float(msg["stamp"])
+    def on_global_raw(key, data, encoding):
+        with lock:  # kept as bytes: decoded only when a GOAL_REACHED asks for its goal (a path is ~50 kB, and
+            latest["global"] = data  # decoding each one here took the GIL from the 250 Hz autopilot loop)
 
-    def on_global(key, msg):
-        if msg["success"]:
-            with lock:
-                latest["goal"] = np.array(msg["goal"][:2], dtype=float)
+    def current_goal():
+        with lock:
+            data = latest["global"]
+        try:
+            path = m.decode("agpf.GlobalPath", data) if data is not None else None
+        except m.MessageError:
+            return None
+        return np.array(path["goal"][:2], dtype=float) if path is not None and path["success"] else None
 
     def on_event(key, msg):
         if msg["kind"] != "GOAL_REACHED":
             return
-        with lock:
-            goal = latest["goal"]
-        why = goal_reached_problem(msg, goal, client.position)
+        why = goal_reached_problem(msg, current_goal(), client.position)
         if why:
             ctx.reject(key, why)
             log.warning("GOAL_REACHED refused: %s", why)
@@ -96,8 +96,7 @@ def main(ctx) -> int:
             seq.land_requested = True
 
     ctx.bus.subscribe(ctx.key("agpf/{vid}/cmd/setpoint"), on_setpoint)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/plan/local"), on_plan)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/plan/global"), on_global)
+    ctx.bus.subscribe_raw(ctx.key("agpf/{vid}/plan/global"), on_global_raw)
     ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
     next_tick = 0.0
     phase = None
@@ -122,8 +121,7 @@ def main(ctx) -> int:
             clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
-                ready_t = latest["planner_ready_t"]
-            if not seq.ready and ready_t is not None and is_fresh(ready_t, t, READY_FRESH_S):
+            if not seq.ready and planner_sp is not None:  # planner_local streams only with a global path
                 seq.ready = True
                 log.info("t=%.2f planner_local flies a global path: taking off", t)
             if seq.phase == "FLY" and planner_sp is None:

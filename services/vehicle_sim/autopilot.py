@@ -46,7 +46,7 @@ from services.vehicle_sim.mavlink_link import (PX4_LOCAL_PORT, PX4_MAIN, PX4_OFF
                                                enu_to_ned, ned_to_enu, px4_custom_mode, px4_mode_name,
                                                yaw_ned_to_enu)
 from services.vehicle_sim.hold import braking_hold
-from services.vehicle_sim.px4_params import (HASH_CHECK, INT32, UINT32, ParameterStore, TABLE, decode_value,
+from services.vehicle_sim.px4_params import (HASH_CHECK, UINT32, ParameterStore, TABLE, decode_value,
                                              encode_value, gradual)
 from services.vehicle_sim.quad import QuadParams, Quadrotor
 from shared.types import Setpoint

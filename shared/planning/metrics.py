@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.geometry import Clearance, resample_polyline
-from shared.planners import path_length
+from shared.world.geometry import Clearance, resample_polyline
+from shared.planning.planners import path_length
 
 JERK_DS_M = 0.05  # resampling step along the path
 JERK_SPEED_MPS = 1.0  # constant traversal speed

@@ -23,7 +23,7 @@ import os
 import secrets
 from pathlib import Path
 
-from shared.bus import WAIT_BEFORE_DROP_US
+from runtime.bus import WAIT_BEFORE_DROP_US
 
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
 USERS = (*SERVICES, "supervisor", "tool")
@@ -56,7 +56,7 @@ def access_control() -> dict:
             "policies": policies}
 
 
-# the same drop policy as the default configs (shared/bus.py)
+# the same drop policy as the default configs (runtime/bus.py)
 _LINK = {"tx": {"queue": {"congestion_control": {"drop": {"wait_before_drop": WAIT_BEFORE_DROP_US}}}}}
 
 

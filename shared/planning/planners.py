@@ -17,13 +17,13 @@ from typing import Callable
 
 import numpy as np
 
-from shared.astar import astar
+from shared.planning.astar import astar
 from shared.errors import InsideObstacle, NoPath, OutsideMap
-from shared.fields import ColumnCloud, build_cloud
-from shared.grid import Grid, rasterize
-from shared.params import PlannerParams
-from shared.rollout import AGPF, APF, JU, rollout
-from shared.world import World
+from shared.planning.fields import ColumnCloud, build_cloud
+from shared.planning.grid import Grid, rasterize
+from shared.planning.params import PlannerParams
+from shared.planning.rollout import AGPF, APF, JU, rollout
+from shared.world.model import World
 
 ALGOS = ("astar", "apf", "ju", "agpf")
 
@@ -186,7 +186,7 @@ def plan(algo: str, world_or_map: World | KnownMap, start=None, goal=None,
 
 def warm_up() -> None:
     """Load every compiled kernel (from numba's on-disk cache) on a tiny map, so timings measure planning only."""
-    from shared.world import parse_world
+    from shared.world.model import parse_world
 
     world = parse_world({"name": "warm-up", "bounds": {"min": [0, 0], "max": [3, 3]}, "altitude": 1.0,
                          "start": [0.2, 0.2, 1], "goal": [2.8, 2.8, 1],

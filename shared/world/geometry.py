@@ -7,7 +7,7 @@ import math
 import fcl
 import numpy as np
 
-from shared.world import Obstacle
+from shared.world.model import Obstacle
 
 
 def _yaw_rotation(yaw_deg: float) -> np.ndarray:

@@ -19,9 +19,9 @@ import sys
 import threading
 from dataclasses import dataclass
 
-from shared.bus import DEFAULT_ENDPOINT, ZenohBus, zenoh_config
+from runtime.bus import DEFAULT_ENDPOINT, ZenohBus, zenoh_config
 from shared.errors import InputError
-from shared.world import World, load_world
+from shared.world.model import World, load_world
 
 
 @dataclass

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.world import World, parse_world
+from shared.world.model import World, parse_world
 
 
 def random_world_doc(seed: int, size_m: float = 100.0, n_obstacles: int = 400, altitude_m: float = 3.0,
@@ -56,8 +56,8 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
     Every obstacle keeps `min_gap_m` of free space to every other (a way round always exists) and
     2.5 m to start and goal. Deterministic in `seed`.
     """
-    from shared.geometry import resample_polyline
-    from shared.planners import plan
+    from shared.world.geometry import resample_polyline
+    from shared.planning.planners import plan
 
     rng = np.random.default_rng(seed)
     start = [1.5, 1.5]

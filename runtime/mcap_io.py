@@ -4,7 +4,7 @@
 `flush_s` of wall time, so that a killed recorder loses at most that tail;
 `finish()` writes the summary and footer. With `foxglove=True` (the
 recorder's default) each message also gives its Foxglove-ready messages
-(shared/foxglove.py) on `foxglove/...` channels. `read_messages` also reads files cut
+(runtime/foxglove.py) on `foxglove/...` channels. `read_messages` also reads files cut
 short (no footer): it streams records without seeking and stops at the first
 incomplete one.
 """
@@ -19,7 +19,7 @@ from typing import Iterator
 from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
-from shared.foxglove import FoxgloveDeriver, channel_schema
+from runtime.foxglove import FoxgloveDeriver, channel_schema
 from shared.messages import SCHEMAS, type_of_key
 
 
@@ -157,3 +157,27 @@ def recover(path: str | Path, out: str | Path) -> dict:
     finally:
         rec.finish()
     return {"messages": rec.count, "topics": topics, "last_log_time_ns": last_ns}
+
+
+def statistics(path: str | Path) -> dict:
+    """{duration_s, messages, topics: {topic: {count, schema, first_s, last_s, rate_hz}}} of a recording, by
+    publish time (sim time; Foxglove channels are stamped with the receive time and do not count for the span).
+    Raises ValueError when the file holds no complete message."""
+    topics: dict[str, dict] = {}
+    try:
+        for topic, _, pub_ns, _, schema in read_messages(path):
+            t = topics.setdefault(topic, {"count": 0, "schema": schema, "first_s": pub_ns / 1e9,
+                                          "last_s": pub_ns / 1e9})
+            t["count"] += 1
+            t["first_s"] = min(t["first_s"], pub_ns / 1e9)
+            t["last_s"] = max(t["last_s"], pub_ns / 1e9)
+    except Exception as exc:  # not an MCAP file at all
+        raise ValueError(f"is not a readable MCAP file: {exc}") from None
+    if not topics:
+        raise ValueError("holds no complete message")
+    sim = [t for name, t in topics.items() if name.startswith("agpf/")] or list(topics.values())
+    start, end = min(t["first_s"] for t in sim), max(t["last_s"] for t in sim)
+    for t in topics.values():
+        span = t["last_s"] - t["first_s"]
+        t["rate_hz"] = (t["count"] - 1) / span if span > 0 else None
+    return {"duration_s": end - start, "messages": sum(t["count"] for t in topics.values()), "topics": topics}

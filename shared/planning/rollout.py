@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from shared.fields import ColumnCloud, repulsion_at
+from shared.planning.fields import ColumnCloud, repulsion_at
 
 APF, JU, AGPF = 0, 1, 2
 REACHED, LOCAL_MINIMUM, COLLISION, MAX_STEPS = 0, 1, 2, 3

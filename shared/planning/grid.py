@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.world import Obstacle
+from shared.world.model import Obstacle
 
 
 _EPS_M = 1e-9  # a face exactly on a cell boundary does not spill into the next cell

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from shared.world import Obstacle
+from shared.world.model import Obstacle
 
 CLOUDS = ("surface3d", "footprint2d")
 

@@ -1,0 +1,38 @@
+"""`agpf bench ...`: benchmarks that print figures."""
+
+from __future__ import annotations
+
+
+from agpf.cli.common import EXIT_OK, InputError, emit
+
+
+def cmd_bench(args) -> int:
+    from agpf.bench import bench_global, bench_local, bench_pipeline, bench_scenarios
+
+    if args.what == "pipeline":
+        results = {t: bench_pipeline(cycles=args.cycles, topology=t) for t in ("client", "peer")}
+        emit({"bench": "pipeline", **results})
+    elif args.what == "global":
+        emit(bench_global(runs=args.runs, seed=args.seed))
+    elif args.what == "local":
+        emit(bench_local(runs=args.runs, seed=args.seed))
+    else:
+        if args.n < 1:
+            raise InputError("--n", f"must be >= 1, got {args.n}")
+        emit(bench_scenarios(args.n, args.seed, args.set))
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    """Add this group's commands to the `agpf` parser."""
+    p = sub.add_parser("bench", help="benchmarks that print figures")
+    p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],
+                   help="global: planning speed; local: planner cycle, scan and sim speed; "
+                        "scenarios: AGPF vs APF on random closed-loop worlds; "
+                        "pipeline: scan-to-setpoint latency through Zenoh and a planner_local process")
+    p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
+    p.add_argument("--seed", type=int, default=7, help="seed of the generated worlds")
+    p.add_argument("--n", type=int, default=50, help="scenarios: how many random worlds")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="scenarios: settings as for `agpf sim`")
+    p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
+    p.set_defaults(func=cmd_bench)

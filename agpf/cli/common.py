@@ -1,0 +1,85 @@
+"""What every `agpf` command shares: exit codes, the one-line JSON result, argument helpers, a tool's bus."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from runtime.bus import DEFAULT_ENDPOINT
+from shared.errors import InputError
+
+log = logging.getLogger("agpf")
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad command-line usage (exit 2)."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors become one JSON line and exit 2 as well
+        raise UsageError(message)
+
+
+def emit(result: dict) -> None:
+    """Print the result as one JSON line on stdout."""
+    print(json.dumps(result, allow_nan=False, default=jsonable), flush=True)
+
+
+def jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def finite_or_none(value: float):
+    return value if value is not None and math.isfinite(value) else None
+
+
+def parse_xy(text: str, name: str) -> np.ndarray:
+    try:
+        parts = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(name, f"expected x,y in metres, got {text!r}") from None
+    if len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
+        raise InputError(name, f"expected x,y in metres, got {text!r}")
+    return np.array(parts[:2])
+
+
+def recording_arg(text: str) -> Path:
+    from runtime.mcap_io import is_mcap
+
+    path = Path(text)
+    if not path.is_file():
+        raise InputError("recording", f"{text!r} is not a file")
+    if not is_mcap(path):
+        raise InputError("recording", f"{text!r} is not an MCAP file (no MCAP magic at its start)")
+    return path
+
+
+def tool_bus(endpoint: str, config_file: str | None = None):
+    from runtime.bus import ZenohBus, zenoh_config
+
+    if config_file and not Path(config_file).is_file():
+        raise InputError("--zenoh-config", f"{config_file!r} is not a file")
+    try:
+        return ZenohBus(zenoh_config("client", connect=[endpoint], config_file=config_file))
+    except Exception as exc:  # zenoh.ZError: nobody listens there, or the router refused the login
+        where = config_file or endpoint
+        raise InputError("--connect", f"no Zenoh router answers (or it refused the login) at {where} "
+                                      f"({str(exc).split('!')[0]})") from None
+
+
+def add_connect(p, purpose: str = "") -> None:
+    """--connect and --zenoh-config, as every tool that joins a running system takes them."""
+    p.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"{purpose}the router (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--zenoh-config", help=f"{purpose}a Zenoh JSON5 config instead of --connect "
+                                          "(e.g. the tool login of agpf up --secure)")

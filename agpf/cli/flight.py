@@ -1,0 +1,130 @@
+"""`agpf sim`, `up`, `autopilot`, `secure-config`: flying a mission, in one process or as the system."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from agpf.cli.common import EXIT_FAILED, EXIT_OK, InputError, emit, jsonable, log
+from runtime.bus import DEFAULT_ENDPOINT
+
+
+def cmd_sim(args) -> int:
+    from agpf.simulate import Settings, run_sim, warm_up
+    from shared.world.model import load_world
+
+    world = load_world(args.world)
+    settings = Settings.from_list(args.set)
+    warm_up()
+    run = run_sim(world, args.planner, settings)
+    res = run.result
+    log.info("%s on %s: %s%s in %.1f s sim (%.2f s wall, x%.0f real time); min clearance %s m; modes %s",
+             args.planner, world.name, "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
+             ", COLLIDED" if res["collided"] else "", res["sim_time_s"], res["wall_s"],
+             res["sim_time_s"] / max(res["wall_s"], 1e-9),
+             "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["modes"])
+    if args.plot:
+        from agpf.plotting import plot_sim
+        plot_sim(world, run, Path(args.plot))
+        log.info("plot written to %s", args.plot)
+    if args.out:
+        full = {**res, "trajectory": run.trajectory.tolist(), "mode_changes": run.mode_changes}
+        Path(args.out).write_text(json.dumps(full, default=jsonable) + "\n")
+        log.info("result written to %s", args.out)
+    emit(res)
+    return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
+
+
+def cmd_up(args) -> int:
+    from agpf.supervisor import run_up
+    from shared.world.model import load_world
+
+    world_arg = args.scenario or args.world
+    world = load_world(world_arg)
+    if not args.rate > 0:
+        raise InputError("--rate", f"must be > 0, got {args.rate}")
+    if args.autopilot != "internal" and not re.fullmatch(r"udp:[\w.\-]+:\d+", args.autopilot):
+        raise InputError("--autopilot", f"expected internal or udp:HOST:PORT, got {args.autopilot!r}")
+    res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
+                 settings=args.set, secure=args.secure)
+    log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
+             "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
+             "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
+    emit(res)
+    return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
+
+
+def cmd_autopilot(args) -> int:
+    """The internal autopilot alone, with PX4 SITL's port layout, until Ctrl-C."""
+    import signal
+    import threading
+
+    from services.vehicle_sim.autopilot import InternalAutopilot
+    from shared.world.model import load_world
+
+    world = load_world(args.world)
+    if not args.rate > 0:
+        raise InputError("--rate", f"must be > 0, got {args.rate}")
+    home = (float(world.start[0]), float(world.start[1]), 0.0)
+    ap = InternalAutopilot(home_enu=home, local_port=args.listen_port, remote_port=args.send_port)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    log.info("internal autopilot (PX4-like) on udp 127.0.0.1:%d, sending to 127.0.0.1:%d, x%g real time; "
+             "Ctrl-C stops it", ap.link.local_port, args.send_port, args.rate)
+    try:
+        ap.run(rate=args.rate, stop=stop)
+    finally:
+        ap.close()
+    emit({"sim_time_s": ap.time_s, "events": [[t, e] for t, e in ap.events], "bad_packets": ap.link.bad_packets})
+    return EXIT_OK
+
+
+def cmd_secure_config(args) -> int:
+    """The router's and every user's Zenoh config for a secured deployment, with fresh passwords."""
+    from runtime.security import write_configs
+
+    paths = write_configs(args.out, args.listen)
+    emit({"out": args.out, "files": {k: str(v) for k, v in paths.items()}})
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    """Add this group's commands to the `agpf` parser."""
+    p = sub.add_parser("sim", help="fly a world's mission closed-loop in one process (simulated time)")
+    p.add_argument("--world", required=True, help="world file path or built-in name (see `agpf scenarios`)")
+    p.add_argument("--planner", default="agpf", choices=["agpf", "apf"], help="local planner (default agpf)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="local-planner coefficient (e.g. K_V=0.5), or sim./quad./lidar./global. prefixed "
+                        "(e.g. sim.plan_rate_hz=2, quad.MPC_XY_P=0.95)")
+    p.add_argument("--out", help="write the result with the trajectory and mode changes to this JSON file")
+    p.add_argument("--plot", help="draw the flight (paper Fig. 27-32 style) into this PNG file")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("up", help="run the mission with every service as its own process (the supervisor)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--scenario", help="a built-in world (see `agpf scenarios`)")
+    g.add_argument("--world", help="a world file")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor of simulated time (default 1)")
+    p.add_argument("--record", help="record every message to this MCAP file")
+    p.add_argument("--autopilot", default="internal", help="internal (default) or udp:HOST:PORT (PX4 SITL)")
+    p.add_argument("--timeout", type=float, default=300.0, help="give up after this many wall seconds")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"the router's endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--secure", action="store_true",
+                   help="every session logs in (fresh passwords for the run) and each key is put only by its owner")
+    p.add_argument("--set", action="append", metavar="SERVICE.NAME=VALUE",
+                   help="a service's parameter, e.g. planner_local.plan_rate_hz=2")
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("autopilot", help="run the internal PX4-like autopilot alone (PX4 SITL's UDP ports)")
+    p.add_argument("--world", default="map1", help="where home is: the world's start (default map1)")
+    p.add_argument("--rate", type=float, default=1.0, help="real-time factor (default 1)")
+    p.add_argument("--listen-port", type=int, default=14580, help="UDP port it listens on (PX4 SITL: 14580)")
+    p.add_argument("--send-port", type=int, default=14540, help="UDP port it sends to (PX4 SITL: 14540)")
+    p.set_defaults(func=cmd_autopilot)
+
+    p = sub.add_parser("secure-config", help="write Zenoh configs with logins and key ownership (ACL)")
+    p.add_argument("--out", required=True, help="directory to write (made private: mode 0700)")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help="the router's endpoint, as clients reach it")
+    p.set_defaults(func=cmd_secure_config)

@@ -1,0 +1,1 @@
+"""Global planning: grid, A*, repulsion fields, rollouts, the four planners, metrics (pure)."""

@@ -1,0 +1,1 @@
+"""World files, obstacles over time and their FCL geometry (pure)."""

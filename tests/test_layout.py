@@ -1,0 +1,34 @@
+"""DESIGN.md section 1's layering holds in the code: shared <- service cores <- shells (runtime) <- CLI."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+IO = ("zenoh", "socket", "select", "mcap", "pymavlink", "subprocess", "threading", "asyncio", "matplotlib")
+
+
+def imports_of(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "shared").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_shared_is_pure(path):
+    """No bus, network, MAVLink, MCAP, threads or plots in the library; nothing from the layers above it."""
+    bad = {n for n in imports_of(path) if n.split(".")[0] in IO + ("runtime", "services", "agpf")}
+    assert not bad, bad
+    code = path.read_text()
+    assert "time.time(" not in code and "time.monotonic(" not in code and "print(" not in code
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "runtime").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_runtime_does_not_reach_up_into_services_or_the_cli(path):
+    bad = {n for n in imports_of(path) if n.split(".")[0] in ("services", "agpf")}
+    assert not bad, bad
