@@ -32,11 +32,22 @@ FLOAT_TOL = 1e-9
 # numbering, wall-clock timing and the settings' spelling are not outputs of the computation
 IGNORED_FIELDS = {"seq", "cycle_ms", "settings"}
 SERVICES = ("planner_local", "planner_global")
-INPUTS_OF = {  # what each service subscribes to (its __main__)
-    "planner_local": ["agpf/sim/clock", "agpf/*/sensor/scan", "agpf/*/sensor/tracks", "agpf/*/vehicle/state",
-                      "agpf/*/plan/global"],
-    "planner_global": ["agpf/sim/clock", "agpf/*/vehicle/state", "agpf/*/mission/goal"],
-}
+
+
+def node_class(service: str):
+    """The pure node a service runs (its declared INPUTS and OUTPUTS are what replay feeds and compares)."""
+    if service == "planner_local":
+        from services.planner_local.node import LocalNode
+        return LocalNode
+    if service == "planner_global":
+        from services.planner_global.node import GlobalNode
+        return GlobalNode
+    raise InputError("--service", f"expected one of {', '.join(SERVICES)}, got {service!r}")
+
+
+def inputs_of(service: str, vid: str = "*") -> list[str]:
+    """The keys a service subscribes to, from its node's declaration."""
+    return [m.key(template, vid) for template in node_class(service).INPUTS]
 
 
 @dataclass
@@ -225,9 +236,8 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     if "inputs" not in plans[0].msg:
         raise InputError("recording", "its plan/local messages do not name their inputs "
                                       "(recorded before replay support): it cannot be replayed exactly")
-    index = {s: _index(messages, s) for s in ("sensor/scan", "sensor/tracks", "vehicle/state", "plan/global")}
-    feeds = (("scan", "sensor/scan", "on_scan"), ("tracks", "sensor/tracks", "on_tracks"),
-             ("state", "vehicle/state", "on_state"), ("global", "plan/global", "on_global"))
+    feeds = [(name, m.key(template, vid), handler) for template, (name, handler) in LocalNode.INPUTS.items()]
+    index = {key: _index(messages, key) for _, key, _ in feeds}
     setpoint_segments = _segments([r for r in messages if r.key == base + SETPOINT])
     event_segments = _segments([r for r in messages if r.key == base + EVENT
                                 and r.msg.get("source") == "planner_local"])

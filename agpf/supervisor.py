@@ -179,12 +179,16 @@ class Mission:
 
 class GoalRegistry:
     """The mission's current goal: answers `get` on mission/goal; follows every goal on the map put there (newest
-    wins). A goal off the map is no mission goal (planner_global refuses it too): it changes nothing."""
+    wins). A goal off the map is no mission goal (planner_global refuses it too): it changes nothing.
+
+    The answer is the goal message itself, with the stamp and seq it was put with (the world's goal: those of
+    `announce`, the registry's first put), so a plan made from an answer names a goal that is in the recording
+    and replays like one made from a put."""
 
     def __init__(self, bus, vid: str, goal_xy, world: World | None = None):
         self.key = f"agpf/{vid}/mission/goal"
         self.world = world
-        self.goal = {"stamp": 0.0, "position": [float(v) for v in goal_xy[:2]]}
+        self.goal = {"stamp": 0.0, "seq": 0, "position": [float(v) for v in goal_xy[:2]]}  # announce's first seq
         self._lock = threading.Lock()
         self._pub = bus.publisher(self.key)
         bus.subscribe(self.key, self._on_goal)
@@ -194,20 +198,21 @@ class GoalRegistry:
         if self.world is not None and not self.world.contains_xy(msg["position"][:2]):
             return
         with self._lock:
-            if msg["position"][:2] != self.goal["position"]:
+            if msg["position"][:2] != self.goal["position"][:2]:
                 log.info("new mission goal %s", msg["position"][:2])
-            self.goal = {"stamp": float(msg["stamp"]), "position": [float(v) for v in msg["position"][:2]]}
+            self.goal = {"stamp": float(msg["stamp"]), "seq": int(msg["seq"]),
+                         "position": [float(v) for v in msg["position"]]}
 
     def _answer(self) -> bytes:
         from shared.messages import encode
 
         with self._lock:
-            return encode("agpf.Goal", {**self.goal, "seq": 0})
+            return encode("agpf.Goal", self.goal)
 
     @property
     def position(self) -> np.ndarray:
         with self._lock:
-            return np.array(self.goal["position"], dtype=float)
+            return np.array(self.goal["position"][:2], dtype=float)
 
     def announce(self) -> None:
         """Put the current goal once, for whoever listens now (late joiners ask with `get`)."""

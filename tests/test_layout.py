@@ -32,3 +32,19 @@ def test_shared_is_pure(path):
 def test_runtime_does_not_reach_up_into_services_or_the_cli(path):
     bad = {n for n in imports_of(path) if n.split(".")[0] in ("services", "agpf")}
     assert not bad, bad
+
+
+def test_each_node_declares_its_inputs_and_outputs_by_key_and_replay_reads_them():
+    from agpf import replay as rp
+    from services.planner_global.node import GlobalNode
+    from services.planner_local.node import LocalNode
+    from shared import messages as m
+
+    for service, node in (("planner_local", LocalNode), ("planner_global", GlobalNode)):
+        assert rp.node_class(service) is node
+        for template, (name, handler) in node.INPUTS.items():
+            assert template in m.KEYS and callable(getattr(node, handler)), (service, template)
+        assert all(template in m.KEYS for template in node.OUTPUTS)
+        assert rp.inputs_of(service, "uav0") == [m.key(t, "uav0") for t in node.INPUTS]
+    assert "agpf/*/sensor/scan" in rp.inputs_of("planner_local")
+    assert "agpf/sim/clock" not in rp.inputs_of("planner_local")  # it ticks on the vehicle state

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from agpf.supervisor import Mission, _at_goal
-from services.vehicle_sim.__main__ import goal_reached_problem
+from services.vehicle_sim.__main__ import at_goal
 from services.vehicle_sim.offboard import MissionSequencer
 from shared.world.model import known_world_document, load_world, world_document
 from tests.test_mavlink import link  # noqa: F401  (the fixture: autopilot and client over real UDP)
@@ -31,13 +31,14 @@ def test_the_vehicle_does_not_arm_before_the_system_can_fly_it(link):  # noqa: F
     assert seq.phase == "FLY" and ap.armed and abs(ap.quad.state.position[2] - 3.0) < 0.2
 
 
-def test_goal_reached_lands_only_from_planner_local_near_the_goal():
-    goal = np.array([10.0, 10.0])
-    ok = {"kind": "GOAL_REACHED", "source": "planner_local"}
-    assert goal_reached_problem(ok, goal, np.array([10.1, 9.9, 3.0])) is None
-    assert "only planner_local" in goal_reached_problem({**ok, "source": "tool"}, goal, np.array([10, 10, 3]))
-    assert "from the goal" in goal_reached_problem(ok, goal, np.array([4.0, 4.0, 3.0]))
-    assert "before any global path" in goal_reached_problem(ok, None, np.array([10, 10, 3]))
+def test_the_vehicle_lands_only_where_planner_locals_setpoints_hold_the_goal():
+    """No event decides a landing: the 50 Hz setpoints (planner_local's own key) must say GOAL_REACHED and hold
+    a point the vehicle is at."""
+    goal = (10.0, 10.0, 3.0)
+    assert at_goal("GOAL_REACHED", goal, np.array([10.1, 9.9, 3.0]))
+    assert not at_goal("FOLLOW_GLOBAL", goal, np.array([10.0, 10.0, 3.0]))
+    assert not at_goal("GOAL_REACHED", goal, np.array([4.0, 4.0, 3.0]))
+    assert not at_goal(None, goal, np.array([10.0, 10.0, 3.0])) and not at_goal("GOAL_REACHED", goal, None)
 
 
 def _state(t, p, armed=True, landed=False):

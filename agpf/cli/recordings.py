@@ -83,7 +83,7 @@ def _replay_live(args, messages) -> int:
         time.sleep(0.3)  # let the session join the router before the first put
         keys = list(args.keys or [])
         if args.inputs_of:
-            keys += rp.INPUTS_OF[args.inputs_of]
+            keys += rp.inputs_of(args.inputs_of)
         sent = rp.replay_live(messages, bus, args.rate, keys or ["agpf/**"], progress, stop)
         time.sleep(0.2)
     finally:

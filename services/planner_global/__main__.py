@@ -28,8 +28,9 @@ def main(ctx) -> int:
     # world/known: the world file with its known obstacles only (agpf replay takes the planners' world from it)
     node = GlobalNode(ctx.world, ctx.settings, known_world_document(ctx.args.world))
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PATH, WORLD, EVENT)}
+    keys = {name: ctx.key(template) for template, (name, _) in GlobalNode.INPUTS.items()}  # from the node
     lock = threading.Lock()
-    goals = ctx.bus.subscribe_latest(ctx.key("agpf/{vid}/mission/goal"), capacity=1)  # only the newest counts
+    goals = ctx.bus.subscribe_latest(keys["goal"], capacity=1)  # only the newest counts
     timeline = Timeline()
 
     def publish(out):
@@ -52,7 +53,7 @@ def main(ctx) -> int:
             else:
                 ctx.reject(key, f"stamp {msg['stamp']:.3f} is not on the clock's timeline")
 
-    goal_key = ctx.key("agpf/{vid}/mission/goal")
+    goal_key = keys["goal"]
 
     def current_goal() -> list[tuple[str, dict]]:
         """The mission's current goal from whoever holds it (the supervisor), while this service has none."""
@@ -90,8 +91,8 @@ def main(ctx) -> int:
         return None if payload is None else m.encode("agpf.GlobalPath", {**payload, "seq": 0})
 
     ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
-    ctx.bus.subscribe("agpf/sim/clock", on_clock)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
+    ctx.bus.subscribe(keys["clock"], on_clock)
+    ctx.bus.subscribe(keys["state"], on_state)
     threading.Thread(target=plan_goals, name="goals", daemon=True).start()
     while not ctx.stop.wait(1.0 / ctx.rate):  # about once a second of sim time: late joiners get both
         with lock:

@@ -17,6 +17,12 @@ PATH, WORLD, EVENT = "plan/global", "world/known", "event"
 
 
 class GlobalNode:
+    # what the node reads (key template -> its name in plan/global's `inputs`, its handler) and writes; the shell
+    # subscribes from this (goals through a bounded ring, planned at the planner's pace), `agpf replay` too
+    INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
+              "agpf/{vid}/mission/goal": ("goal", "on_goal")}
+    OUTPUTS = tuple(f"agpf/{{vid}}/{suffix}" for suffix in (PATH, WORLD, EVENT))
+
     def __init__(self, world, settings: list[str] | None = None, world_doc: dict | None = None):
         self.settings = list(settings or [])
         self.params = PlannerParams().with_settings(self.settings)

@@ -18,19 +18,21 @@ from services.planner_local.core import LocalPlanner, PlannerInputs
 from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
 
 log = logging.getLogger("agpf.planner_local")
+RING_CAPACITY = {"scan": 8, "tracks": 8, "global": 4}  # messages kept between two cycles, per input
 
 
 def main(ctx) -> int:
     node = LocalNode(ctx.world, ctx.settings)
     _warm_up(node.known, ctx.world, node.params, node.planner_kind)
     pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PLAN, SETPOINT, EVENT)}
-    keys = {name: ctx.key(f"agpf/{{vid}}/{suffix}") for name, suffix in (
-        ("scan", "sensor/scan"), ("tracks", "sensor/tracks"), ("state", "vehicle/state"), ("global", "plan/global"))}
-    # scans, tracks and paths wait in bounded rings (the oldest go): a flood cannot queue up work, and a
-    # repeated message cannot push a new one out
+    keys = {name: ctx.key(template) for template, (name, _) in LocalNode.INPUTS.items()}  # from the node
+    feeds = {name: getattr(node, handler) for _, (name, handler) in LocalNode.INPUTS.items()}
+    feeds["global"] = on_global_path(node)
+    # the vehicle state is the tick (handled at once); the others wait in bounded rings (the oldest go): a flood
+    # cannot queue up work, and a repeated message cannot push a new one out
+    assert set(keys) == set(RING_CAPACITY) | {"state"}, "every declared input is the tick or has a ring"
     rings = {name: ctx.bus.subscribe_latest(keys[name], capacity, dedupe=True)
-             for name, capacity in (("scan", 8), ("tracks", 8), ("global", 4))}
-    feeds = {"scan": node.on_scan, "tracks": node.on_tracks, "global": on_global_path(node)}
+             for name, capacity in RING_CAPACITY.items()}
     lock = threading.Lock()
     tick = threading.Condition()
     clock = {"t": None}
@@ -40,7 +42,7 @@ def main(ctx) -> int:
         # state itself, not on agpf/sim/clock, means the cycle of t always holds the state of t, whatever the
         # order in which different keys arrive. Only the latest tick matters: a slow cycle skips ticks.
         with lock:
-            why = node.on_state(msg)
+            why = feeds["state"](msg)
         if why:
             ctx.reject(key, why)
             return

@@ -45,6 +45,12 @@ def global_path_id(msg: dict) -> tuple:
 
 
 class LocalNode:
+    # what the node reads (key template -> its name in plan/local's `inputs`, its handler) and writes: the service
+    # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
+    INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/sensor/tracks": ("tracks", "on_tracks"),
+              "agpf/{vid}/vehicle/state": ("state", "on_state"), "agpf/{vid}/plan/global": ("global", "on_global")}
+    OUTPUTS = tuple(f"agpf/{{vid}}/{suffix}" for suffix in (PLAN, SETPOINT, EVENT))
+
     def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None):
         self.settings = list(settings or [])
         pairs = parse_settings(self.settings)

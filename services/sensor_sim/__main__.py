@@ -1,67 +1,41 @@
-"""Sensor service: LiDAR scans and tracks at 10 Hz of simulated time, every obstacle's truth (DESIGN.md 4)."""
+"""Sensor service: LiDAR scans and tracks at 10 Hz of simulated time, every obstacle's truth (DESIGN.md 4).
+
+A thin shell around `SensorNode` (node.py): it subscribes to what the node declares, feeds each message to
+its handler (a refused one is counted), and publishes what the node's tick returns.
+"""
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 
-import numpy as np
-
 from runtime.service import run_service
-from services.sensor_sim.lidar import LidarParams, LidarSim
-from shared import messages as m
-from shared.timeline import Timeline
+from services.sensor_sim.lidar import LidarParams
+from services.sensor_sim.node import SensorNode
 from shared.planning.params import parse_settings, replace_from_strings
 
 
 def main(ctx) -> int:
-    settings = parse_settings(ctx.settings)
-    params = replace_from_strings(LidarParams(), settings, "lidar.")
-    lidar = LidarSim(ctx.world, params)
-    rng = np.random.default_rng(0)
-    scan_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/sensor/scan"))
-    tracks_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/sensor/tracks"))
-    truth_pub = ctx.bus.publisher("agpf/sim/truth")
-    latest = {}
+    params = replace_from_strings(LidarParams(), parse_settings(ctx.settings), "lidar.")
+    node = SensorNode(ctx.world, params)
+    pubs = {template: ctx.bus.publisher(ctx.key(template)) for template in node.OUTPUTS}
     lock = threading.Lock()
-    period = 1.0 / params.rate_hz
-    state = {"next": 0.0}
-    timeline = Timeline()
 
-    def on_state(key, msg):
-        with lock:
-            latest["state"] = msg
+    def handler(name: str, method):
+        def on_message(key, msg):
+            with lock:
+                why = method(msg)
+                out = [] if why or name != "clock" else node.tick(msg["stamp"])
+                if out:
+                    ctx.t = msg["stamp"]
+            if why:
+                ctx.reject(key, why)
+            for template, payload in out:
+                pubs[template].put(payload)
+        return on_message
 
-    def on_clock(key, msg):
-        t_clock = msg["stamp"]
-        with lock:
-            if not timeline.accept(t_clock):
-                ctx.reject(key, f"stamp {t_clock:.3f} is not on the clock's timeline (latest {timeline.latest:.3f})")
-                return
-            if t_clock + 1e-9 < state["next"] - period - 1e-9:
-                state["next"] = 0.0  # the clock restarted
-            vs = latest.get("state")
-            if vs is None or t_clock + 1e-9 < state["next"]:
-                return
-            state["next"] = (math.floor(t_clock / period + 1e-9) + 1) * period
-            ctx.t = t_clock
-        # [decision] the world's time (motion start_s) counts from the start of the mission: the vehicle
-        # at its altitude, as in `agpf sim`; take-off time does not shift the scenario
-        t0 = vs.get("mission_start_s")
-        t = max(t_clock - t0, 0.0) if t0 is not None else 0.0
-        pos = np.array(vs["position"], dtype=float)
-        ranges = lidar.scan(t, pos, vs["yaw_rad"], rng)
-        angles = params.beam_angles_rad()
-        scan_pub.put(m.scan_payload(t_clock, 0, ranges, float(angles[0]), math.radians(params.angle_increment_deg), pos,
-                                    vs["yaw_rad"], params.range_m))
-        tracks_pub.put(m.tracks_payload(t_clock, 0, lidar.tracks(t, pos, rng)))
-        truth_pub.put({"stamp": t_clock, "obstacles": [
-            {"id": o.id, "position": o.center_at(t).tolist(), "velocity": o.velocity_at(t).tolist()}
-            for o in ctx.world.obstacles]})
-
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/vehicle/state"), on_state)
-    ctx.bus.subscribe("agpf/sim/clock", on_clock)
+    for template, (name, method) in node.INPUTS.items():
+        ctx.bus.subscribe(ctx.key(template), handler(name, getattr(node, method)))
     while not ctx.stop.wait(0.25):  # with a timeout: SIGTERM may land on a Zenoh thread, and a wait without
         pass                        # one would never see the handler run (it kept an orphan alive once)
     return 0

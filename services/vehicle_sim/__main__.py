@@ -3,9 +3,11 @@
 Owns the simulated clock: publishes agpf/sim/clock every 20 ms of sim time
 (the autopilot's boot time), vehicle/state from LOCAL_POSITION_NED, ATTITUDE and
 HEARTBEAT, and flies the latest cmd/setpoint in OFFBOARD after taking off to
-the world's altitude; lands on planner_local's GOAL_REACHED once the vehicle
-is within GOAL_TOLERANCE_M of the goal of the current global path (a GOAL_REACHED
-from anyone else, or away from the goal, is refused and counted). It takes off
+the world's altitude; lands when planner_local's fresh setpoints say
+GOAL_REACHED (their `mode`: they hold the goal) and the vehicle is within
+GOAL_TOLERANCE_M of that setpoint. Setpoints are planner_local's own key
+(under --secure nobody else may put it), stream at 50 Hz and pass the guard,
+so no single event, forged or lost, decides a landing. It takes off
 only when the system can fly it: a fresh setpoint from planner_local, which
 streams them only once it is up, warm and has a global path for the current
 goal. When the planner's setpoints go
@@ -61,7 +63,7 @@ def main(ctx) -> int:
     clock_pub = ctx.bus.publisher("agpf/sim/clock")
     state_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/vehicle/state"))
     event_pub = ctx.bus.publisher(ctx.key("agpf/{vid}/event"))
-    latest: dict = {"sp": None, "sp_stamp": -1.0, "global": None}
+    latest: dict = {"sp": None, "sp_stamp": -1.0, "sp_mode": None}
     lock = threading.Lock()
 
     def on_setpoint(key, msg):
@@ -71,33 +73,9 @@ def main(ctx) -> int:
             return
         with lock:
             latest["sp"], latest["sp_stamp"] = m.setpoint_from_payload(msg), float(msg["stamp"])
-
-    def on_global_raw(key, data, encoding):
-        with lock:  # kept as bytes: decoded only when a GOAL_REACHED asks for its goal (a path is ~50 kB, and
-            latest["global"] = data  # decoding each one here took the GIL from the 250 Hz autopilot loop)
-
-    def current_goal():
-        with lock:
-            data = latest["global"]
-        try:
-            path = m.decode("agpf.GlobalPath", data) if data is not None else None
-        except m.MessageError:
-            return None
-        return np.array(path["goal"][:2], dtype=float) if path is not None and path["success"] else None
-
-    def on_event(key, msg):
-        if msg["kind"] != "GOAL_REACHED":
-            return
-        why = goal_reached_problem(msg, current_goal(), client.position)
-        if why:
-            ctx.reject(key, why)
-            log.warning("GOAL_REACHED refused: %s", why)
-        else:
-            seq.land_requested = True
+            latest["sp_mode"] = msg.get("mode")
 
     ctx.bus.subscribe(ctx.key("agpf/{vid}/cmd/setpoint"), on_setpoint)
-    ctx.bus.subscribe_raw(ctx.key("agpf/{vid}/plan/global"), on_global_raw)
-    ctx.bus.subscribe(ctx.key("agpf/{vid}/event"), on_event)
     next_tick = 0.0
     phase = None
     last_mode = None
@@ -121,6 +99,11 @@ def main(ctx) -> int:
             clock_pub.put({"stamp": t, "rate": ctx.rate})
             with lock:
                 planner_sp = latest["sp"] if is_fresh(latest["sp_stamp"], t, STALE_S) else None
+                planner_mode = latest["sp_mode"]
+            if seq.phase == "FLY" and not seq.land_requested and planner_sp is not None \
+                    and at_goal(planner_mode, planner_sp.position, client.position):
+                seq.land_requested = True
+                log.info("t=%.2f planner_local holds the goal and the vehicle is there: landing", t)
             if not seq.ready and planner_sp is not None:  # planner_local streams only with a global path
                 seq.ready = True
                 log.info("t=%.2f planner_local flies a global path: taking off", t)
@@ -158,16 +141,12 @@ def main(ctx) -> int:
     return 0
 
 
-def goal_reached_problem(msg: dict, goal_xy, position) -> str | None:
-    """Why a GOAL_REACHED event must not land the vehicle (None: land)."""
-    if msg.get("source") != "planner_local":
-        return f"GOAL_REACHED from {msg.get('source')!r}: only planner_local says it"
-    if goal_xy is None or position is None:
-        return "GOAL_REACHED before any global path"
-    d = float(np.hypot(*(np.asarray(position[:2], dtype=float) - goal_xy)))
-    if d > GOAL_TOLERANCE_M:
-        return f"GOAL_REACHED {d:.2f} m from the goal (more than {GOAL_TOLERANCE_M} m)"
-    return None
+def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
+    """Whether to land: planner_local's setpoint holds the goal (mode GOAL_REACHED) and the vehicle is there."""
+    if setpoint_mode != "GOAL_REACHED" or position is None:
+        return False
+    return float(np.hypot(*(np.asarray(position[:2], dtype=float) - np.asarray(setpoint_position[:2])))) \
+        <= GOAL_TOLERANCE_M
 
 
 def cli(argv=None) -> int:
