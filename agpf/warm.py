@@ -1,9 +1,10 @@
 """`agpf warm`: compile every numba kernel once, into numba's on-disk cache, before a user's first mission.
 
-The services load their kernels from that cache in well under a second; a
-cold cache makes each of them compile its own for several seconds at start-up
-(8-9 s until all five were up, against 2-3 s warm). `make setup` runs this, so
-a fresh clone's first `make demo` starts warm.
+The services load their kernels from that cache in well under a second (and
+their modules from byte-code compiled here too); a cold cache makes each of
+them compile its own for several seconds at start-up (8-11 s until all five
+were up, against 2-3 s warm). `make setup` runs this, so a fresh clone's first
+`make demo` starts warm.
 
 What runs is what the services run: the closed-loop warm-up of `agpf sim`
 (every global planner on a tiny map, a LiDAR scan with a moving obstacle, the
@@ -68,9 +69,18 @@ def run_warm_ups() -> None:
         ap.close()
 
 
+def compile_bytecode() -> bool:
+    """Byte-compile the project's modules too: five services importing them for the first time at once would
+    each compile the same .py files (a few tenths of a second of a first start-up)."""
+    import compileall
+
+    return all(compileall.compile_dir(ROOT / package, quiet=1) for package in (*PACKAGES, "runtime", "agpf"))
+
+
 def warm() -> dict:
     """Compile and cache every kernel; the result names any kernel left uncompiled or uncached."""
     t0 = time.perf_counter()
+    compile_bytecode()
     run_warm_ups()
     found = kernels()
     missing = sorted(name for name, d in found.items() if not d.signatures)
