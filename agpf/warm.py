@@ -83,9 +83,12 @@ def warm() -> dict:
     compile_bytecode()
     run_warm_ups()
     found = kernels()
-    missing = sorted(name for name, d in found.items() if not d.signatures)
-    uncached = sorted(name for name, d in found.items()
-                      if d.signatures and not Path(d._cache._cache_file._index_path).is_file())
-    return {"kernels": len(found), "compiled": len(found) - len(missing), "not_compiled": missing,
-            "not_cached": uncached, "seconds": round(time.perf_counter() - t0, 2),
+    cached = {name for name, d in found.items() if Path(d._cache._cache_file._index_path).is_file()}
+    # a helper called only from other kernels is not compiled again when those load from the cache: on disk
+    # is what counts
+    missing = sorted(name for name, d in found.items() if not d.signatures and name not in cached)
+    uncached = sorted(name for name, d in found.items() if d.signatures and name not in cached)
+    return {"kernels": len(found), "in_cache": len(cached), "compiled_now": sum(bool(d.signatures) for d in
+                                                                                 found.values()),
+            "not_compiled": missing, "not_cached": uncached, "seconds": round(time.perf_counter() - t0, 2),
             "ok": not missing and not uncached}

@@ -75,7 +75,7 @@ def cmd_warm(args) -> int:
     log.info("compiling the numba kernels into their on-disk cache (once per change of the code) ...")
     res = warm()
     if res["ok"]:
-        log.info("%d kernels compiled and cached in %.1f s", res["kernels"], res["seconds"])
+        log.info("%d kernels in the cache (%.1f s)", res["kernels"], res["seconds"])
     else:
         log.error("kernels no warm-up reaches: %s; not in the cache: %s", res["not_compiled"], res["not_cached"])
     emit(res)
