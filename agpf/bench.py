@@ -17,6 +17,7 @@ import numpy as np
 
 from agpf.timing import timed
 from shared.world.generate import random_world
+from shared.planning.metrics import latency_summary
 from shared.planning.planners import KnownMap, astar_path, path_length, plan, search_problem, step_budget, warm_up
 from shared.planning.params import PlannerParams
 from shared.planning.rollout import AGPF, reference_rollout, rollout
@@ -195,8 +196,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
             "min_clearance_m": {"min": min((r["min_clearance_m"] for r in rs), default=None),
                                 **_stats([r["min_clearance_m"] for r in rs], 5, 50)},
             "flown_over_global_length": _stats([r["length_ratio"] for r in rs], 50, 95),
-            "planner_cycle_ms": {"p50": float(np.percentile(cycles, 50)), "p99": float(np.percentile(cycles, 99)),
-                                 "max": float(cycles.max())},
+            "planner_cycle_ms": latency_summary(cycles),
             "sim_speed_x_real_time": _stats([r["speed_x"] for r in rs], 50),
             "failed_seeds": [r["seed"] for r in rs if not r["reached"] or r["collided"]],
         }
@@ -243,9 +243,7 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     every = np.concatenate([np.asarray(v) for v in cycles.values()])
 
     def pct(seconds):
-        a = np.asarray(seconds) * 1e3
-        return {"n": int(len(a)), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-                "max": float(np.max(a))}
+        return {"n": len(seconds), **latency_summary(seconds, 1e3)}
 
     world = random_world(seed, size_m=40.0, n_obstacles=200)
     lidar = LidarSim(world)
@@ -264,8 +262,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     out = {"bench": "local",
            "planner_cycle_ms": {"all": pct(every), **{m: pct(v) for m, v in sorted(cycles.items())}},
            "planner_cycle_target_p99_ms": 5.0,
-           "scan_200_obstacles_ms": {"p50": float(np.percentile(scan_ms, 50)), "p99": float(np.percentile(scan_ms, 99)),
-                                     "beams": lidar.params.n_beams, "obstacles": len(world.obstacles)},
+           "scan_200_obstacles_ms": {**latency_summary(scan_ms), "beams": lidar.params.n_beams,
+                                     "obstacles": len(world.obstacles)},
            "scan_target_ms": 2.0,
            "sim_map3_x_real_time": {"median": float(np.median(speeds)), "min": float(np.min(speeds)), "runs": runs},
            "sim_target_x": 50.0}
@@ -380,8 +378,7 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
         router.close()
     ms = np.asarray(latencies) * 1e3
     out = {"bench": "pipeline", "topology": topology, "cycles": int(len(ms)), "lost": lost,
-           "scan_to_setpoint_ms": {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)),
-                                   "max": float(ms.max())} if len(ms) else None, "target_p99_ms": 10.0}
+           "scan_to_setpoint_ms": latency_summary(ms) if len(ms) else None, "target_p99_ms": 10.0}
     if len(ms):
         print(f"[{topology}] scan -> planner_local (its own process) -> setpoint, over Zenoh on loopback: "
               f"p50 {out['scan_to_setpoint_ms']['p50']:.2f} ms, p99 {out['scan_to_setpoint_ms']['p99']:.2f} ms, "

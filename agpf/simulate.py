@@ -22,6 +22,7 @@ from shared.errors import ParameterError
 from shared.world.geometry import WorldClearance
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
 from shared.planning.planners import KnownMap, path_length, plan
+from shared.planning.metrics import latency_summary
 from shared.world.model import World
 
 
@@ -91,12 +92,6 @@ class SimRun:
     cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
 
 
-def _percentiles_ms(samples: list[float]) -> dict:
-    if not samples:
-        return {"p50": None, "p99": None, "max": None}
-    a = 1e3 * np.asarray(samples)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
-
 
 def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Distance from each point to a polyline."""
@@ -155,7 +150,7 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
     local = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, alt, S.local, planner)
     empty = {"reached_goal": False, "collided": False, "min_clearance_m": None, "min_dynamic_distance_m": None,
              "sim_time_s": 0.0, "path_length_m": 0.0, "wall_s": 0.0,
-             "planner_cycle_ms": _percentiles_ms([]), "modes": {}}
+             "planner_cycle_ms": latency_summary([]), "modes": {}}
     if not gplan.success:
         empty.update(reason=f"global plan failed: {gplan.reason}", planner=planner, world=world.name,
                      wall_s=time.perf_counter() - wall0)
@@ -233,7 +228,7 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         "min_clearance_m": min(min_static, min_dynamic) if math.isfinite(min(min_static, min_dynamic)) else None,
         "min_dynamic_distance_m": min_dynamic if math.isfinite(min_dynamic) else None,
         "sim_time_s": float(k * dt_sp), "path_length_m": flown, "wall_s": time.perf_counter() - wall0,
-        "planner_cycle_ms": _percentiles_ms(cycle_s),
+        "planner_cycle_ms": latency_summary(cycle_s, 1e3),
         "modes": {m: round(s, 3) for m, s in modes.items()},
         "planner": planner, "world": world.name, "global_length_m": glen,
         "collision_threshold_m": sim.vehicle_radius_m, "collision_t_s": collided_at,

@@ -37,6 +37,7 @@ import yaml
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
 from shared.world.geometry import WorldClearance
+from shared.planning.metrics import latency_summary
 from shared.planning.params import LANDING_GOAL_TOL_M
 from shared.world.model import World
 
@@ -331,8 +332,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
         "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
         "wall_s": time.monotonic() - wall0,
-        "planner_cycle_ms": {key: (float(np.percentile(mission.cycle_ms, q)) if mission.cycle_ms else None)
-                             for key, q in (("p50", 50), ("p99", 99), ("max", 100))},
+        "planner_cycle_ms": latency_summary(mission.cycle_ms),
         "modes": {k: round(v, 3) for k, v in mission.modes.items()},
         "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
         "landed_at": None if mission.landed_at is None else mission.landed_at.tolist(),

@@ -30,3 +30,11 @@ def test_corner_has_high_jerk():
     corner = np.array([[0, 0], [5, 0], [5, 5]], dtype=float)
     assert jerk_samples(corner).max() > 100
     assert max_heading_change_deg_per_m(corner) == pytest.approx(90 / 0.05, rel=0.01)
+
+
+def test_latency_summary_is_the_one_p50_p99_max():
+    from shared.planning.metrics import latency_summary
+
+    assert latency_summary([]) == {"p50": None, "p99": None, "max": None}
+    s = latency_summary([0.001 * k for k in range(1, 101)], 1e3)
+    assert s["p50"] == pytest.approx(50.5) and s["p99"] == pytest.approx(99.01) and s["max"] == pytest.approx(100.0)

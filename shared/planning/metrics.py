@@ -56,3 +56,12 @@ def path_metrics(xy: np.ndarray, clearance: Clearance | None = None, altitude_m:
     p50, p95, jmax = (float(np.percentile(jerk, q)) for q in (50, 95, 100)) if len(jerk) else (0.0, 0.0, 0.0)
     clear = clearance.path(xy, altitude_m) if clearance is not None else math.nan
     return PathMetrics(path_length(xy), p50, p95, jmax, max_heading_change_deg_per_m(xy), clear)
+
+
+def latency_summary(samples, scale: float = 1.0) -> dict:
+    """{p50, p99, max} of samples x scale (1e3: seconds -> ms); None each when there are none. The one summary
+    of cycle times and latencies that sim, up and the benchmarks report."""
+    a = scale * np.asarray(list(samples), dtype=float)
+    if a.size == 0:
+        return {"p50": None, "p99": None, "max": None}
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
