@@ -48,3 +48,18 @@ def test_each_node_declares_its_inputs_and_outputs_by_key_and_replay_reads_them(
         assert rp.inputs_of(service, "uav0") == [m.key(t, "uav0") for t in node.INPUTS]
     assert "agpf/*/sensor/scan" in rp.inputs_of("planner_local")
     assert "agpf/sim/clock" not in rp.inputs_of("planner_local")  # it ticks on the vehicle state
+
+
+def test_the_sensor_and_vehicle_nodes_declare_what_their_shells_subscribe_and_publish():
+    from services.sensor_sim.node import SensorNode
+    from services.vehicle_sim.node import VehicleNode
+    from shared import messages as m
+
+    for node in (SensorNode, VehicleNode):
+        for template, (name, handler) in node.INPUTS.items():
+            assert template in m.KEYS and callable(getattr(node, handler)), (node, template)
+        assert node.OUTPUTS and all(template in m.KEYS for template in node.OUTPUTS)
+        assert callable(node.tick)
+    for shell in ("sensor_sim", "vehicle_sim"):  # the shells subscribe from the declaration, not by hand
+        code = (ROOT / "services" / shell / "__main__.py").read_text()
+        assert "node.INPUTS" in code and "node.OUTPUTS" in code and 'subscribe("agpf/' not in code

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from agpf.supervisor import Mission, _at_goal
-from services.vehicle_sim.__main__ import at_goal
+from services.vehicle_sim.node import at_goal
 from services.vehicle_sim.offboard import MissionSequencer
 from shared.world.model import known_world_document, load_world, world_document
 from tests.test_mavlink import link  # noqa: F401  (the fixture: autopilot and client over real UDP)

@@ -57,7 +57,7 @@ def test_decode_refuses_bad_payloads_by_name_and_never_crashes(name):
             assert str(exc).startswith(name)
             return
         m.validate(name, msg)  # what gets through is valid, and finite
-        assert "NaN" not in json.dumps(msg) and "Infinity" not in json.dumps(msg)
+        json.dumps(msg, allow_nan=False)  # raises on a NaN or infinite number (a key named "NaN" is fine)
 
     check()
 

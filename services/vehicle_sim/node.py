@@ -1,0 +1,137 @@
+"""vehicle_sim without the bus: planner setpoints in, vehicle states, clock ticks and events out.
+
+The node is the offboard companion's logic, clock-free: on each tick of the
+autopilot's clock it publishes the vehicle state (before the clock tick, so
+whoever acts on tick t holds the state of t), steps the mission sequencer
+(offboard.py) and sends the setpoint to the autopilot through its link. The
+link is an interface (`AutopilotLink`): the MAVLink client of offboard.py in
+the service, anything that answers the same in a test.
+
+- Take-off only when the system can fly the vehicle: planner_local's first
+  fresh setpoint (it streams them only once it has a global path).
+- The planner's setpoints pass the guard (guard.py); older than STALE_S they
+  are replaced by a braking hold (hold.py).
+- The landing follows planner_local's setpoints: their mode says GOAL_REACHED
+  and the vehicle is within GOAL_TOLERANCE_M of them. No event decides it.
+- Events: PHASE on each phase change, LANDED at the end, FAILSAFE when the
+  autopilot leaves OFFBOARD on its own.
+- Each state names the mission start (`mission_start_s`, world time 0: the
+  vehicle at its altitude), so a restarted service knows it too.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Protocol
+
+import numpy as np
+
+from services.vehicle_sim.guard import is_fresh, setpoint_problem
+from services.vehicle_sim.hold import braking_hold
+from services.vehicle_sim.offboard import MissionSequencer
+from shared import messages as m
+from shared.planning.params import LANDING_GOAL_TOL_M
+from shared.types import Setpoint, VehicleState
+
+log = logging.getLogger("agpf.vehicle_sim")
+STATE, CLOCK, EVENT = "agpf/{vid}/vehicle/state", "agpf/sim/clock", "agpf/{vid}/event"
+STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
+HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
+FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
+GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M
+
+
+class AutopilotLink(Protocol):
+    """What the node needs of the autopilot (offboard.OffboardClient over MAVLink is one)."""
+
+    position: np.ndarray | None
+    velocity: np.ndarray | None
+    attitude: tuple[float, float, float]
+    armed: bool
+    mode: str
+    landed_state: int
+    connected: bool
+
+    def send_setpoint(self, sp: Setpoint, time_boot_ms: int = 0) -> None: ...
+    def set_offboard(self) -> None: ...
+    def arm(self) -> None: ...
+    def land(self) -> None: ...
+
+
+def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
+    """Whether to land: planner_local's setpoint holds the goal (mode GOAL_REACHED) and the vehicle is there."""
+    if setpoint_mode != "GOAL_REACHED" or position is None:
+        return False
+    return float(np.hypot(*(np.asarray(position[:2], dtype=float) - np.asarray(setpoint_position[:2])))) \
+        <= GOAL_TOLERANCE_M
+
+
+class VehicleNode:
+    # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
+    INPUTS = {"agpf/{vid}/cmd/setpoint": ("setpoint", "on_setpoint")}
+    OUTPUTS = (STATE, CLOCK, EVENT)
+
+    def __init__(self, world, link: AutopilotLink, rate: float = 1.0):
+        self.world = world
+        self.link = link
+        self.rate = rate
+        self.seq = MissionSequencer(altitude_m=world.altitude_m, ready=False)
+        self.t = 0.0  # the latest tick: the guard judges setpoint stamps by it
+        self.setpoint: Setpoint | None = None
+        self.setpoint_stamp = -1.0
+        self.setpoint_mode: str | None = None
+        self.mission_start: float | None = None  # sim time of world time 0
+        self._own_hold: np.ndarray | None = None
+        self._phase: str | None = None
+        self._last_mode: str | None = None
+
+    def on_setpoint(self, msg: dict) -> str | None:
+        """Take a planner setpoint (None) or say why it never reaches the autopilot."""
+        why = setpoint_problem(msg, self.t, self.world)
+        if why:
+            return why  # the vehicle keeps the last good one, then holds
+        self.setpoint, self.setpoint_stamp = m.setpoint_from_payload(msg), float(msg["stamp"])
+        self.setpoint_mode = msg.get("mode")
+        return None
+
+    def tick(self, t: float) -> list[tuple[str, dict]]:
+        """Tick t of the autopilot's clock: the state and the clock tick, the setpoint sent, any events."""
+        link, seq = self.link, self.seq
+        self.t = t
+        state = VehicleState(link.position, link.velocity, *link.attitude, landed=link.landed_state == 1)
+        out = [(STATE, m.vehicle_state_payload(t, 0, state, link.armed, link.mode or "UNKNOWN", self.mission_start)),
+               (CLOCK, {"stamp": t, "rate": self.rate})]
+        planner_sp = self.setpoint if is_fresh(self.setpoint_stamp, t, STALE_S) else None
+        if seq.phase == "FLY" and not seq.land_requested and planner_sp is not None \
+                and at_goal(self.setpoint_mode, planner_sp.position, link.position):
+            seq.land_requested = True
+            log.info("t=%.2f planner_local holds the goal and the vehicle is there: landing", t)
+        if not seq.ready and planner_sp is not None:  # planner_local streams only with a global path
+            seq.ready = True
+            log.info("t=%.2f planner_local flies a global path: taking off", t)
+        if seq.phase == "FLY" and planner_sp is None:
+            was_latched = self._own_hold is not None
+            planner_sp, self._own_hold = braking_hold(link.position, link.velocity, self._own_hold, HOLD_BRAKE_MPS2)
+            if self._own_hold is not None and not was_latched:
+                log.warning("t=%.2f no fresh setpoint for %.2f s: holding at %s", t, STALE_S,
+                            np.round(self._own_hold, 2).tolist())
+        elif planner_sp is not None:
+            self._own_hold = None
+        sp = seq.step(t, link, planner_sp)
+        if sp is not None:
+            link.send_setpoint(sp, int(t * 1000))
+        if seq.phase == "FLY" and link.mode != self._last_mode and link.mode in FAILSAFE_MODES \
+                and not seq.land_requested:
+            log.warning("t=%.2f the autopilot left OFFBOARD for %s", t, link.mode)
+            out.append((EVENT, {"stamp": t, "source": "vehicle_sim", "kind": "FAILSAFE",
+                                "detail": {"mode": link.mode, "position": link.position.tolist()}}))
+        self._last_mode = link.mode
+        if seq.phase == "FLY" and self.mission_start is None:
+            self.mission_start = t  # world time 0: the vehicle at its altitude (DESIGN.md 3)
+        if seq.phase != self._phase:
+            out.append((EVENT, {"stamp": t, "source": "vehicle_sim", "kind": "PHASE",
+                                "detail": {"phase": seq.phase, "mode": link.mode}}))
+            if seq.phase == "DONE":
+                out.append((EVENT, {"stamp": t, "source": "vehicle_sim", "kind": "LANDED", "detail": {}}))
+            self._phase = seq.phase
+        return out
