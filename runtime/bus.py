@@ -79,16 +79,20 @@ class _Rejections:
 
 
 class Publisher:
-    """Publishes one key's messages: adds `seq`, validates, serialises."""
+    """Publishes one key's messages: adds `seq`, validates, serialises. Thread-safe: messages leave in the order
+    of their seq (two threads of planner_global put the same key; a later seq could overtake an earlier one,
+    which a replay would take for a restart of the service)."""
 
     def __init__(self, send: Callable[[bytes], None], key: str, name: str):
         self.key, self.name, self._send = key, name, send
         self.seq = 0
+        self._lock = threading.Lock()
 
     def put(self, payload: dict) -> None:
-        data = encode(self.name, {**payload, "seq": self.seq})
-        self.seq += 1
-        self._send(data)
+        with self._lock:
+            data = encode(self.name, {**payload, "seq": self.seq})
+            self.seq += 1
+            self._send(data)
 
 
 class _BusBase:

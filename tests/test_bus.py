@@ -102,3 +102,22 @@ def test_a_queryable_answers_with_the_latest_value(zenoh_pair):
     assert b.get("agpf/uav0/plan/global") == []
     state["data"] = b'{"x": 1}'
     assert b.get("agpf/uav0/plan/global") == [("agpf/uav0/plan/global", b'{"x": 1}')]
+
+
+def test_a_publisher_shared_by_threads_sends_in_the_order_of_its_seq():
+    """planner_global puts plan/global from two threads: a later seq must never overtake an earlier one."""
+    import threading
+
+    from runtime.bus import MemoryBus
+
+    bus = MemoryBus()
+    seen = []
+    bus.subscribe("agpf/uav0/mission/goal", lambda key, msg: seen.append(msg["seq"]))
+    pub = bus.publisher("agpf/uav0/mission/goal")
+    threads = [threading.Thread(target=lambda: [pub.put({"stamp": 0.0, "position": [1.0, 1.0]}) for _ in range(300)])
+               for _ in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert seen == list(range(1200))

@@ -210,7 +210,8 @@ def test_planner_global_killed_its_restart_asks_for_the_current_goal_and_plans_f
     assert result["services"]["planner_global"]["restarts"] == 1
     msgs = rp.load_recording(mission.record)
     paths = [m.msg for m in msgs if m.key.endswith("/plan/global")]
-    restarted = next(i for i in range(1, len(paths)) if paths[i]["seq"] < paths[i - 1]["seq"])
+    restarted = next(i for i in range(1, len(paths)) if paths[i]["seq"] < paths[i - 1]["seq"]
+                     and paths[i]["stamp"] >= t_kill)
     fresh = paths[restarted]
     states = _states_of(mission.record)
     assert fresh["inputs"]["state"] is not None  # it waited for a vehicle state before asking for the goal
