@@ -11,7 +11,7 @@ The mission goal is state, not a one-shot message: the supervisor holds the
 current goal (the world's, then the newest any tool puts on mission/goal) and
 answers `get agpf/<vid>/mission/goal` with it, so a planner_global that starts
 or restarts late asks for it and plans it. `reached_goal` is physical: the
-vehicle landed and disarmed within GOAL_TOLERANCE_M of the current goal; no
+vehicle landed and disarmed within LANDING_GOAL_TOL_M of the current goal; no
 event decides it.
 """
 
@@ -38,11 +38,10 @@ from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
 from shared.world.geometry import WorldClearance
 from shared.planning.metrics import latency_summary
-from shared.planning.params import LANDING_GOAL_TOL_M
+from shared.planning.params import within_landing_tolerance
 from shared.world.model import World
 
 log = logging.getLogger("agpf.up")
-GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
 
@@ -150,6 +149,10 @@ class Mission:
             self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
             self.collided |= min(d_s, d_m) < self.radius_m
             self.last_t = t
+
+    def landed_at_goal(self, goal_xy) -> bool:
+        """The outcome: landed and disarmed after a flight, within the landing tolerance of the goal."""
+        return self.landed and within_landing_tolerance(self.landed_at, goal_xy)
 
     def on_plan(self, key, msg) -> None:
         t, mode = float(msg["stamp"]), msg["mode"]
@@ -282,7 +285,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         goals.announce()
         deadline = time.monotonic() + timeout_s
         while reason == "timeout" and not stop.is_set() and time.monotonic() < deadline:
-            if mission.landed and _at_goal(mission.landed_at, goals.position):
+            if mission.landed_at_goal(goals.position):
                 reason = "landed at the goal"
                 break
             if mission.collided:
@@ -325,9 +328,8 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     traj = np.array(mission.traj) if mission.traj else np.zeros((0, 4))
     flown = float(np.hypot(*np.diff(traj[:, 1:3], axis=0).T).sum()) if len(traj) > 1 else 0.0
     m_all = min(mission.min_static, mission.min_dynamic)
-    reached = mission.landed and _at_goal(mission.landed_at, goals.position)
     return {
-        "reached_goal": bool(reached), "collided": mission.collided,
+        "reached_goal": mission.landed_at_goal(goals.position), "collided": mission.collided,
         "min_clearance_m": m_all if math.isfinite(m_all) else None,
         "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
         "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
@@ -347,11 +349,6 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
 
 
 VEHICLE_SILENT_S = 5.0
-
-
-def _at_goal(position, goal_xy, tol_m: float = GOAL_TOLERANCE_M) -> bool:
-    """Whether a landing position lies within tol_m of the goal (horizontally)."""
-    return position is not None and float(np.hypot(*(np.asarray(position[:2]) - goal_xy))) <= tol_m
 
 
 def _stop(children: list[Child], grace_s: float = 5.0) -> None:

@@ -69,12 +69,13 @@ def run_warm_ups() -> None:
         ap.close()
 
 
-def compile_bytecode() -> bool:
+def compile_bytecode() -> None:
     """Byte-compile the project's modules too: five services importing them for the first time at once would
     each compile the same .py files (a few tenths of a second of a first start-up)."""
     import compileall
 
-    return all(compileall.compile_dir(ROOT / package, quiet=1) for package in (*PACKAGES, "runtime", "agpf"))
+    for package in (*PACKAGES, "runtime", "agpf"):
+        compileall.compile_dir(ROOT / package, quiet=1)
 
 
 def warm() -> dict:

@@ -45,6 +45,28 @@ class ServiceContext:
         """Count a well-formed message the service refuses (out of bounds, from the future, ...)."""
         self.bus.rejected.reject(key, why)
 
+    def serve_node(self, node, lock: threading.Lock, after=None) -> dict:
+        """Subscribe to what a node declares (its INPUTS) and return a publisher per output it declares.
+
+        Each input goes to the node's handler under `lock`; a refusal is counted. `after(name, msg)`, called
+        under the lock for an input the node took, returns the messages to publish: (key template, payload)."""
+        pubs = {template: self.bus.publisher(self.key(template)) for template in node.OUTPUTS}
+
+        def handler(name: str, method):
+            def on_message(key, msg):
+                with lock:
+                    why = method(msg)
+                    out = after(name, msg) if after is not None and not why else ()
+                if why:
+                    self.reject(key, why)
+                for template, payload in out:
+                    pubs[template].put(payload)
+            return on_message
+
+        for template, (name, method) in node.INPUTS.items():
+            self.bus.subscribe(self.key(template), handler(name, getattr(node, method)))
+        return pubs
+
     def ready(self) -> None:
         """Declare the health token: the supervisor starts the mission once every service has one."""
         if self.health is None:

@@ -62,4 +62,4 @@ def test_the_sensor_and_vehicle_nodes_declare_what_their_shells_subscribe_and_pu
         assert callable(node.tick)
     for shell in ("sensor_sim", "vehicle_sim"):  # the shells subscribe from the declaration, not by hand
         code = (ROOT / "services" / shell / "__main__.py").read_text()
-        assert "node.INPUTS" in code and "node.OUTPUTS" in code and 'subscribe("agpf/' not in code
+        assert "ctx.serve_node(node" in code and 'subscribe("agpf/' not in code

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from agpf.supervisor import Mission, _at_goal
+from agpf.supervisor import Mission
 from services.vehicle_sim.node import at_goal
 from services.vehicle_sim.offboard import MissionSequencer
 from shared.world.model import known_world_document, load_world, world_document
@@ -54,7 +54,7 @@ def test_reached_goal_is_where_the_vehicle_lands_not_an_event(where, reached):
         mission.on_state("k", _state(0.1 * k, (where[0], where[1], 3.0)))
     assert not mission.landed
     mission.on_state("k", _state(3.0, (where[0], where[1], 0.0), armed=False, landed=True))
-    assert mission.landed and _at_goal(mission.landed_at, np.array([10.0, 10.0])) == reached
+    assert mission.landed and mission.landed_at_goal(np.array([10.0, 10.0])) == reached
     mission.on_state("k", _state(4.0, (where[0], where[1], 0.5)))  # re-armed and airborne: not landed any more
     assert not mission.landed
 

@@ -47,35 +47,39 @@ def cmd_echo(args) -> int:
 
 def cmd_goal(args) -> int:
     """Send a goal to a running system (agpf/<vid>/mission/goal) until planner_global has planned it."""
-    import time as _time
-
     from shared import messages as m
 
-    xy = parse_xy(args.position, "position")
+    goal = parse_xy(args.position, "position").tolist()
     bus = tool_bus(args.connect, args.zenoh_config)
     planned, rejected = None, []
+
+    def on_event(key, msg):
+        if msg["kind"] == "GOAL_REJECTED" and msg["detail"].get("goal") == goal:
+            rejected.append(msg["detail"].get("why"))
+
     try:
-        bus.subscribe(f"agpf/{args.vid}/event", lambda key, msg: rejected.append(msg["detail"]) if
-                      msg["kind"] == "GOAL_REJECTED" and msg["detail"].get("goal") == xy.tolist() else None)
+        bus.subscribe(f"agpf/{args.vid}/event", on_event)
         pub = bus.publisher(f"agpf/{args.vid}/mission/goal")
-        end = _time.monotonic() + args.timeout
-        while planned is None and not rejected and _time.monotonic() < end:  # again until planned
-            pub.put({"stamp": 0.0, "position": xy.tolist()})
-            _time.sleep(0.3)
+        end = time.monotonic() + args.timeout
+        while planned is None and not rejected and time.monotonic() < end:  # again until planned
+            pub.put({"stamp": 0.0, "position": goal})
+            time.sleep(0.3)
             for _, data in bus.get(f"agpf/{args.vid}/plan/global", timeout_s=1.0):
-                path = m.decode("agpf.GlobalPath", data)
-                if path["goal"] == xy.tolist():
+                try:
+                    path = m.decode("agpf.GlobalPath", data)
+                except m.MessageError:
+                    continue  # not an answer to take
+                if path["goal"] == goal:
                     planned = {k: path[k] for k in ("success", "reason", "length_m")}
     finally:
         bus.close()
     if rejected:
-        log.error("planner_global refused %s: %s", xy.tolist(), rejected[0].get("why"))
+        log.error("planner_global refused %s: %s", goal, rejected[0])
     elif planned is None:
-        log.error("no planner_global planned %s within %.0f s (is the system running?)", xy.tolist(), args.timeout)
+        log.error("no planner_global planned %s within %.0f s (is the system running?)", goal, args.timeout)
     else:
         log.info("planned: %s, %.2f m", planned["reason"], planned["length_m"])
-    emit({"goal": xy.tolist(), "vid": args.vid, "planned": planned,
-          "rejected": rejected[0].get("why") if rejected else None})
+    emit({"goal": goal, "vid": args.vid, "planned": planned, "rejected": rejected[0] if rejected else None})
     return EXIT_OK if planned is not None and planned["success"] else EXIT_FAILED
 
 

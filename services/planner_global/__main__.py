@@ -17,7 +17,6 @@ from runtime.service import run_service
 from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
 from shared import messages as m
 from shared.timeline import Timeline
-from shared.messages import MessageError, decode
 from shared.world.model import known_world_document
 
 log = logging.getLogger("agpf.planner_global")
@@ -53,15 +52,13 @@ def main(ctx) -> int:
             else:
                 ctx.reject(key, f"stamp {msg['stamp']:.3f} is not on the clock's timeline")
 
-    goal_key = keys["goal"]
-
     def current_goal() -> list[tuple[str, dict]]:
         """The mission's current goal from whoever holds it (the supervisor), while this service has none."""
         out = []
-        for key, data in ctx.bus.get(goal_key, timeout_s=0.5):
+        for key, data in ctx.bus.get(keys["goal"], timeout_s=0.5):
             try:
-                out.append((key, decode("agpf.Goal", data)))
-            except MessageError as exc:
+                out.append((key, m.decode("agpf.Goal", data)))
+            except m.MessageError as exc:
                 ctx.reject(key, f"answer to the goal query: {exc}")
         return out[-1:]
 

@@ -18,24 +18,15 @@ from shared.planning.params import parse_settings, replace_from_strings
 def main(ctx) -> int:
     params = replace_from_strings(LidarParams(), parse_settings(ctx.settings), "lidar.")
     node = SensorNode(ctx.world, params)
-    pubs = {template: ctx.bus.publisher(ctx.key(template)) for template in node.OUTPUTS}
-    lock = threading.Lock()
 
-    def handler(name: str, method):
-        def on_message(key, msg):
-            with lock:
-                why = method(msg)
-                out = [] if why or name != "clock" else node.tick(msg["stamp"])
-                if out:
-                    ctx.t = msg["stamp"]
-            if why:
-                ctx.reject(key, why)
-            for template, payload in out:
-                pubs[template].put(payload)
-        return on_message
+    def after(name, msg):
+        """A clock tick the node took may be due for a scan."""
+        out = node.tick(msg["stamp"]) if name == "clock" else []
+        if out:
+            ctx.t = msg["stamp"]
+        return out
 
-    for template, (name, method) in node.INPUTS.items():
-        ctx.bus.subscribe(ctx.key(template), handler(name, getattr(node, method)))
+    ctx.serve_node(node, threading.Lock(), after)
     while not ctx.stop.wait(0.25):  # with a timeout: SIGTERM may land on a Zenoh thread, and a wait without
         pass                        # one would never see the handler run (it kept an orphan alive once)
     return 0

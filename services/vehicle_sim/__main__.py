@@ -40,19 +40,8 @@ def main(ctx) -> int:
         _, host, port = spec.split(":")
         client = OffboardClient(local_port=int(port), origin_enu=origin)
     node = VehicleNode(world, client, ctx.rate)
-    pubs = {template: ctx.bus.publisher(ctx.key(template)) for template in node.OUTPUTS}
     lock = threading.Lock()
-
-    def handler(method):
-        def on_message(key, msg):
-            with lock:
-                why = method(msg)
-            if why:
-                ctx.reject(key, why)
-        return on_message
-
-    for template, (_, method) in node.INPUTS.items():
-        ctx.bus.subscribe(ctx.key(template), handler(getattr(node, method)))
+    pubs = ctx.serve_node(node, lock)
     next_tick = 0.0
     try:
         while not ctx.stop.is_set():

@@ -91,12 +91,12 @@ class InternalAutopilot:
         self.intervals = dict(DEFAULT_INTERVALS_S)
         self._next_send = {mid: 0.0 for mid in self.intervals}
         self.offboard_sp: Setpoint | None = None
-        self._sp_first_s: float | None = None  # start of the current unbroken setpoint stream
         self._sp_last_s = -math.inf
         self._hold_sp: Setpoint | None = None
         self._failsafe_since: float | None = None
         self._takeoff_alt: float | None = None
         self._land_xy: np.ndarray | None = None  # where AUTO.LAND began: x, y are held there
+        self._param_queue: list[str] = []  # what a PARAM_REQUEST_LIST still has to send
         self.landed = True  # the land detector's verdict (PX4 boots on the ground)
         self._contact_since: float | None = 0.0  # ground contact began (None: in the air)
         self._landed_since: float | None = None  # when a landing after a flight was detected
@@ -242,11 +242,10 @@ class InternalAutopilot:
                 log.warning("unknown parameter %r requested: no answer (as PX4)", name)
             return
         if kind == "PARAM_SET":
-            why = self.px4.set(name, decode_value(msg.param_value, msg.param_type), msg.param_type) \
-                if name in TABLE else "unknown parameter"
-            if why == "unknown parameter" or (why or "").startswith("type mismatch"):
-                log.warning("PARAM_SET %s refused: %s (no answer, as PX4)", name, why)
+            if name not in TABLE or msg.param_type != TABLE[name].type:
+                log.warning("PARAM_SET %s refused: unknown, or type %d (no answer, as PX4)", name, msg.param_type)
                 return
+            why = self.px4.set(name, decode_value(msg.param_value, msg.param_type), msg.param_type)
             if why:
                 log.warning("PARAM_SET %s refused: %s (the current value is sent back)", name, why)
             else:
@@ -255,16 +254,15 @@ class InternalAutopilot:
             self.link.send(self._param_value(name))  # the spec: always answer a write with the value now held
 
     def _hash_value(self):
-        import struct
-        wire = struct.unpack("<f", struct.pack("<I", self.px4.hash()))[0]
-        return self.link.mav.param_value_encode(HASH_CHECK.encode(), wire, UINT32, len(TABLE), 0xFFFF)  # -1 as uint16
+        return self.link.mav.param_value_encode(HASH_CHECK.encode(), encode_value(self.px4.hash(), UINT32), UINT32,
+                                                len(TABLE), 0xFFFF)  # index -1 as uint16
 
     def _apply_params(self) -> None:
         """A set parameter takes effect at once: the quad core's gains and limits are rebuilt."""
         self.quad.set_params(self.px4.quad_params(self._quad_base))
 
     def _send_params(self, burst: int = 20) -> None:
-        queue = getattr(self, "_param_queue", None)
+        queue = self._param_queue
         while queue and burst > 0:
             name = queue.pop(0)
             self.link.send(self._hash_value() if name == HASH_CHECK else self._param_value(name))
@@ -330,7 +328,7 @@ class InternalAutopilot:
     def _detect_landing(self) -> None:
         """PX4's land detector, simplified: landed after LNDMC_TRIG_TIME of ground contact, in the air at once
         when the vehicle leaves the ground; auto-disarm COM_DISARM_LAND after landing."""
-        contact = self.quad.state.landed
+        contact = self.quad.on_ground
         if not contact:
             self._contact_since = None
             if self.landed:

@@ -12,7 +12,7 @@ the service, anything that answers the same in a test.
 - The planner's setpoints pass the guard (guard.py); older than STALE_S they
   are replaced by a braking hold (hold.py).
 - The landing follows planner_local's setpoints: their mode says GOAL_REACHED
-  and the vehicle is within GOAL_TOLERANCE_M of them. No event decides it.
+  and the vehicle is within LANDING_GOAL_TOL_M of them. No event decides it.
 - Events: PHASE on each phase change, LANDED at the end, FAILSAFE when the
   autopilot leaves OFFBOARD on its own.
 - Each state names the mission start (`mission_start_s`, world time 0: the
@@ -30,7 +30,7 @@ from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.offboard import MissionSequencer
 from shared import messages as m
-from shared.planning.params import LANDING_GOAL_TOL_M
+from shared.planning.params import within_landing_tolerance
 from shared.types import Setpoint, VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
@@ -38,7 +38,6 @@ STATE, CLOCK, EVENT = "agpf/{vid}/vehicle/state", "agpf/sim/clock", "agpf/{vid}/
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
 FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
-GOAL_TOLERANCE_M = LANDING_GOAL_TOL_M
 
 
 class AutopilotLink(Protocol):
@@ -60,10 +59,7 @@ class AutopilotLink(Protocol):
 
 def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
     """Whether to land: planner_local's setpoint holds the goal (mode GOAL_REACHED) and the vehicle is there."""
-    if setpoint_mode != "GOAL_REACHED" or position is None:
-        return False
-    return float(np.hypot(*(np.asarray(position[:2], dtype=float) - np.asarray(setpoint_position[:2])))) \
-        <= GOAL_TOLERANCE_M
+    return setpoint_mode == "GOAL_REACHED" and within_landing_tolerance(position, setpoint_position)
 
 
 class VehicleNode:

@@ -55,9 +55,9 @@ TABLE: dict[str, Px4Param] = {p.name: p for p in sorted(_AUTOPILOT + _QUAD, key=
 
 
 def encode_value(value: float, ptype: int) -> float:
-    """The float that carries `value` in PARAM_VALUE.param_value (INT32: its bytes, as PX4 sends them)."""
-    if ptype == INT32:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    """The float that carries `value` in PARAM_VALUE.param_value (INT32, UINT32: its bytes, as PX4 sends them)."""
+    if ptype in (INT32, UINT32):
+        return struct.unpack("<f", struct.pack("<i" if ptype == INT32 else "<I", int(value)))[0]
     return float(value)
 
 
@@ -76,12 +76,11 @@ class ParameterStore:
         for name, value in (overrides or {}).items():
             self.values[name] = float(value)
 
-    @property
-    def names(self) -> list[str]:
-        return list(TABLE)  # PX4's param index order: sorted by name
+    names = list(TABLE)  # PX4's param index order: sorted by name
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
+    @staticmethod
+    def index(name: str) -> int:
+        return INDEX[name]
 
     def get(self, name: str) -> float:
         return self.values[name]
@@ -116,6 +115,7 @@ class ParameterStore:
 
 
 QUAD_FIELDS = tuple(p.name for p in _QUAD)
+INDEX = {name: i for i, name in enumerate(TABLE)}
 
 
 def gradual(x: float, x_low: float, x_high: float, y_low: float, y_high: float) -> float:

@@ -218,6 +218,11 @@ class Quadrotor:
     def time_s(self) -> float:
         return self.steps * self.dt_s
 
+    @property
+    def on_ground(self) -> bool:
+        """Resting on the ground (cheap: read at every step by the autopilot's land detector)."""
+        return bool(self.s[13])
+
     def set_params(self, params: QuadParams) -> None:
         """New gains and limits from the next step on (the autopilot's PARAM_SET); the rate stays."""
         if params.rate_hz != self.params.rate_hz:

@@ -12,6 +12,14 @@ from shared.errors import ParameterError
 LANDING_GOAL_TOL_M = 0.5
 
 
+def within_landing_tolerance(position, target) -> bool:
+    """Whether position lies horizontally within LANDING_GOAL_TOL_M of target (None: no position, False)."""
+    if position is None:
+        return False
+    dx, dy = float(position[0]) - float(target[0]), float(position[1]) - float(target[1])
+    return dx * dx + dy * dy <= LANDING_GOAL_TOL_M ** 2
+
+
 @dataclass(frozen=True)
 class PlannerParams:
     """Coefficients of the global planners; names follow the paper's symbols."""
