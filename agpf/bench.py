@@ -179,7 +179,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
                 "reached": res["reached_goal"], "collided": res["collided"],
                 "min_clearance_m": res["min_clearance_m"],
                 "length_ratio": res["path_length_m"] / res["global_length_m"] if res["reached_goal"] else None,
-                "cycles_s": [c for _, c in run.cycles], "speed_x": res["sim_time_s"] / max(res["wall_s"], 1e-9)})
+                "cycles_s": [c for _, c in run.cycles], "speed_x": res["sim_clock_s"] / max(res["wall_s"], 1e-9)})
         if (i + 1) % 10 == 0 or i + 1 == n:
             done = rows["agpf"]
             log.info("%d/%d scenarios: AGPF %d reached, %d collisions; APF %d reached, %d collisions", i + 1, n,
@@ -255,10 +255,11 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
         lidar.scan(0.0, (x, y, world.altitude_m))
         scan_s.append(time.perf_counter() - t0)
     scan_ms = np.asarray(scan_s) * 1e3
-    speeds = []
-    for _ in range(runs):
+    speeds, mission_speeds = [], []
+    for _ in range(runs):  # simulated seconds (take-off to disarm) per wall second, and mission seconds
         res = run_sim(load_world("map3"), "agpf").result
-        speeds.append(res["sim_time_s"] / res["wall_s"])
+        speeds.append(res["sim_clock_s"] / res["wall_s"])
+        mission_speeds.append(res["sim_time_s"] / res["wall_s"])
     out = {"bench": "local",
            "planner_cycle_ms": {"all": pct(every), **{m: pct(v) for m, v in sorted(cycles.items())}},
            "planner_cycle_target_p99_ms": 5.0,
@@ -266,6 +267,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
                                      "obstacles": len(world.obstacles)},
            "scan_target_ms": 2.0,
            "sim_map3_x_real_time": {"median": float(np.median(speeds)), "min": float(np.min(speeds)), "runs": runs},
+           "sim_map3_mission_x_real_time": {"median": float(np.median(mission_speeds)),
+                                            "min": float(np.min(mission_speeds))},
            "sim_target_x": 50.0}
     c = out["planner_cycle_ms"]["all"]
     print(f"planner cycle over {c['n']} cycles (4 paper worlds + 10 random): p50 {c['p50']:.2f} ms, "
@@ -276,7 +279,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     s = out["scan_200_obstacles_ms"]
     print(f"360-beam scan, 200-obstacle world: p50 {s['p50']:.2f} ms, p99 {s['p99']:.2f} ms (target <= 2 ms)",
           file=sys.stderr)
-    print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time (median of {runs}; target >= x50)",
+    print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time, take-off to disarm (median of "
+          f"{runs}; target >= x50); the mission alone x{out['sim_map3_mission_x_real_time']['median']:.0f}",
           file=sys.stderr)
     return out
 

@@ -157,7 +157,7 @@ def plot_sim(world, run, path: Path) -> None:
             ax3.legend(loc="upper right", fontsize=7)
         ax2.set_title("vehicle-obstacle distance (Fig. 30b/32b style)", fontsize=10)
     else:
-        from agpf.simulate import distance_to_polyline
+        from agpf.outcome import distance_to_polyline
         off = distance_to_polyline(traj[:, 1:3], gp) if len(traj) else np.zeros(0)
         ax2.plot(traj[:, 0], off, "-", color="k", label="distance to the global path")
         ax2.plot(d[:, 0], d[:, 1], "-", color="#e45756", lw=1, label="clearance to obstacles")
@@ -198,48 +198,29 @@ def _modes_at(mode_changes, times) -> list[str]:
 
 
 def plot_recording(mcap_path: Path, png: Path) -> dict:
-    """Draw a recorded flight (`agpf up --record`): map, global path, flown path by mode, local targets."""
-    import json as _json
-
-    from runtime.mcap_io import read_messages, read_world
+    """Draw a recorded flight (`agpf up --record`, `agpf sim --record`) as `agpf sim --plot` draws one: the
+    mission's outcome computed from the recording (agpf/outcome.py) on the recorded world."""
+    from agpf.outcome import outcome_of_recording
+    from agpf.replay import load_recording, world_of
+    from runtime.mcap_io import read_world
+    from shared.errors import InputError
+    from shared.planning.params import parse_settings
     from shared.world.model import parse_world
 
-    # the recorder attaches the simulated world (unknown obstacles too); world/known holds the known ones only
-    world_doc, gpath, traj, plans = read_world(mcap_path), None, [], []
-    vid_state = None
-    for topic, _, _, data, _ in read_messages(mcap_path):
-        if topic.endswith("/world/known") and world_doc is None:
-            world_doc = _json.loads(data)["world"]
-        elif topic.endswith("/plan/global"):
-            gpath = np.array(_json.loads(data)["path"])
-        elif topic.endswith("/vehicle/state"):
-            msg = _json.loads(data)
-            vid_state = topic
-            if msg["position"][2] > 0.3:
-                traj.append((msg["stamp"], *msg["position"]))
-        elif topic.endswith("/plan/local"):
-            msg = _json.loads(data)
-            plans.append((msg["stamp"], msg["mode"], msg.get("case", 0), msg.get("local_target")))
-    if world_doc is None or not traj:
-        raise ValueError(f"{mcap_path}: no world/known or vehicle/state messages to draw")
-    world = parse_world(world_doc)
-    traj = np.array(traj)
-    fig, ax = plt.subplots(figsize=(7.5, 7.0))
-    for o in world.obstacles:
-        if not o.is_moving:
-            ax.add_patch(_section_patch(o, world.altitude_m, o.center, color="0.35" if o.known else "#e45756"))
-    if gpath is not None:
-        ax.plot(gpath[:, 0], gpath[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7, label="global path")
-    changes = []
-    for t, mode, case, target in plans:
-        if not changes or changes[-1][1] != mode:
-            changes.append([t, mode])
-            if target is not None:
-                ax.plot(*target, "*", color=MODE_COLORS.get(mode, "k"), mec="k", mew=0.4, ms=9)
-                ax.annotate(f"{t:.0f}s" + (f" C{case}" if case else ""), target, fontsize=6, xytext=(3, 3),
-                            textcoords="offset points")
-    _draw_flown(ax, world, traj, changes)
-    ax.set_title(f"{world.name}: recorded flight ({Path(mcap_path).name}, {vid_state})", fontsize=9)
-    ax.legend(loc="upper left", fontsize=7)
-    save(fig, png)
-    return {"world": world.name, "states": int(len(traj)), "plans": len(plans), "mode_changes": changes}
+    try:
+        messages = load_recording(mcap_path)
+        # the recorder attaches the simulated world (unknown obstacles too); world/known holds the known ones only
+        doc = read_world(mcap_path)
+        world = parse_world(doc) if doc is not None else world_of(messages)
+    except InputError as exc:
+        raise ValueError(f"{mcap_path}: {exc}") from None
+    outcome = outcome_of_recording(messages, world)
+    if not len(outcome.trajectory_array()):
+        raise ValueError(f"{mcap_path}: no vehicle/state of a flight to draw")
+    plans = [r for r in messages if r.key.endswith("/plan/local")]
+    planner = parse_settings(plans[0].msg.get("settings", [])).get("planner", "agpf") if plans else "agpf"
+    result = {**outcome.result(world.goal), "planner": planner}
+    plot_sim(world, outcome.run(result), png)
+    return {"world": world.name, "states": int(sum(r.key.endswith("/vehicle/state") for r in messages)),
+            "plans": len(plans), "mode_changes": result["mode_changes"], "reached_goal": result["reached_goal"],
+            "collided": result["collided"]}

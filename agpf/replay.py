@@ -229,17 +229,16 @@ def _merge(settings: list[str], overrides: list[str]) -> list[str]:
 def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
 
-    base = f"agpf/{vid}/"
-    plans = [r for r in messages if r.key == base + PLAN]
+    plans = [r for r in messages if r.key == m.key(PLAN, vid)]
     if not plans:
-        raise InputError("recording", f"holds no {base + PLAN} message: nothing of planner_local to replay")
+        raise InputError("recording", f"holds no {m.key(PLAN, vid)} message: nothing of planner_local to replay")
     if "inputs" not in plans[0].msg:
         raise InputError("recording", "its plan/local messages do not name their inputs "
                                       "(recorded before replay support): it cannot be replayed exactly")
     feeds = [(name, m.key(template, vid), handler) for template, (name, handler) in LocalNode.INPUTS.items()]
     index = {key: _index(messages, key) for _, key, _ in feeds}
-    setpoint_segments = _segments([r for r in messages if r.key == base + SETPOINT])
-    event_segments = _segments([r for r in messages if r.key == base + EVENT
+    setpoint_segments = _segments([r for r in messages if r.key == m.key(SETPOINT, vid)])
+    event_segments = _segments([r for r in messages if r.key == m.key(EVENT, vid)
                                 and r.msg.get("source") == "planner_local"])
     recorded_settings = plans[0].msg.get("settings", [])
     result = ReplayResult("planner_local", recorded_settings, overrides)
@@ -266,17 +265,17 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                 used.add((suffix, r["stamp"], r["seq"]))
                 getattr(node, handler)(msg)
             if missing or not node.ready(rec.msg["stamp"]):
-                result.comparisons.append(Comparison(PLAN, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, None,
-                                                     rec.log_ns))
+                result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
+                                                     None, rec.log_ns))
                 continue
             out = node.cycle(rec.msg["stamp"])
             cycles.append((rec.msg["stamp"], node.plan))
-            result.comparisons.append(Comparison(PLAN, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, out[0][1],
-                                                 rec.log_ns))
+            result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
+                                                 out[0][1], rec.log_ns))
             events += [payload for suffix, payload in out[1:]]
         for rec, payload in _pair(event_segments, n, events):
-            result.comparisons.append(Comparison(EVENT, rec.msg["stamp"], rec.msg.get("seq"), rec.msg, payload,
-                                                 rec.log_ns))
+            result.comparisons.append(Comparison(_suffix(EVENT), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
+                                                 payload, rec.log_ns))
         stamps = [t for t, _ in cycles]
         for rec in (setpoint_segments[n] if n < len(setpoint_segments) else []):
             t = rec.msg["stamp"]
@@ -285,7 +284,8 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
             if i >= 0:
                 plan = cycles[i][1]
                 payload = m.setpoint_payload(t, 0, plan.setpoint_at(t), plan.mode)
-            result.comparisons.append(Comparison(SETPOINT, t, rec.msg.get("seq"), rec.msg, payload, rec.log_ns))
+            result.comparisons.append(Comparison(_suffix(SETPOINT), t, rec.msg.get("seq"), rec.msg, payload,
+                                                 rec.log_ns))
         result.segments += 1
     result.inputs_used = len(used)
     result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
@@ -306,8 +306,8 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     from services.planner_global.node import EVENT, PATH, GlobalNode
 
     base = f"agpf/{vid}/"
-    paths = [r for r in messages if r.key == base + PATH]
-    rejections = [r for r in messages if r.key == base + EVENT and r.msg.get("kind") == "GOAL_REJECTED"
+    paths = [r for r in messages if r.key == m.key(PATH, vid)]
+    rejections = [r for r in messages if r.key == m.key(EVENT, vid) and r.msg.get("kind") == "GOAL_REJECTED"
                   and isinstance(r.msg.get("detail", {}).get("inputs"), dict)]
     answers = paths + rejections
     if not answers:
@@ -322,7 +322,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     nodes: dict[tuple, GlobalNode] = {}
     replayed: dict[tuple, dict] = {}  # (settings, goal ref, state ref) -> the replayed answer
     for rec in answers:
-        inputs = (rec.msg.get("inputs") if rec.key.endswith(PATH) else rec.msg["detail"]["inputs"]) or {}
+        inputs = (rec.msg.get("inputs") if rec.key == m.key(PATH, vid) else rec.msg["detail"]["inputs"]) or {}
         rec_settings = tuple(_merge(rec.msg.get("settings", settings), overrides))
         goal_ref, state_ref = inputs.get("goal"), inputs.get("state")
         ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref))
@@ -348,6 +348,11 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     result.segments = len(_segments(paths)) if paths else 1
     result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
     return result
+
+
+def _suffix(template: str) -> str:
+    """How a replay names an output: its key after agpf/<vid>/ (plan/local, cmd/setpoint, event, ...)."""
+    return template.split("/", 2)[2]
 
 
 def _ref_key(r: dict | None):

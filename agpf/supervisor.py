@@ -3,9 +3,9 @@ flies the mission, stops everything cleanly and prints the result (DESIGN.md sec
 
 Children get a parent-death signal (SIGTERM when the supervisor dies) and
 their own log file; their stderr lines are echoed with a `name |` prefix. A
-child that dies is restarted with backoff. The result has `agpf sim`'s keys
-(computed from vehicle/state and the world's FCL geometry at each stamp) plus
-`services: {name: {pid, restarts}}`.
+child that dies is restarted with backoff. The result is the mission's outcome
+as `agpf sim` computes it (agpf/outcome.py, from the messages the supervisor
+hears) plus `services: {name: {pid, restarts}}`.
 
 The mission goal is state, not a one-shot message: the supervisor holds the
 current goal (the world's, then the newest any tool puts on mission/goal) and
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import ctypes
 import logging
-import math
 import os
 import signal
 import subprocess
@@ -34,11 +33,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agpf.outcome import MissionOutcome
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
-from shared.world.geometry import WorldClearance
-from shared.planning.metrics import latency_summary
-from shared.planning.params import within_landing_tolerance
 from shared.world.model import World
 
 log = logging.getLogger("agpf.up")
@@ -89,96 +86,6 @@ class Child:
             logf.flush()
             sys.stderr.write(f"{self.name:14s}| {line.decode(errors='replace')}")
         logf.close()
-
-
-class Mission:
-    """What the supervisor watches on the bus: the flight, the modes, the events."""
-
-    def __init__(self, world: World, vid: str, radius_m: float = 0.3):
-        self.world = world
-        self.vid = vid
-        self.radius_m = radius_m
-        self.clearance = WorldClearance(world.obstacles)
-        self.traj: list[tuple[float, float, float, float]] = []
-        self.min_static = self.min_dynamic = math.inf
-        self.collided = False
-        self.mode_changes: list[list] = []
-        self.modes: dict[str, float] = {}
-        self.goal_reached = False  # a GOAL_REACHED event was heard (reported, not trusted)
-        self.landed = False  # landed and disarmed after a flight (from vehicle/state)
-        self.landed_at: np.ndarray | None = None
-        self.flown = False
-        self.last_t = 0.0  # the latest airborne state's stamp
-        self.landing = False  # the autopilot is in AUTO.LAND
-        self.keys: set[str] = set()
-        self._last_mode_t: float | None = None
-        self.cycle_ms: list[float] = []
-        self.mission_t0: float | None = None  # when the vehicle began the mission at altitude (world time 0)
-        self.failsafes: list[list] = []  # [sim t, autopilot mode] each time the autopilot took over
-        self.rejected: dict[str, dict[str, int]] = {}  # service -> key -> messages it refused
-        self.last_state_wall: float | None = None
-        self.lock = threading.Lock()
-
-    def on_any(self, key, data, encoding) -> None:
-        self.keys.add(key)
-
-    def on_state(self, key, msg) -> None:
-        p = np.array(msg["position"], dtype=float)
-        t = float(msg["stamp"])
-        self.last_state_wall = time.monotonic()
-        if msg.get("mission_start_s") is not None:
-            self.mission_t0 = float(msg["mission_start_s"])
-        on_ground = bool(msg.get("landed")) and not msg["armed"]
-        self.landing = msg["mode"] == "AUTO.LAND"
-        with self.lock:
-            if self.flown and on_ground and not self.landed:
-                self.landed, self.landed_at = True, p
-            elif not on_ground:
-                self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
-        if p[2] < 0.5 * self.world.altitude_m:
-            return  # near the ground: take-off and touch-down are not checked against the obstacles
-        self.flown = True
-        d_s = self.clearance.static.point(p)
-        world_t = max(t - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
-        d_m = self.clearance.moving(p, world_t) if self.clearance.has_moving else math.inf
-        # the flown path: from the mission's start at altitude to the landing, as agpf sim counts it
-        in_mission = self.mission_t0 is not None and t >= self.mission_t0 and msg["mode"] != "AUTO.LAND"
-        with self.lock:
-            if in_mission:
-                self.traj.append((t, *p))
-            self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
-            self.collided |= min(d_s, d_m) < self.radius_m
-            self.last_t = t
-
-    def landed_at_goal(self, goal_xy) -> bool:
-        """The outcome: landed and disarmed after a flight, within the landing tolerance of the goal."""
-        return self.landed and within_landing_tolerance(self.landed_at, goal_xy)
-
-    def on_plan(self, key, msg) -> None:
-        t, mode = float(msg["stamp"]), msg["mode"]
-        with self.lock:
-            if "cycle_ms" in msg:
-                self.cycle_ms.append(float(msg["cycle_ms"]))
-            if self.mission_t0 is None or t < self.mission_t0 or self.landing:
-                self._last_mode_t = None  # before the take-off, during a landing: not the flight's modes
-                return
-            if self._last_mode_t is not None and self.mode_changes:
-                prev = self.mode_changes[-1][1]
-                self.modes[prev] = self.modes.get(prev, 0.0) + max(t - self._last_mode_t, 0.0)
-            self._last_mode_t = t
-            if not self.mode_changes or self.mode_changes[-1][1] != mode:
-                self.mode_changes.append([t, mode])
-
-    def on_event(self, key, msg) -> None:
-        if msg["kind"] == "FAILSAFE":
-            with self.lock:
-                self.failsafes.append([float(msg["stamp"]), msg["detail"].get("mode")])
-            log.warning("t=%.2f the autopilot took over: %s", msg["stamp"], msg["detail"].get("mode"))
-        elif msg["kind"] == "REJECTED":
-            with self.lock:
-                self.rejected[msg["source"]] = dict(msg["detail"].get("counts", {}))
-        elif msg["kind"] == "GOAL_REACHED":
-            self.goal_reached = True
 
 
 class GoalRegistry:
@@ -244,12 +151,14 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                  configs["tool"])
     router = ZenohBus(zenoh_config("router", listen=[listen], config_file=configs and configs["router"]))
     watcher = ZenohBus(zenoh_config("client", connect=[listen], config_file=configs and configs["supervisor"]))
-    mission = Mission(world, vid)
+    mission = MissionOutcome(world, vid)
     goals = GoalRegistry(watcher, vid, world.goal, world)  # before any service starts: planner_global asks it
-    watcher.subscribe_raw("agpf/**", mission.on_any)
-    watcher.subscribe(f"agpf/{vid}/vehicle/state", mission.on_state)
-    watcher.subscribe(f"agpf/{vid}/plan/local", mission.on_plan)
-    watcher.subscribe(f"agpf/{vid}/event", mission.on_event)
+    keys_seen: set[str] = set()
+    watcher.subscribe_raw("agpf/**", lambda key, data, encoding: keys_seen.add(key))
+    mission.subscribe(watcher)
+    watcher.subscribe(f"agpf/{vid}/vehicle/state", lambda key, msg: setattr(mission, "last_state_wall",
+                                                                             time.monotonic()))
+    watcher.subscribe(f"agpf/{vid}/event", _log_failsafe)
     children: list[Child] = []
     for name, spec in compose_services().items():
         if name == "recorder" and not record:
@@ -325,27 +234,20 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     recorder_parts = next((c.part + 1 for c in children if c.name == "recorder"), 0)
-    traj = np.array(mission.traj) if mission.traj else np.zeros((0, 4))
-    flown = float(np.hypot(*np.diff(traj[:, 1:3], axis=0).T).sum()) if len(traj) > 1 else 0.0
-    m_all = min(mission.min_static, mission.min_dynamic)
     return {
-        "reached_goal": mission.landed_at_goal(goals.position), "collided": mission.collided,
-        "min_clearance_m": m_all if math.isfinite(m_all) else None,
-        "min_dynamic_distance_m": mission.min_dynamic if math.isfinite(mission.min_dynamic) else None,
-        "sim_time_s": float(traj[-1, 0] - traj[0, 0]) if len(traj) else 0.0, "path_length_m": flown,
-        "wall_s": time.monotonic() - wall0,
-        "planner_cycle_ms": latency_summary(mission.cycle_ms),
-        "modes": {k: round(v, 3) for k, v in mission.modes.items()},
-        "mode_changes": mission.mode_changes, "reason": reason, "landed": mission.landed, "rate": rate,
-        "landed_at": None if mission.landed_at is None else mission.landed_at.tolist(),
-        "goal": goals.position.tolist(), "goal_reached_event": mission.goal_reached,
-        "services_up_s": services_up_s,
-        "keys_seen": sorted(mission.keys), "record": record,
+        **mission.result(goals.position),
+        "wall_s": time.monotonic() - wall0, "reason": reason, "rate": rate, "services_up_s": services_up_s,
+        "keys_seen": sorted(keys_seen), "record": record,
         "record_parts": [str(_part_path(Path(record), k)) for k in range(recorder_parts)] if record else [],
-        "failsafes": mission.failsafes, "rejected": mission.rejected, "secure": secure,
+        "secure": secure,
         "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,
                               "cpu_s": cpu.get(c.name)} for c in children},
     }
+
+
+def _log_failsafe(key, msg) -> None:
+    if msg["kind"] == "FAILSAFE":
+        log.warning("t=%.2f the autopilot took over: %s", msg["stamp"], msg["detail"].get("mode"))
 
 
 VEHICLE_SILENT_S = 5.0
@@ -366,7 +268,7 @@ def _stop(children: list[Child], grace_s: float = 5.0) -> None:
                 child.proc.wait()
 
 
-def _vehicle_lost(children: list[Child], mission: Mission, autopilot: str) -> str | None:
+def _vehicle_lost(children: list[Child], mission: MissionOutcome, autopilot: str) -> str | None:
     """Why the vehicle is gone, if it is: the simulated one dies with vehicle_sim; any falls silent."""
     vehicle = next((c for c in children if c.name == "vehicle_sim"), None)
     if autopilot == "internal" and vehicle is not None and vehicle.proc.poll() is not None:

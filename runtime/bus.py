@@ -22,7 +22,7 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Callable
 
-from shared.messages import MessageError, decode, encode, type_of_key
+from shared.messages import MessageError, decode, encode_parsed, type_of_key
 
 log = logging.getLogger("agpf.bus")
 
@@ -83,16 +83,16 @@ class Publisher:
     of their seq (two threads of planner_global put the same key; a later seq could overtake an earlier one,
     which a replay would take for a restart of the service)."""
 
-    def __init__(self, send: Callable[[bytes], None], key: str, name: str):
+    def __init__(self, send: Callable[[bytes, dict], None], key: str, name: str):
         self.key, self.name, self._send = key, name, send
         self.seq = 0
         self._lock = threading.Lock()
 
     def put(self, payload: dict) -> None:
         with self._lock:
-            data = encode(self.name, {**payload, "seq": self.seq})
+            data, parsed = encode_parsed(self.name, {**payload, "seq": self.seq})
             self.seq += 1
-            self._send(data)
+            self._send(data, parsed)
 
 
 class _BusBase:
@@ -128,7 +128,7 @@ class _BusBase:
         name = name or type_of_key(key)
         if name is None:
             raise MessageError(f"no message type for key {key!r}")
-        return Publisher(lambda data: self._put(key, name, data), key, name)
+        return Publisher(lambda data, parsed: self._put(key, name, data, parsed), key, name)
 
 
 class Latest:
@@ -195,7 +195,7 @@ class ZenohBus(_BusBase):
         self._publishers: dict[str, object] = {}
         self._keep: list = []
 
-    def _put(self, key: str, name: str, data: bytes) -> None:
+    def _put(self, key: str, name: str, data: bytes, parsed: dict) -> None:
         pub = self._publishers.get(key)
         if pub is None:
             enc = self._zenoh.Encoding.APPLICATION_JSON.with_schema(name)
@@ -285,38 +285,65 @@ def key_matches(key_expr: str, key: str) -> bool:
 
 
 class MemoryBus(_BusBase):
-    """An in-process bus with Zenoh's key-expression matching (`*` one chunk, `**` any), synchronous."""
+    """An in-process bus with Zenoh's key-expression matching (`*` one chunk, `**` any), synchronous: a put
+    reaches every matching subscriber before it returns, in the order they subscribed.
 
-    def __init__(self):
+    A message from one of this bus's publishers was validated when it was encoded: its receivers share the
+    message as parsed from its bytes (read-only, as ROS 2's intra-process messages are); bytes from `put_raw`
+    are parsed and validated for each receiver as from any network. `keep_log` keeps every (key, bytes) put,
+    for tests that look at the traffic."""
+
+    def __init__(self, keep_log: bool = True):
         super().__init__()
         self._subs: list[tuple[str, Handler, str | None]] = []
         self._raw: list[tuple[str, Callable]] = []
         self.tokens: set[str] = set()
-        self.log: list[tuple[str, bytes]] = []
+        self.log: list[tuple[str, bytes]] | None = [] if keep_log else None
         self._queryables: list[tuple[str, Callable[[], bytes | None]]] = []
+        self._routes: dict[str, tuple[list, list]] = {}  # key -> its subscribers, raw subscribers
 
-    def _put(self, key: str, name: str, data: bytes) -> None:
-        self.put_raw(key, data, name)
+    def _route(self, key: str) -> tuple[list, list]:
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = ([s for s in self._subs if key_matches(s[0], key)],
+                                         [r for r in self._raw if key_matches(r[0], key)])
+        return route
+
+    def _put(self, key: str, name: str, data: bytes, parsed: dict) -> None:
+        if self.log is not None:
+            self.log.append((key, data))
+        subs, raw = self._route(key)
+        for _, handler, _want in subs:
+            if self.closing:
+                return
+            try:
+                handler(key, parsed)
+            except Exception:  # as on Zenoh: a handler's bug does not stop the others
+                log.exception("handler for %s failed", key)
+        for _, handler in raw:
+            handler(key, data, f"application/json;{name}")
 
     def put_raw(self, key: str, data: bytes, name: str | None = None) -> None:
-        self.log.append((key, data))
-        for expr, handler, want in list(self._subs):
-            if key_matches(expr, key):
-                self._deliver(key, data, handler, want)
-        for expr, handler in list(self._raw):
-            if key_matches(expr, key):
-                handler(key, data, f"application/json;{name or type_of_key(key)}")
+        if self.log is not None:
+            self.log.append((key, data))
+        subs, raw = self._route(key)
+        for _, handler, want in subs:
+            self._deliver(key, data, handler, want)
+        for _, handler in raw:
+            handler(key, data, f"application/json;{name or type_of_key(key)}")
 
     def subscribe(self, key_expr: str, handler: Handler, name: str | None = None) -> None:
         self._subs.append((key_expr, handler, name))
+        self._routes.clear()
 
     def subscribe_raw(self, key_expr: str, handler) -> None:
         self._raw.append((key_expr, handler))
+        self._routes.clear()
 
     def subscribe_latest(self, key_expr: str, capacity: int = 8, name: str | None = None,
                          dedupe: bool = False) -> Latest:
         ring = _DedupeRing(capacity, memory=64 if dedupe else 0)
-        self._raw.append((key_expr, lambda key, data, enc: ring.add(key, data)))
+        self.subscribe_raw(key_expr, lambda key, data, enc: ring.add(key, data))
         return Latest(self, name, ring.pull)
 
     def queryable(self, key: str, latest: Callable[[], bytes | None]) -> None:
@@ -336,3 +363,4 @@ class MemoryBus(_BusBase):
     def close(self) -> None:
         self._subs.clear()
         self._raw.clear()
+        self._routes.clear()

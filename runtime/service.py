@@ -46,31 +46,42 @@ class ServiceContext:
         self.bus.rejected.reject(key, why)
 
     def serve_node(self, node, lock: threading.Lock, after=None) -> dict:
-        """Subscribe to what a node declares (its INPUTS) and return a publisher per output it declares.
-
-        Each input goes to the node's handler under `lock`; a refusal is counted. `after(name, msg)`, called
-        under the lock for an input the node took, returns the messages to publish: (key template, payload)."""
-        pubs = {template: self.bus.publisher(self.key(template)) for template in node.OUTPUTS}
-
-        def handler(name: str, method):
-            def on_message(key, msg):
-                with lock:
-                    why = method(msg)
-                    out = after(name, msg) if after is not None and not why else ()
-                if why:
-                    self.reject(key, why)
-                for template, payload in out:
-                    pubs[template].put(payload)
-            return on_message
-
-        for template, (name, method) in node.INPUTS.items():
-            self.bus.subscribe(self.key(template), handler(name, getattr(node, method)))
-        return pubs
+        """The node on this service's bus (`serve_node` below); a refused input is counted."""
+        return serve_node(self.bus, node, self.key, lock, after, self.reject)
 
     def ready(self) -> None:
         """Declare the health token: the supervisor starts the mission once every service has one."""
         if self.health is None:
             self.health = self.bus.token(self.key(f"agpf/{{vid}}/health/{self.name}"))
+
+
+def serve_node(bus, node, key, lock, after=None, reject=None) -> dict:
+    """Subscribe to what a node declares (its INPUTS) and return a publisher per output it declares.
+
+    `key(template)` makes a concrete key. Each input goes to the node's handler under `lock`. A handler
+    returns why it refused the message (a str: it goes to `reject(key, why)`), or the messages it answers
+    with (a list of (key template, payload)), or anything else for a message taken. `after(name, msg)`,
+    called under the lock for an input the node took, returns more messages to publish (a tick's). The
+    service shells and `agpf sim` serve their nodes with this one function."""
+    pubs = {template: bus.publisher(key(template)) for template in node.OUTPUTS}
+
+    def handler(name: str, method):
+        def on_message(k, msg):
+            with lock:
+                answer = method(msg)
+                refused = isinstance(answer, str)
+                out = list(answer) if isinstance(answer, list) else []
+                if after is not None and not refused:
+                    out += after(name, msg)
+            if refused and reject is not None:
+                reject(k, answer)
+            for template, payload in out:
+                pubs[template].put(payload)
+        return on_message
+
+    for template, (name, method) in node.INPUTS.items():
+        bus.subscribe(key(template), handler(name, getattr(node, method)))
+    return pubs
 
 
 def parser(name: str, description: str) -> argparse.ArgumentParser:

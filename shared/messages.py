@@ -10,8 +10,10 @@ converters at the bottom turn core objects into payloads and back.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import re
 from typing import Any
 
 import fastjsonschema
@@ -117,6 +119,7 @@ def key(template: str, vid: str) -> str:
     return template.format(vid=vid)
 
 
+@functools.lru_cache(maxsize=1024)
 def type_of_key(key_expr: str) -> str | None:
     """The message type of a concrete key (`agpf/uav0/sensor/scan` -> `agpf.Scan`), None if unknown."""
     parts = key_expr.split("/")
@@ -127,13 +130,22 @@ def type_of_key(key_expr: str) -> str | None:
     return None
 
 
-def validate(name: str, payload: Any) -> None:
+# a number JSON parses as infinity: an exponent of 3 digits or more, or 309+ digits (a fast scan of the text)
+_MAY_OVERFLOW = re.compile(rb"[eE][+]?0*[1-9]\d{2,}|\d{309,}")
+
+
+def _check_schema(name: str, payload: Any) -> None:
     if name not in _VALIDATORS:
         raise MessageError(f"unknown message type {name!r}")
     try:
         _VALIDATORS[name](payload)
     except fastjsonschema.JsonSchemaException as exc:
         raise MessageError(f"{name}: {str(exc.message)[:200]}") from None
+
+
+def validate(name: str, payload: Any) -> None:
+    """Check a payload (plain JSON types) against its schema; every number must be finite."""
+    _check_schema(name, payload)
     if not _all_finite(payload):
         raise MessageError(f"{name}: numbers must be finite")
 
@@ -150,9 +162,23 @@ def _all_finite(value) -> bool:
 
 def encode(name: str, payload: dict) -> bytes:
     """Validate and serialise a payload (MessageError if it does not match its schema)."""
-    payload = _plain(payload)
-    validate(name, payload)
-    return json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+    return encode_parsed(name, payload)[0]
+
+
+def encode_parsed(name: str, payload: dict) -> tuple[bytes, dict]:
+    """The bytes of a payload and what a receiver parses from them, validated (MessageError if invalid).
+
+    What is validated is what a receiver parses: the JSON text read back (numpy values serialised as numbers
+    and lists; NaN and infinity refused by the serialiser)."""
+    try:
+        data = json.dumps(payload, allow_nan=False, separators=(",", ":"), default=_plain)
+    except ValueError:
+        raise MessageError(f"{name}: numbers must be finite") from None
+    except TypeError as exc:
+        raise MessageError(f"{name}: not JSON: {str(exc)[:120]}") from None
+    parsed = json.loads(data)
+    _check_schema(name, parsed)
+    return data.encode(), parsed
 
 
 def decode(name: str, data: bytes | str) -> dict:
@@ -161,7 +187,9 @@ def decode(name: str, data: bytes | str) -> dict:
         payload = json.loads(data, parse_constant=_reject_constant)
     except (ValueError, UnicodeDecodeError) as exc:
         raise MessageError(f"{name}: not JSON: {str(exc)[:120]}") from None
-    validate(name, payload)
+    _check_schema(name, payload)
+    if _MAY_OVERFLOW.search(data if isinstance(data, bytes) else data.encode()) and not _all_finite(payload):
+        raise MessageError(f"{name}: numbers must be finite")  # 1e999 parses as infinity
     return payload
 
 
@@ -170,16 +198,12 @@ def _reject_constant(token: str):
 
 
 def _plain(value):
-    """numpy values and arrays to JSON types."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+    """numpy arrays and scalars as JSON types (json.dumps' `default`: called only for what it cannot write)."""
     if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
+        return value.tolist()
     if isinstance(value, np.generic):
         return value.item()
-    return value
+    raise TypeError(f"{type(value).__name__} is not JSON")
 
 
 # ---------------------------------------------------------------- core objects <-> payloads

@@ -251,6 +251,42 @@ def test_telemetry_streams_at_px4_rates(link):
     assert 10 <= counts["SYS_STATUS"] <= 11 and 10 <= counts["EXTENDED_SYS_STATE"] <= 11
 
 
+def test_one_long_advance_sends_what_many_short_ones_do():
+    """The autopilot's logic runs at each telemetry instant: advancing 2 s at once streams as 4 ms steps do."""
+    from services.vehicle_sim.mavlink_link import MemoryMavlink
+
+    counts = []
+    for chunks in (500, 1):
+        ap_end, client_end = MemoryMavlink.pair((1, 1), (255, 190))
+        ap = InternalAutopilot(link=ap_end)
+        for _ in range(chunks):
+            ap.advance(2.0 / chunks)
+        kinds = [msg.get_type() for msg in client_end.receive()]
+        counts.append({k: kinds.count(k) for k in set(kinds)})
+        assert ap.time_s == pytest.approx(2.0)
+    assert counts[0] == counts[1] and counts[0]["ATTITUDE"] == 201  # due at 0, 10 ms, ..., 2 s
+
+
+def test_the_companion_knows_an_accepted_mode_change_and_arming_from_the_ack(link):
+    """MAVSDK-like: OFFBOARD and armed are known when acked, not at the next 1 Hz heartbeat."""
+    ap, client = link
+    run(ap, client, 1.05, Setpoint(np.array([1.0, 2.0, 0.0]), np.zeros(3)))  # a heartbeat at 0 and 1 s
+    client.set_offboard()
+    run(ap, client, 0.04, Setpoint(np.array([1.0, 2.0, 0.0]), np.zeros(3)))
+    assert client.mode == "OFFBOARD" and ap.mode_name == "OFFBOARD"
+    client.arm()
+    run(ap, client, 0.04, Setpoint(np.array([1.0, 2.0, 0.0]), np.zeros(3)))
+    assert client.armed and ap.armed
+    client.land()
+    client.arm()  # an arm already armed is accepted: the flag stays
+    run(ap, client, 0.04)
+    assert client.mode == "AUTO.LAND" and client.armed
+    ap.landed = False  # a refused command changes nothing: disarm in the air is denied
+    client.disarm()
+    run(ap, client, 0.04)
+    assert client.acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] == mavlink.MAV_RESULT_DENIED and client.armed
+
+
 def test_message_interval_version_request_and_unsupported_commands(link):
     ap, client = link
     run(ap, client, 0.1)

@@ -52,7 +52,9 @@ def test_missing_stamp_and_unknown_field_are_rejected(name):
 
 
 @pytest.mark.parametrize("raw", [b"not json", b'{"stamp": NaN, "seq": 0}', b'{"stamp": Infinity, "seq": 0}',
-                                 b"\xff\xfe", b"[]", b'{"stamp": -1, "seq": 0}', b'{"stamp": "1", "seq": 0}'])
+                                 b"\xff\xfe", b"[]", b'{"stamp": -1, "seq": 0}', b'{"stamp": "1", "seq": 0}',
+                                 b'{"stamp": 1e999, "seq": 0, "rate": 1}',  # parses as infinity
+                                 b'{"stamp": 1, "seq": 0, "rate": ' + b"9" * 400 + b'.0}'])
 def test_malformed_payloads_raise_message_error(raw):
     with pytest.raises(m.MessageError):
         m.decode("agpf.Clock", raw)
@@ -63,6 +65,16 @@ def test_encode_refuses_nan_and_wrong_shapes():
         m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "position": [float("nan"), 0, 3]})
     with pytest.raises(m.MessageError, match="position"):
         m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "position": [0, 3]})
+
+
+def test_encode_writes_numpy_values_as_json_and_validates_what_a_receiver_parses():
+    payload = {**SAMPLES["agpf.Setpoint"], "position": np.array([1.5, 2.0, 3.0]), "seq": np.int64(4),
+               "yaw_rad": np.float32(0.5)}
+    data, parsed = m.encode_parsed("agpf.Setpoint", payload)
+    assert parsed == m.decode("agpf.Setpoint", data)
+    assert parsed["position"] == [1.5, 2.0, 3.0] and parsed["seq"] == 4 and parsed["yaw_rad"] == 0.5
+    with pytest.raises(m.MessageError, match="not JSON"):
+        m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "yaw_rad": object()})
 
 
 def test_scan_keeps_missing_returns_as_null_and_back_to_inf():

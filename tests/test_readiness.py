@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from agpf.supervisor import Mission
+from agpf.outcome import MissionOutcome
 from services.vehicle_sim.node import at_goal
 from services.vehicle_sim.offboard import MissionSequencer
 from shared.world.model import known_world_document, load_world, world_document
@@ -48,7 +48,7 @@ def _state(t, p, armed=True, landed=False):
 
 @pytest.mark.parametrize("where, reached", [((10.1, 9.8), True), ((3.0, 4.0), False)])
 def test_reached_goal_is_where_the_vehicle_lands_not_an_event(where, reached):
-    mission = Mission(load_world("map3"), "uav0")
+    mission = MissionOutcome(load_world("map3"), "uav0")
     mission.on_event("agpf/uav0/event", {"stamp": 1.0, "source": "tool", "kind": "GOAL_REACHED", "detail": {}})
     for k in range(20):  # a flight at altitude, then down and disarmed at `where`
         mission.on_state("k", _state(0.1 * k, (where[0], where[1], 3.0)))

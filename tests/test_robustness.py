@@ -210,11 +210,11 @@ def test_the_planner_keeps_planning_and_never_emits_an_unsafe_setpoint(node_fact
 
 def test_a_goal_off_the_map_is_rejected_and_a_repeated_goal_is_not_replanned():
     node = GlobalNode(WORLD)
-    [(suffix, event)] = node.on_goal({"stamp": 0.0, "seq": 0, "position": [1e6, 3.0]})
-    assert suffix == "event" and event["kind"] == "GOAL_REJECTED"
+    [(key, event)] = node.on_goal({"stamp": 0.0, "seq": 0, "position": [1e6, 3.0]})
+    assert key == "agpf/{vid}/event" and event["kind"] == "GOAL_REJECTED"
     goal = {"stamp": 0.0, "seq": 1, "position": WORLD.goal[:2].tolist()}
-    [(suffix, path)] = node.on_goal(goal)
-    assert suffix == "plan/global" and path["success"]
+    [(key, path)] = node.on_goal(goal)
+    assert key == "agpf/{vid}/plan/global" and path["success"]
     assert node.is_current({**goal, "seq": 2})
     node.on_state(_state(2.0, (3.0, 3.0)))  # the vehicle has moved on: the same goal is planned again
     assert not node.is_current({**goal, "seq": 3})

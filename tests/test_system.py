@@ -8,11 +8,9 @@ import socket
 import numpy as np
 import pytest
 
-from agpf.simulate import run_sim
 from agpf.supervisor import SERVICES, compose_services
 from runtime.mcap_io import read_messages
 from shared import messages as m
-from shared.world.model import load_world
 from tests.conftest import run_cli
 
 RATE = "5"
@@ -84,14 +82,22 @@ def test_the_recording_has_valid_foxglove_channels(map3_run):
     assert_foxglove_channels_valid(result["record"])
 
 
-def test_multi_process_flight_agrees_with_agpf_sim(map3_run):
+def test_agpf_sim_and_agpf_up_fly_one_mission_loop(map3_run, tmp_path):
+    """The same world flown by `agpf sim` (the nodes in one process) and by `agpf up --rate 5` (five processes
+    over Zenoh): the same modes, flown lengths and mission times within 5 %, a recording with the same
+    channels, and the sim's recording replays exactly."""
     _, result, _, _ = map3_run
-    sim = run_sim(load_world("map3")).result
-    assert sim["reached_goal"] and result["reached_goal"]
-    modes_up = {mode for _, mode in result["mode_changes"]} & AVOID
-    modes_sim = set(sim["modes"]) & AVOID
-    assert modes_up == modes_sim
-    assert abs(result["path_length_m"] - sim["path_length_m"]) / sim["path_length_m"] < 0.05
+    code, sim, err = run_cli("sim", "--world", "map3", "--record", tmp_path / "sim.mcap")
+    assert code == 0, err[-2000:]
+    assert sim["reached_goal"] and result["reached_goal"] and sim["landed"]
+    assert {mode for _, mode in result["mode_changes"]} == {mode for _, mode in sim["mode_changes"]}
+    for key in ("path_length_m", "sim_time_s"):
+        assert abs(result[key] - sim[key]) / sim[key] < 0.05, (key, result[key], sim[key])
+    topics = [{t for t, *_ in read_messages(f)} for f in (result["record"], tmp_path / "sim.mcap")]
+    assert topics[0] == topics[1], topics[0] ^ topics[1]
+    for service in ("planner_local", "planner_global"):
+        code, summary, err = run_cli("replay", tmp_path / "sim.mcap", "--check", "--service", service)
+        assert code == 0 and summary["identical"], err[-2000:]
 
 
 def test_nothing_is_left_behind(map3_run):

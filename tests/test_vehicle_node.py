@@ -14,6 +14,7 @@ class FakeLink:
         self.attitude = (0.0, 0.0, 0.0)
         self.armed, self.mode, self.landed_state, self.connected = False, "AUTO.LOITER", 1, True
         self.calls: list[str] = []
+        self.intervals: dict[int, float] = {}
         self.sent = []
 
     def send_setpoint(self, sp, time_boot_ms=0):
@@ -25,6 +26,9 @@ class FakeLink:
     def set_offboard(self):
         self.calls.append("offboard")
         self.mode = "OFFBOARD"
+
+    def set_message_interval(self, message_id, interval_s):
+        self.intervals[message_id] = interval_s  # a stream rate, not a flight command
 
     def arm(self):
         self.calls.append("arm")

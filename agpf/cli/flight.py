@@ -17,12 +17,24 @@ def cmd_sim(args) -> int:
     world = load_world(args.world)
     settings = Settings.from_list(args.set)
     warm_up()
-    run = run_sim(world, args.planner, settings)
+    recording = None
+    if args.record:
+        from runtime.mcap_io import Recording
+        recording = Recording(args.record, foxglove=True, world=world.document)
+    try:
+        run = run_sim(world, args.planner, settings, record=recording)
+    finally:  # what was recorded stays readable whatever happened
+        if recording is not None:
+            recording.finish()
     res = run.result
-    log.info("%s on %s: %s%s in %.1f s sim (%.2f s wall, x%.0f real time); min clearance %s m; modes %s",
+    if recording is not None:
+        res["record"] = str(args.record)
+        log.info("%d messages recorded to %s", recording.count, args.record)
+    log.info("%s on %s: %s%s; mission %.1f s (%.1f s of sim time with take-off and landing, %.2f s wall, "
+             "x%.0f real time); min clearance %s m; modes %s",
              args.planner, world.name, "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
-             ", COLLIDED" if res["collided"] else "", res["sim_time_s"], res["wall_s"],
-             res["sim_time_s"] / max(res["wall_s"], 1e-9),
+             ", COLLIDED" if res["collided"] else f" ({res['reason']})" if not res["reached_goal"] else "",
+             res["sim_time_s"], res["sim_clock_s"], res["wall_s"], res["sim_clock_s"] / max(res["wall_s"], 1e-9),
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["modes"])
     if args.plot:
         from agpf.plotting import plot_sim
@@ -100,6 +112,7 @@ def register(sub) -> None:
                         "(e.g. sim.plan_rate_hz=2, quad.MPC_XY_P=0.95)")
     p.add_argument("--out", help="write the result with the trajectory and mode changes to this JSON file")
     p.add_argument("--plot", help="draw the flight (paper Fig. 27-32 style) into this PNG file")
+    p.add_argument("--record", help="record every message to this MCAP file (the channels of `agpf up --record`)")
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("up", help="run the mission with every service as its own process (the supervisor)")

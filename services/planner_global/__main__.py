@@ -14,7 +14,7 @@ import threading
 import time
 
 from runtime.service import run_service
-from services.planner_global.node import EVENT, PATH, WORLD, GlobalNode
+from services.planner_global.node import PATH, GlobalNode
 from shared import messages as m
 from shared.timeline import Timeline
 from shared.world.model import known_world_document
@@ -26,7 +26,7 @@ NO_VEHICLE_S = 2.0  # asking for the current goal waits this long for a vehicle 
 def main(ctx) -> int:
     # world/known: the world file with its known obstacles only (agpf replay takes the planners' world from it)
     node = GlobalNode(ctx.world, ctx.settings, known_world_document(ctx.args.world))
-    pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PATH, WORLD, EVENT)}
+    pubs = {template: ctx.bus.publisher(ctx.key(template)) for template in GlobalNode.OUTPUTS}
     keys = {name: ctx.key(template) for template, (name, _) in GlobalNode.INPUTS.items()}  # from the node
     lock = threading.Lock()
     goals = ctx.bus.subscribe_latest(keys["goal"], capacity=1)  # only the newest counts

@@ -13,7 +13,7 @@ from services.planner_local.node import ref
 from shared.planning.params import PlannerParams
 from shared.planning.planners import KnownMap, plan
 
-PATH, WORLD, EVENT = "plan/global", "world/known", "event"
+PATH, WORLD, EVENT = "agpf/{vid}/plan/global", "agpf/{vid}/world/known", "agpf/{vid}/event"
 
 
 class GlobalNode:
@@ -21,7 +21,7 @@ class GlobalNode:
     # subscribes from this (goals through a bounded ring, planned at the planner's pace), `agpf replay` too
     INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
               "agpf/{vid}/mission/goal": ("goal", "on_goal")}
-    OUTPUTS = tuple(f"agpf/{{vid}}/{suffix}" for suffix in (PATH, WORLD, EVENT))
+    OUTPUTS = (PATH, WORLD, EVENT)
 
     def __init__(self, world, settings: list[str] | None = None, world_doc: dict | None = None):
         self.settings = list(settings or [])

@@ -15,7 +15,7 @@ import numpy as np
 
 from runtime.service import run_service
 from services.planner_local.core import LocalPlanner, PlannerInputs
-from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
+from services.planner_local.node import LocalNode
 
 log = logging.getLogger("agpf.planner_local")
 RING_CAPACITY = {"scan": 8, "tracks": 8, "global": 4}  # messages kept between two cycles, per input
@@ -24,7 +24,7 @@ RING_CAPACITY = {"scan": 8, "tracks": 8, "global": 4}  # messages kept between t
 def main(ctx) -> int:
     node = LocalNode(ctx.world, ctx.settings)
     _warm_up(node.known, ctx.world, node.params, node.planner_kind)
-    pubs = {suffix: ctx.bus.publisher(ctx.key("agpf/{vid}/" + suffix)) for suffix in (PLAN, SETPOINT, EVENT)}
+    pubs = {template: ctx.bus.publisher(ctx.key(template)) for template in LocalNode.OUTPUTS}
     keys = {name: ctx.key(template) for template, (name, _) in LocalNode.INPUTS.items()}  # from the node
     feeds = {name: getattr(node, handler) for _, (name, handler) in LocalNode.INPUTS.items()}
     feeds["global"] = on_global_path(node)
@@ -67,8 +67,8 @@ def main(ctx) -> int:
                     if why:
                         ctx.reject(key, why)
             out = node.tick(t)
-        for suffix, payload in out:
-            pubs[suffix].put(payload)
+        for template, payload in out:
+            pubs[template].put(payload)
     return 0
 
 

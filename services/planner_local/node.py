@@ -29,7 +29,7 @@ from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
 from shared.types import Setpoint
 
-PLAN, SETPOINT, EVENT = "plan/local", "cmd/setpoint", "event"
+PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agpf/{vid}/event"
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan or tracks stamped further ahead of the vehicle's clock is refused
 
@@ -49,7 +49,7 @@ class LocalNode:
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
     INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/sensor/tracks": ("tracks", "on_tracks"),
               "agpf/{vid}/vehicle/state": ("state", "on_state"), "agpf/{vid}/plan/global": ("global", "on_global")}
-    OUTPUTS = tuple(f"agpf/{{vid}}/{suffix}" for suffix in (PLAN, SETPOINT, EVENT))
+    OUTPUTS = (PLAN, SETPOINT, EVENT)
 
     def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None):
         self.settings = list(settings or [])

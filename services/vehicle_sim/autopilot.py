@@ -76,7 +76,7 @@ class InternalAutopilot:
 
     def __init__(self, home_enu=(0.0, 0.0, 0.0), quad_params: QuadParams | None = None,
                  params: AutopilotParams | None = None, local_port: int = PX4_LOCAL_PORT,
-                 remote_port: int = PX4_OFFBOARD_PORT, px4_params: dict[str, float] | None = None):
+                 remote_port: int = PX4_OFFBOARD_PORT, px4_params: dict[str, float] | None = None, link=None):
         self.params = params or AutopilotParams()
         base = quad_params or QuadParams()
         self.px4 = ParameterStore({**{n: getattr(base, n) for n in TABLE if hasattr(base, n)},
@@ -84,7 +84,7 @@ class InternalAutopilot:
         self._quad_base = base
         self.quad = Quadrotor(self.px4.quad_params(base), position=home_enu)
         self.home = np.array(home_enu, dtype=float)
-        self.link = UdpMavlink(local_port, remote_port, self.params.system_id, self.params.component_id)
+        self.link = link or UdpMavlink(local_port, remote_port, self.params.system_id, self.params.component_id)
         self.armed = False
         self.mode = ("AUTO", "LOITER")  # PX4 boots into hold
         self.time_s = 0.0
@@ -176,8 +176,9 @@ class InternalAutopilot:
             if interval_us < 0:
                 self.intervals.pop(mid, None)
             elif interval_us > 0:
-                self.intervals[mid] = interval_us * 1e-6
-                self._next_send.setdefault(mid, self.time_s)
+                interval = self.intervals[mid] = interval_us * 1e-6
+                # streams run on multiples of their interval since boot: streams of one rate go out together
+                self._next_send[mid] = math.ceil(self.time_s / interval - 1e-9) * interval
             return self._ack(c, M.MAV_RESULT_ACCEPTED)
         if c == M.MAV_CMD_REQUEST_MESSAGE:
             if int(msg.param1) == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -352,14 +353,33 @@ class InternalAutopilot:
                 self._hold_sp = None
 
     def advance(self, dt_s: float) -> None:
-        """Move simulated time on by dt_s: commands, physics, auto-disarm after landing, telemetry."""
-        self.handle_incoming()
-        sp = self._setpoint_now()
-        self.quad.advance(sp, dt_s, armed=self.armed)
-        self.time_s = self.quad.time_s
-        self._detect_landing()
-        self._send_telemetry()
-        self._send_params()
+        """Move simulated time on by dt_s (whole physics steps of the quad core).
+
+        The autopilot's logic (commands in, the mode's setpoint, the land detector, telemetry out) runs at the
+        start of each stretch that ends at the next telemetry instant; the quad core integrates that stretch at
+        its own 250 Hz under the setpoint. Called a step at a time, it is a step at a time."""
+        steps = int(round(dt_s / self.quad.dt_s))
+        while steps > 0:
+            self.handle_incoming()
+            sp = self._setpoint_now()
+            n = min(steps, self._steps_to_next_message())
+            self.quad.advance(sp, n * self.quad.dt_s, armed=self.armed)
+            steps -= n
+            self.time_s = self.quad.time_s
+            self._detect_landing()
+            self._send_telemetry()
+            self._send_params()
+
+    def advance_to_next_message(self) -> None:
+        """Advance until the next telemetry message has gone out (what a companion waits for)."""
+        self.advance(self._steps_to_next_message() * self.quad.dt_s)
+
+    def _steps_to_next_message(self) -> int:
+        """Physics steps until the next telemetry message is due (1 while a parameter list is being sent)."""
+        if self._param_queue or not self._next_send:
+            return 1
+        due = min(self._next_send.get(mid, self.time_s) for mid in self.intervals)
+        return max(int(math.ceil((due - self.time_s) / self.quad.dt_s - 1e-9)), 1)
 
     def _send_telemetry(self) -> None:
         for mid, interval in self.intervals.items():
@@ -410,12 +430,11 @@ class InternalAutopilot:
         wall0 = time.monotonic()
         sim0 = self.time_s
         while not stop.is_set() and self.time_s < until_s:
-            target = sim0 + rate * (time.monotonic() - wall0)
-            n = 0
-            while self.time_s + step_s <= target + 1e-12 and n < 250:
-                self.advance(step_s)
-                n += 1
-            if n == 0:
+            target = min(sim0 + rate * (time.monotonic() - wall0), until_s)
+            steps = min(int((target - self.time_s) / step_s + 1e-9), 250)
+            if steps > 0:
+                self.advance(steps * step_s)
+            else:
                 time.sleep(min(step_s / rate, 0.002))
 
     def close(self) -> None:

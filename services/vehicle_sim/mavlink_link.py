@@ -105,3 +105,43 @@ class UdpMavlink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class MemoryMavlink:
+    """UdpMavlink's interface without a socket: MAVLink 2 packets (packed and parsed as on the wire) handed to
+    a peer in the same process. `agpf sim` links the companion and the internal autopilot with a pair."""
+
+    def __init__(self, system_id: int = 1, component_id: int = 1):
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.peer: "MemoryMavlink | None" = None
+        self.inbox: list[bytes] = []
+        self.local_port = 0
+        self.bad_packets = 0
+
+    @classmethod
+    def pair(cls, a_ids: tuple[int, int], b_ids: tuple[int, int]) -> tuple["MemoryMavlink", "MemoryMavlink"]:
+        a, b = cls(*a_ids), cls(*b_ids)
+        a.peer, b.peer = b, a
+        return a, b
+
+    def send(self, msg) -> None:
+        if self.peer is not None:
+            self.peer.inbox.append(msg.pack(self.mav))
+
+    def receive(self) -> list:
+        data, self.inbox = self.inbox, []
+        out = []
+        for packet in data:
+            for msg in self.mav.parse_buffer(packet) or []:
+                if msg.get_type() == "BAD_DATA":
+                    self.bad_packets += 1
+                else:
+                    out.append(msg)
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        return bool(self.inbox)
+
+    def close(self) -> None:
+        self.peer = None

@@ -30,8 +30,9 @@ class OffboardClient:
     """A MAVLink client bound to 127.0.0.1:`local_port` (PX4's offboard port 14540 by default)."""
 
     def __init__(self, local_port: int = PX4_OFFBOARD_PORT, origin_enu=(0.0, 0.0, 0.0), system_id: int = 255,
-                 component_id: int = 190, target_system: int = 1, target_component: int = 1):
-        self.link = UdpMavlink(local_port, None, system_id, component_id)
+                 component_id: int = 190, target_system: int = 1, target_component: int = 1, link=None):
+        # `link`: any MAVLink endpoint with UdpMavlink's interface (agpf sim passes an in-memory one)
+        self.link = link or UdpMavlink(local_port, None, system_id, component_id)
         self.origin = np.array(origin_enu, dtype=float)  # the autopilot's local origin in the world frame
         self.target = (target_system, target_component)
         self.heartbeat = None
@@ -44,6 +45,7 @@ class OffboardClient:
         self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
         self.time_boot_s = 0.0
         self.acks: dict[int, int] = {}
+        self._pending: dict[int, tuple[str, object]] = {}  # command -> (attribute, value) once it is accepted
         self.autopilot_version = None
 
     @property
@@ -70,27 +72,41 @@ class OffboardClient:
                 self.landed_state = msg.landed_state
             elif kind == "COMMAND_ACK":
                 self.acks[msg.command] = msg.result
+                effect = self._pending.pop(msg.command, None)
+                if effect is not None and msg.result == mavlink.MAV_RESULT_ACCEPTED:
+                    # the autopilot acks a mode change or arming once done: known now, not at the next
+                    # 1 Hz heartbeat (which still has the last word)
+                    setattr(self, *effect)
             elif kind == "AUTOPILOT_VERSION":
                 self.autopilot_version = msg
         return len(msgs)
 
-    def command(self, command: int, *params: float) -> None:
-        """COMMAND_LONG (up to 7 params); the answer lands in `acks[command]`."""
+    def command(self, command: int, *params: float, effect: tuple[str, object] | None = None) -> None:
+        """COMMAND_LONG (up to 7 params); the answer lands in `acks[command]`. `effect`: (attribute, value)
+        of this client that an accepted answer sets (the mode, the armed flag)."""
         p = list(params) + [0.0] * (7 - len(params))
         self.acks.pop(command, None)
+        self._pending.pop(command, None)
+        if effect is not None:
+            self._pending[command] = effect
         self.link.send(self.link.mav.command_long_encode(*self.target, command, 0, *p))
 
+    def set_message_interval(self, message_id: int, interval_s: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: the autopilot streams that message every interval_s."""
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_s * 1e6)
+
     def arm(self) -> None:
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, effect=("armed", True))
 
     def disarm(self, force: bool = False) -> None:
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0, effect=("armed", False))
 
     def set_offboard(self) -> None:
-        self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN["OFFBOARD"])
+        self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN["OFFBOARD"],
+                     effect=("mode", "OFFBOARD"))
 
     def land(self) -> None:
-        self.command(mavlink.MAV_CMD_NAV_LAND)
+        self.command(mavlink.MAV_CMD_NAV_LAND, effect=("mode", "AUTO.LAND"))
 
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int = 0) -> None:
         """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED, with the fields the setpoint has."""
@@ -119,10 +135,16 @@ class OffboardClient:
         self.link.close()
 
 
+# what the companion asks of the autopilot's streams: ATTITUDE at the rate of LOCAL_POSITION_NED (PX4 sends it at
+# 100 Hz on the onboard link; the vehicle state takes both at 30 Hz), so both describe the same instant
+STREAM_INTERVALS_S = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 1 / 30}
+
+
 class MissionSequencer:
     """The offboard recipe, one `step(now, client, planner_setpoint)` per setpoint period.
 
-    Phases: CONNECT (wait for a heartbeat) -> PREFLIGHT (stream the ground setpoint;
+    Phases: CONNECT (wait for a heartbeat; ask for the stream rates it needs) -> PREFLIGHT (stream the ground
+    setpoint;
     once `ready` says the system can fly the vehicle, request OFFBOARD, then arm;
     retried every `retry_s` until acked) -> TAKEOFF
     (the setpoint climbs at `climb_mps` to `altitude_m`) -> FLY (the planner's
@@ -150,6 +172,8 @@ class MissionSequencer:
                 return None
             self._hold = client.position.copy()
             self.phase = "PREFLIGHT"
+            for message_id, interval_s in STREAM_INTERVALS_S.items():
+                client.set_message_interval(message_id, interval_s)
         if self.phase == "PREFLIGHT":
             sp = Setpoint(self._hold.copy(), np.zeros(3))
             if client.mode == "OFFBOARD" and client.armed:

@@ -148,6 +148,7 @@ class World:
     goal: np.ndarray  # (3,) m
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
     description: str = ""
+    document: dict | None = field(default=None, compare=False, repr=False)  # the world file it was parsed from
 
     @property
     def known_static(self) -> tuple[Obstacle, ...]:
@@ -235,7 +236,7 @@ def parse_world(doc: Any, source: str = "world") -> World:
 
     world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
                   start=np.array(doc["start"], dtype=float), goal=np.array(doc["goal"], dtype=float),
-                  obstacles=tuple(obstacles), description=doc.get("description", ""))
+                  obstacles=tuple(obstacles), description=doc.get("description", ""), document=doc)
     for name in ("start", "goal"):
         if not world.contains_xy(getattr(world, name)):
             raise WorldError(f"world.{name}", f"{list(doc[name])} lies outside the bounds "
@@ -272,7 +273,11 @@ def world_document(path_or_name: str | Path) -> dict:
 
 def known_world_document(path_or_name: str | Path) -> dict:
     """The world file as the planners know it (world/known, DESIGN.md 4): its known static obstacles only."""
-    doc = world_document(path_or_name)
+    return known_document(world_document(path_or_name))
+
+
+def known_document(doc: dict) -> dict:
+    """A world document with its known static obstacles only."""
     obstacles = doc.get("obstacles") if isinstance(doc, dict) else None
     if isinstance(obstacles, list):
         doc = {**doc, "obstacles": [o for o in obstacles if isinstance(o, dict) and o.get("known", True)

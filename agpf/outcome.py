@@ -1,0 +1,300 @@
+"""A mission's outcome from its messages: the same for `agpf sim`, `agpf up` and a recording.
+
+`MissionOutcome` listens to vehicle/state, plan/global, plan/local and event
+(over any bus, or fed a recording's messages in order) and computes the
+result keys of DESIGN.md section 2 and the series the plots draw:
+
+- **Time** is world time: 0 when the vehicle starts the mission at its
+  altitude (`mission_start_s` of the vehicle state, DESIGN.md 3), the time the
+  world's moving obstacles follow. The flight counted runs from there to the
+  landing (AUTO.LAND).
+- **Clearance and collision** are the vehicle's sphere (`radius_m`) against the
+  world's FCL geometry at each vehicle state's position and world time; near
+  the ground (below half the altitude) take-off and touch-down are not checked.
+- **Reaching the goal** is physical: landed and disarmed after a flight within
+  the landing tolerance of the goal. No event decides it; a GOAL_REACHED event is
+  reported as heard.
+- **Modes** are timed from the stamps of plan/local during the flight.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared.planning.metrics import latency_summary
+from shared.planning.params import within_landing_tolerance
+from shared.world.geometry import WorldClearance
+from shared.world.model import World
+
+AVOIDING = ("AVOID_STATIC", "AVOID_DYNAMIC", "RETURN")
+SNAPSHOT_EVERY_S = 1.0
+ALTITUDE_TOL_M = 0.15  # at the flight altitude (the mission sequencer's end of take-off)  # plans worth drawing: one a second, and each at a change of mode
+
+
+def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance from each point to a polyline."""
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    L2 = np.maximum(np.sum(ab**2, axis=1), 1e-18)
+    out = np.empty(len(points))
+    for k, p in enumerate(points):
+        t = np.clip(np.sum((p - a) * ab, axis=1) / L2, 0.0, 1.0)
+        proj = a + t[:, None] * ab
+        out[k] = np.min(np.hypot(*(proj - p).T))
+    return out
+
+
+def avoidance_episodes(trajectory: np.ndarray, mode_changes: list, global_path: np.ndarray | None,
+                       tol_m: float) -> list:
+    """Each stretch away from FOLLOW_GLOBAL: its modes, the largest offset from the global path, when it rejoined."""
+    if len(trajectory) == 0 or global_path is None or len(global_path) < 2:
+        return []
+    t = trajectory[:, 0]
+    offset = distance_to_polyline(trajectory[:, 1:3], global_path)
+    spans, current = [], None
+    for tc, mode in mode_changes:
+        if mode in AVOIDING:
+            if current is None:
+                current = {"start_s": tc, "modes": []}
+            if mode not in current["modes"]:
+                current["modes"].append(mode)
+        elif current is not None:
+            current["end_s"] = tc
+            spans.append(current)
+            current = None
+    if current is not None:
+        current["end_s"] = float(t[-1])
+        spans.append(current)
+    for span in spans:
+        during = (t >= span["start_s"]) & (t <= span["end_s"])
+        span["max_offset_m"] = float(offset[during].max()) if during.any() else 0.0
+        after = (t >= span["end_s"]) & (offset <= tol_m)
+        span["rejoined_at_s"] = float(t[after][0]) if after.any() else None
+    return spans
+
+
+@dataclass
+class SimRun:
+    """A flight's result summary plus the series the plots draw (world time)."""
+
+    result: dict
+    trajectory: np.ndarray  # (K, 4) t, x, y, z
+    global_path: np.ndarray
+    astar_path: np.ndarray
+    mode_changes: list
+    snapshots: list  # plans worth drawing: (t, mode, case, target, local A*, local path)
+    distance_series: np.ndarray  # (K, 3) t, clearance to static, to moving obstacles
+    u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
+    cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
+
+
+class MissionOutcome:
+    """What a mission did, from its messages. Thread-safe: a Zenoh session calls it from several threads."""
+
+    # the keys it listens to (with {vid}) and the handler of each
+    INPUTS = {"agpf/{vid}/vehicle/state": "on_state", "agpf/{vid}/plan/global": "on_global",
+              "agpf/{vid}/plan/local": "on_plan", "agpf/{vid}/event": "on_event"}
+
+    def __init__(self, world: World, vid: str = "uav0", radius_m: float = 0.3, record_hz: float = 10.0,
+                 rejoin_tol_m: float = 0.3):
+        self.world = world
+        self.vid = vid
+        self.radius_m = radius_m
+        self.record_period = 1.0 / record_hz
+        self.rejoin_tol_m = rejoin_tol_m
+        self.clearance = WorldClearance(world.obstacles)
+        self.lock = threading.Lock()
+        self.mission_t0: float | None = None  # the clock's stamp of world time 0
+        self.flown = False  # has been in the air
+        self.landed = False  # landed and disarmed after a flight
+        self.landed_at: np.ndarray | None = None
+        self.landing = False  # the autopilot is in AUTO.LAND
+        self.min_static = self.min_dynamic = math.inf
+        self.collided = False
+        self.collision_t: float | None = None
+        self.last_t = 0.0  # the latest airborne state's clock stamp
+        self.last_state_wall: float | None = None  # for the supervisor's silence check (set by its caller)
+        self.path_length = 0.0
+        self._last_xy: np.ndarray | None = None
+        self.trajectory: list[tuple] = []  # (world t, x, y, z) at record_hz, in the flight
+        self.distances: list[tuple] = []  # (world t, to static, to moving)
+        self.flight_span: list[float] = []  # world time of the first and the latest state in the flight
+        self.global_path: np.ndarray | None = None
+        self.astar_path: np.ndarray | None = None
+        self.global_length: float | None = None
+        self.mode_changes: list[list] = []  # [world t, mode]
+        self.modes: dict[str, float] = {}
+        self._last_mode_t: float | None = None
+        self.cycle_ms: list[float] = []
+        self.cycles: list[tuple[str, float]] = []  # (mode, ms) of every planner cycle
+        self.cases: set[int] = set()
+        self.u_series: list[tuple] = []  # (world t, U_DO at the vehicle or nan)
+        self.snapshots: list[tuple] = []  # (world t, mode, case, target, local A*, local path)
+        self._last_snapshot = -math.inf
+        self._local_path: np.ndarray | None = None
+        self._local_mode: str | None = None
+        self.cross_track: list[float] = []
+        self.goal_reached_event = False
+        self.failsafes: list[list] = []  # [clock t, autopilot mode]
+        self.rejected: dict[str, dict[str, int]] = {}  # service -> key -> messages it refused
+
+    # ---------------------------------------------------------------- inputs
+
+    def subscribe(self, bus) -> None:
+        for template, handler in self.INPUTS.items():
+            bus.subscribe(template.format(vid=self.vid), getattr(self, handler))
+
+    def world_time(self, stamp: float) -> float:
+        return max(stamp - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
+
+    def on_state(self, key, msg) -> None:
+        p = np.array(msg["position"], dtype=float)
+        t = float(msg["stamp"])
+        with self.lock:
+            if msg.get("mission_start_s") is not None:
+                self.mission_t0 = float(msg["mission_start_s"])
+            elif "mission_start_s" not in msg and self.mission_t0 is None \
+                    and p[2] >= self.world.altitude_m - ALTITUDE_TOL_M:
+                self.mission_t0 = t  # a recording from before states named it: the first state at altitude
+            on_ground = bool(msg.get("landed")) and not msg["armed"]
+            self.landing = msg["mode"] == "AUTO.LAND"
+            if self.flown and on_ground and not self.landed:
+                self.landed, self.landed_at = True, p
+            elif not on_ground:
+                self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
+            if p[2] < 0.5 * self.world.altitude_m:
+                return  # near the ground: take-off and touch-down are not checked against the obstacles
+            self.flown = True
+            self.last_t = t
+            wt = self.world_time(t)
+            d_s = self.clearance.static.point(p)
+            d_m = self.clearance.moving(p, wt) if self.clearance.has_moving else math.inf
+            self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
+            if min(d_s, d_m) < self.radius_m and not self.collided:
+                self.collided, self.collision_t = True, wt
+            if self.mission_t0 is None or t < self.mission_t0 or self.landing:
+                return  # the flight: from the mission's start at altitude to the landing
+            if self._last_xy is not None:
+                self.path_length += float(np.hypot(*(p[:2] - self._last_xy)))
+            self._last_xy = p[:2].copy()
+            self.flight_span = [self.flight_span[0] if self.flight_span else wt, wt]
+            if not self.trajectory or wt - self.trajectory[-1][0] >= self.record_period - 1e-9:
+                self.trajectory.append((wt, *p))
+                self.distances.append((wt, d_s, d_m))
+            if self._local_path is not None and len(self._local_path) >= 2 \
+                    and self._local_mode not in ("HOLD", "GOAL_REACHED"):
+                self.cross_track.append(float(distance_to_polyline(p[None, :2], self._local_path)[0]))
+
+    def on_global(self, key, msg) -> None:
+        if not msg["success"] or len(msg["path"]) < 2:
+            return
+        with self.lock:
+            self.global_path = np.array(msg["path"], dtype=float)
+            self.astar_path = np.array(msg.get("astar") or np.zeros((0, 2)), dtype=float).reshape(-1, 2)
+            self.global_length = msg.get("length_m")
+
+    def on_plan(self, key, msg) -> None:
+        t, mode = float(msg["stamp"]), msg["mode"]
+        with self.lock:
+            if "cycle_ms" in msg:
+                self.cycle_ms.append(float(msg["cycle_ms"]))
+                self.cycles.append((mode, float(msg["cycle_ms"])))
+            self._local_path = np.array(msg["local_path"], dtype=float).reshape(-1, 2)
+            self._local_mode = mode
+            if self.mission_t0 is None or t < self.mission_t0 or self.landing:
+                self._last_mode_t = None  # before the take-off, during a landing: not the flight's modes
+                return
+            wt = self.world_time(t)
+            if self._last_mode_t is not None and self.mode_changes:
+                prev = self.mode_changes[-1][1]
+                self.modes[prev] = self.modes.get(prev, 0.0) + max(wt - self._last_mode_t, 0.0)
+            self._last_mode_t = wt
+            changed = not self.mode_changes or self.mode_changes[-1][1] != mode
+            if changed:
+                self.mode_changes.append([wt, mode])
+            if msg.get("case"):
+                self.cases.add(int(msg["case"]))
+            self.u_series.append((wt, np.nan if msg.get("u_do") is None else float(msg["u_do"])))
+            target = msg.get("local_target")
+            if target is not None and (changed or wt - self._last_snapshot >= SNAPSHOT_EVERY_S):
+                self.snapshots.append((wt, mode, int(msg.get("case", 0)), np.array(target, dtype=float),
+                                       np.array(msg.get("local_astar", []), dtype=float).reshape(-1, 2),
+                                       self._local_path.copy()))
+                self._last_snapshot = wt
+
+    def on_event(self, key, msg) -> None:
+        with self.lock:
+            if msg["kind"] == "FAILSAFE":
+                self.failsafes.append([float(msg["stamp"]), msg["detail"].get("mode")])
+            elif msg["kind"] == "REJECTED":
+                self.rejected[msg["source"]] = dict(msg["detail"].get("counts", {}))
+            elif msg["kind"] == "GOAL_REACHED":
+                self.goal_reached_event = True
+
+    # ---------------------------------------------------------------- the outcome
+
+    def landed_at_goal(self, goal_xy) -> bool:
+        """Landed and disarmed after a flight, within the landing tolerance of the goal."""
+        with self.lock:
+            return self.landed and within_landing_tolerance(self.landed_at, goal_xy)
+
+    def trajectory_array(self) -> np.ndarray:
+        with self.lock:
+            return np.array(self.trajectory, dtype=float).reshape(-1, 4)
+
+    def result(self, goal_xy) -> dict:
+        """The result keys shared by sim, up and a recording (DESIGN.md section 2)."""
+        traj = self.trajectory_array()
+        reached = self.landed_at_goal(goal_xy)
+        with self.lock:
+            m_all = min(self.min_static, self.min_dynamic)
+            pcts = {k: (float(np.percentile(self.cross_track, q)) if self.cross_track else None)
+                    for k, q in (("p50", 50), ("p95", 95), ("max", 100))}
+            return {
+                "reached_goal": reached, "collided": self.collided,
+                "min_clearance_m": m_all if math.isfinite(m_all) else None,
+                "min_dynamic_distance_m": self.min_dynamic if math.isfinite(self.min_dynamic) else None,
+                "sim_time_s": (self.flight_span[1] - self.flight_span[0]) if self.flight_span else 0.0,
+                "path_length_m": self.path_length,
+                "planner_cycle_ms": latency_summary(self.cycle_ms),
+                "modes": {k: round(v, 3) for k, v in self.modes.items()},
+                "mode_changes": [list(c) for c in self.mode_changes],
+                "landed": self.landed, "landed_at": None if self.landed_at is None else self.landed_at.tolist(),
+                "goal": [float(v) for v in goal_xy[:2]], "goal_reached_event": self.goal_reached_event,
+                "mission_start_s": self.mission_t0,
+                "global_length_m": self.global_length,
+                "collision_threshold_m": self.radius_m, "collision_t_s": self.collision_t,
+                "cases": sorted(self.cases),
+                "avoidances": avoidance_episodes(traj, self.mode_changes, self.global_path, self.rejoin_tol_m),
+                "cross_track_m": pcts,
+                "failsafes": [list(f) for f in self.failsafes], "rejected": dict(self.rejected),
+            }
+
+
+    def run(self, result: dict) -> SimRun:
+        """The series behind a result, for the plots."""
+        with self.lock:
+            empty = np.zeros((0, 2))
+            return SimRun(result, np.array(self.trajectory, dtype=float).reshape(-1, 4),
+                          self.global_path if self.global_path is not None else empty,
+                          self.astar_path if self.astar_path is not None else empty,
+                          [list(c) for c in self.mode_changes], list(self.snapshots),
+                          np.array(self.distances, dtype=float).reshape(-1, 3),
+                          np.array(self.u_series, dtype=float).reshape(-1, 2),
+                          [(mode, ms / 1e3) for mode, ms in self.cycles])
+
+
+def outcome_of_recording(messages, world: World, radius_m: float = 0.3) -> MissionOutcome:
+    """Feed a recording's messages (replay.load_recording, in log order) to a MissionOutcome."""
+    vids = {r.key.split("/")[1] for r in messages if r.key.endswith("/vehicle/state")}
+    out = MissionOutcome(world, sorted(vids)[0] if vids else "uav0", radius_m)
+    handlers = {template.format(vid=out.vid): getattr(out, h) for template, h in MissionOutcome.INPUTS.items()}
+    for r in messages:
+        handler = handlers.get(r.key)
+        if handler is not None:
+            handler(r.key, r.msg)
+    return out
