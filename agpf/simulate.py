@@ -20,6 +20,7 @@ writes every message to MCAP like the recorder (log time = sim time).
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,10 @@ from shared.world.model import World, known_document
 GOAL = "agpf/{vid}/mission/goal"
 REPUBLISH_S = 1.0  # planner_global's republishing period (the service's: once a second of sim time)
 TAKEOFF_AND_LANDING_S = 60.0  # sim time allowed besides the mission's own limit (preflight, climb, landing)
+# the services' loggers: their INFO lines (take-off, arming, landing) are for a live system; a simulated run
+# shows its warnings only, unless the root logger is at DEBUG (agpf -v sim ...)
+SERVICE_LOGGERS = ("agpf.autopilot", "agpf.vehicle_sim", "agpf.sensor_sim", "agpf.planner_local",
+                   "agpf.planner_global")
 
 
 @dataclass(frozen=True)
@@ -181,12 +186,29 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
     S.sim.validate()
     wall0 = time.perf_counter()
     system = InProcessSystem(world, planner, S, record=record)
-    reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0)
+    with _services_quiet():
+        reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0)
     wall = time.perf_counter() - wall0
     result = system.outcome.result(world.goal)
     result.update(reason=reason, wall_s=wall, planner=planner, world=world.name, plan_rate_hz=S.sim.plan_rate_hz,
                   sim_clock_s=system.t)
     return system.outcome.run(result)
+
+
+@contextlib.contextmanager
+def _services_quiet():
+    if logging.getLogger().getEffectiveLevel() <= logging.DEBUG:
+        yield
+        return
+    loggers = [logging.getLogger(name) for name in SERVICE_LOGGERS]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def warm_up() -> None:

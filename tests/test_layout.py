@@ -63,3 +63,42 @@ def test_the_sensor_and_vehicle_nodes_declare_what_their_shells_subscribe_and_pu
     for shell in ("sensor_sim", "vehicle_sim"):  # the shells subscribe from the declaration, not by hand
         code = (ROOT / "services" / shell / "__main__.py").read_text()
         assert "ctx.serve_node(node" in code and 'subscribe("agpf/' not in code
+
+
+def _assigned_attributes(path: Path, attribute: str) -> list[str]:
+    """`Class.function` of every `self.<attribute> = ...` in a module."""
+    out = []
+    for cls in (n for n in ast.parse(path.read_text()).body if isinstance(n, ast.ClassDef)):
+        for fn in (n for n in cls.body if isinstance(n, ast.FunctionDef)):
+            for node in ast.walk(fn):
+                targets = node.targets if isinstance(node, ast.Assign) else \
+                    [node.target] if isinstance(node, (ast.AugAssign, ast.AnnAssign)) else []
+                if any(isinstance(t, ast.Attribute) and t.attr == attribute and isinstance(t.value, ast.Name)
+                       and t.value.id == "self" for t in targets):
+                    out.append(f"{cls.name}.{fn.name}")
+    return out
+
+
+def test_the_local_planner_sets_its_mode_in_one_place():
+    """Each cycle's mode comes from its Decision in _finish; a new global path resets it; nothing else sets it."""
+    folder = ROOT / "services" / "planner_local"
+    places = {str(p.name): _assigned_attributes(p, "mode") for p in folder.glob("*.py")}
+    assert places.pop("core.py") == ["_LocalPlannerBase.__init__", "_LocalPlannerBase.set_global_path",
+                                     "_LocalPlannerBase._finish"]
+    assert places.pop("node.py") == ["LocalNode.__init__", "LocalNode.cycle"]  # the node's copy for MODE events
+    assert not any(places.values()), places
+
+
+def test_the_apf_baseline_is_its_own_planner_with_the_same_step():
+    from services.planner_local.core import APFLocalPlanner, LocalPlanner, local_planner
+    from shared.planning.planners import KnownMap
+    from shared.world.model import load_world
+
+    world = load_world("map1")
+    grid = KnownMap.build(world).grid
+    apf = local_planner("apf", grid, world.bounds_min, world.bounds_max, world.altitude_m)
+    agpf = local_planner("agpf", grid, world.bounds_min, world.bounds_max, world.altitude_m)
+    assert type(apf) is APFLocalPlanner and type(agpf) is LocalPlanner
+    assert type(apf).step is type(agpf).step  # one cycle skeleton; each decides in its own _decide
+    code = (ROOT / "services" / "planner_local" / "core.py").read_text()
+    assert 'planner == "apf"' not in code and "self.planner" not in code

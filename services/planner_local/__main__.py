@@ -14,7 +14,7 @@ import threading
 import numpy as np
 
 from runtime.service import run_service
-from services.planner_local.core import LocalPlanner, PlannerInputs
+from services.planner_local.core import PlannerInputs, local_planner
 from services.planner_local.node import LocalNode
 
 log = logging.getLogger("agpf.planner_local")
@@ -85,7 +85,7 @@ def _warm_up(known, world, params, planner_kind) -> None:
     from shared.types import Scan
 
     warm_up()
-    scratch = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m, params, planner_kind)
+    scratch = local_planner(planner_kind, known.grid, world.bounds_min, world.bounds_max, world.altitude_m, params)
     start, goal = world.start[:2], world.goal[:2]
     scratch.set_global_path(np.vstack([start, goal]))
     angles = np.radians(np.arange(-180.0, 180.0))

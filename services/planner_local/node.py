@@ -22,7 +22,7 @@ from collections import deque
 
 import numpy as np
 
-from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs
+from services.planner_local.core import LocalParams, PlannerInputs, local_planner
 from shared import messages as m
 from shared.planning.params import parse_settings, replace_from_strings
 from shared.planning.planners import KnownMap
@@ -59,8 +59,8 @@ class LocalNode:
         self.params = replace_from_strings(LocalParams(), pairs)
         self.world = world
         self.known = known or KnownMap.build(world)
-        self.core = LocalPlanner(self.known.grid, world.bounds_min, world.bounds_max, world.altitude_m,
-                                 self.params, self.planner_kind)
+        self.core = local_planner(self.planner_kind, self.known.grid, world.bounds_min, world.bounds_max,
+                                  world.altitude_m, self.params)
         self.period = 1.0 / self.rate_hz
         self.scan = self.tracks = self.state = self.global_msg = None  # what the last cycle used
         self._scans: deque = deque(maxlen=HISTORY + 1)  # (message, decoded), sorted by stamp

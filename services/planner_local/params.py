@@ -1,0 +1,115 @@
+"""The local planners' coefficients (Table 4 for AGPF, Table 1 for the APF baseline) and the decisions' names."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from enum import IntEnum, StrEnum
+
+from shared.errors import ParameterError
+from shared.planning.params import PlannerParams, replace_from_strings
+
+
+class Mode(StrEnum):
+    """What a cycle does (AGPF.md 3): the value is the name on the bus."""
+
+    FOLLOW_GLOBAL = "FOLLOW_GLOBAL"  # Scenario 0/1: attraction to the global waypoints
+    AVOID_STATIC = "AVOID_STATIC"  # Scenario 2: a local target behind what blocks the path (Fig. 12)
+    AVOID_DYNAMIC = "AVOID_DYNAMIC"  # Scenario 3: the dynamic repulsive field (Eq. 18-20)
+    RETURN = "RETURN"  # Fig. 18: back to the global path
+    HOLD = "HOLD"  # stale input or no way found: brake along the last free path
+    GOAL_REACHED = "GOAL_REACHED"
+
+
+class Scenario(IntEnum):
+    """Fig. 9's obstacle scenarios."""
+
+    CLEAR = 0  # nothing unknown near
+    NEAR = 1  # an unknown obstacle near, off the path
+    ON_PATH = 2  # an unknown obstacle on the global path ahead
+    DYNAMIC = 3  # a moving obstacle approaching
+
+
+class Case(IntEnum):
+    """Fig. 12's cases for the Scenario 2 local target."""
+
+    NONE = 0
+    BEHIND = 1  # behind the obstacle, inside the observed disc
+    EDGE = 2  # the obstacle reaches the disc's edge: in the unobserved ring
+    SEVERAL = 3  # several obstacles block the path: behind the farthest
+
+
+MODES = tuple(Mode)
+PLANNERS = ("agpf", "apf")
+
+
+@dataclass(frozen=True)
+class LocalParams:
+    """Coefficients of the local planners: Table 4 (AGPF) and Table 1 (APF baseline) as defaults."""
+
+    cell_m: float = 0.1  # local grid size (Table 4)
+    map_size_m: float = 11.0  # l_m, side of the local grid (> 2 R_L, Eq. 16)
+    lidar_range_m: float = 5.0  # R_L: observed disc radius (Table 3)
+    inflate_m: float = 0.5  # protective zone for A* (vehicle radius 0.3 m + 0.2 m)
+    danger_m: float = 0.4  # a rollout point closer than this to an obstacle is a collision (radius 0.3 + 0.1)
+    local_path_length_m: float = 0.8  # length of each local path (Table 4)
+    K_O: float = 1.0  # repulsion coefficient (Table 4)
+    l_O: float = 1.5  # repulsion shape (Table 4)
+    d_O: float = 1.5  # m, repulsion range (Table 4)
+    K_A: float = 2.0  # attraction to waypoints (Table 4)
+    d_A: float = 1.0  # m, range of the A*-waypoint attraction (Table 4)
+    d_G: float = 1.0  # m, range of the global-waypoint attraction ([decision] = d_A)
+    delta_m: float = 0.01  # rollout step (Table 4)
+    K_DO: float = 10.0  # weight of the dynamic field (Table 4; scales U_DO, does not move its minimum)
+    d_m: float = 0.8  # m, radius of the arc searched for the dynamic-avoidance target (Table 4)
+    d_DO: float = 1.0  # m, inside this distance of a dynamic obstacle U_DO = 1 (Table 4)
+    c_deg: float = 30.0  # heading constraint on the dynamic-avoidance target (Table 4)
+    K_V: float = 0.5  # velocity-aligned force (Eq. 21, Table 4)
+    K_G: float = 10.0  # APF baseline: attraction to the goal (Table 1)
+    cruise_mps: float = 1.0  # speed along the local path ([decision], the paper gives none)
+    brake_mps2: float = 0.8  # deceleration towards the goal
+    stale_brake_mps2: float = 2.0  # deceleration of a HOLD on stale input (the planner is blind)
+    return_gain: float = 1.0  # return target return_gain x d_N ahead of the nearest path point (Fig. 18)
+    global_spacing_m: float = 0.1  # the global path is resampled to waypoints at this spacing
+    known_margin_m: float = 0.25  # a return within this of a known obstacle belongs to it
+    behind_margin_m: float = 0.5  # the Scenario 2 target lies at least this far past the blocked waypoints
+    edge_margin_m: float = 0.3  # a return this close to R_L means the obstacle reaches the disc's edge (Case 2)
+    dyn_margin_m: float = 0.5  # a heading is safe when its predicted miss exceeds track radius + danger_m + this
+    dyn_horizon_s: float = 3.0  # how far ahead the constant-velocity prediction of a track looks
+    dyn_min_speed_mps: float = 0.1  # a track slower than this is treated as a static obstacle
+    dyn_react_m: float = 1.5  # react to a dynamic obstacle whose closest approach comes within radius + this
+    goal_tol_m: float = 0.2  # GOAL_REACHED within this distance of the goal
+    stale_s: float = 0.3  # HOLD when the scan or the state is older than this (3 scan periods at 10 Hz)
+    arc_samples: int = 181  # points on the half circle of Eq. 19
+    repel_known: bool = True  # [decision] repel from every return, known obstacles too (the paper: unknown ones)
+    memory_s: float = 10.0  # unknown static returns are remembered this long (0 = the latest scan only)
+    track_exclusion_m: float = 0.3  # returns within a track's radius + this are the moving obstacle, not remembered
+
+    def validate(self) -> "LocalParams":
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ParameterError(f.name, f"must be a finite number >= 0, got {v}")
+        for name in ("cell_m", "map_size_m", "lidar_range_m", "local_path_length_m", "l_O", "d_O", "delta_m",
+                     "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "global_spacing_m", "goal_tol_m", "stale_s"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
+        if not self.map_size_m > 2 * self.lidar_range_m:
+            raise ParameterError("map_size_m", f"must exceed 2 R_L = {2 * self.lidar_range_m} m (Eq. 16)")
+        if not self.d_m <= self.lidar_range_m:
+            raise ParameterError("d_m", "must not exceed R_L (Eq. 19)")
+        if not 0 < self.c_deg <= 90:
+            raise ParameterError("c_deg", f"must be in (0, 90], got {self.c_deg}")
+        if self.arc_samples < 3:
+            raise ParameterError("arc_samples", "must be >= 3")
+        return self
+
+    def with_settings(self, settings: dict[str, str]) -> "LocalParams":
+        return replace_from_strings(self, settings)
+
+    def rollout_params(self, apf: bool = False) -> PlannerParams:
+        """The rollout's coefficients (stall detection off: a local path is short)."""
+        return PlannerParams(K_G=self.K_G, K_O=self.K_O, l_O=self.l_O, d_O=self.d_O, K_A=self.K_A,
+                             d_A=self.d_A, delta_m=self.delta_m, goal_tol_m=self.delta_m,
+                             stall_window=10**6, progress_window=max(int(3.0 / self.global_spacing_m), 1))

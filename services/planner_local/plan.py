@@ -1,0 +1,133 @@
+"""What a cycle takes (PlannerInputs) and gives (LocalPlan), and the speed profile along a local path.
+
+The local path becomes a moving position setpoint (`LocalPlan.setpoint_at`): the point reached along the
+path at cruise speed since the plan, slowing at brake_mps2 into the goal and, for a HOLD, to a stop at the
+path's end, with velocity and curvature (acceleration) feed-forward, as PX4's SET_POSITION_TARGET_LOCAL_NED
+carries them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.planner_local.params import Case, Mode, Scenario
+from shared.types import Scan, Setpoint, Track
+from shared.world.geometry import resample_polyline
+
+EMPTY = np.zeros((0, 2))
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    t_s: float  # time of this cycle (sim seconds)
+    position: np.ndarray  # (3,) vehicle, ENU
+    velocity: np.ndarray  # (3,) vehicle, ENU
+    state_stamp_s: float
+    scan: Scan | None
+    tracks: tuple[Track, ...] = ()
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a cycle decided, before its speed profile: the mode, the path and why."""
+
+    mode: Mode
+    path: np.ndarray  # (N, 2) from the vehicle
+    scenario: Scenario = Scenario.CLEAR
+    case: Case = Case.NONE
+    target: np.ndarray | None = None  # the local target (2,)
+    astar: np.ndarray = field(default_factory=lambda: EMPTY)  # local A* waypoints
+    reason: str = ""
+    stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
+    brake_mps2: float | None = None  # a HOLD's own deceleration (None: brake_mps2)
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """One cycle's output: what the planner decided and the path the vehicle is to fly."""
+
+    t_s: float
+    mode: str
+    scenario: int  # 0 nothing unknown near, 1 off the path, 2 on the path, 3 dynamic
+    case: int  # Fig. 12 case of the Scenario 2 target (0 otherwise)
+    local_target: np.ndarray | None  # (2,)
+    local_astar: np.ndarray  # (K, 2) local A* waypoints (empty when none)
+    local_path: np.ndarray  # (N, 2) from the vehicle
+    altitude_m: float
+    u_do: float | None  # U_DO at the vehicle of the most threatening track (Eq. 18)
+    reason: str = ""  # why (e.g. the rollout's end, or why HOLD)
+    stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
+    _profile: tuple = field(default=(), repr=False, compare=False)
+
+    def setpoint_at(self, t_s: float) -> Setpoint:
+        """The setpoint at time t: the point reached along the local path at cruise speed since t_plan,
+        slowing at brake_mps2 into the goal (and, for a HOLD, to a stop at the path's end), with velocity and
+        acceleration feed-forward."""
+        z = self.altitude_m
+        path = self.local_path
+        if self.mode == "GOAL_REACHED" or len(path) < 2:
+            return Setpoint(np.array([path[-1, 0], path[-1, 1], z]), np.zeros(3), np.zeros(3))
+        s, pts, tangents, curvature, v_limit = self._profile
+        travelled = self._travelled(max(t_s - self.t_s, 0.0))
+        i = min(int(np.searchsorted(s, travelled)), len(s) - 1)
+        speed = float(np.interp(travelled, s, v_limit))
+        vel = np.array([speed * tangents[i, 0], speed * tangents[i, 1], 0.0])
+        if self.mode == "HOLD" and self.reason.startswith("stale"):  # braking blind: the along-track
+            # deceleration v dv/ds as feed-forward, and no turn
+            # feed-forward, which would take the acceleration the brake needs (MPC_ACC_HOR)
+            dv_ds = float(np.interp(travelled, s, np.gradient(v_limit, s))) if len(s) >= 2 else 0.0
+            along = speed * dv_ds * tangents[i]
+            return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([along[0], along[1], 0.0]))
+        normal = np.array([-tangents[i, 1], tangents[i, 0]])
+        acc = speed * speed * curvature[i] * normal
+        return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([acc[0], acc[1], 0.0]))
+
+    def _travelled(self, tau_s: float, dt_s: float = 0.02) -> float:
+        """Arc length covered tau_s after the plan, following the speed limit along the path."""
+        s, v_limit = self._profile[0], self._profile[4]
+        length = float(s[-1])
+        x = t = 0.0
+        while t < tau_s and x < length:
+            h = min(dt_s, tau_s - t)
+            x = min(x + max(float(np.interp(x, s, v_limit)), 0.05) * h, length)
+            t += h
+        return x
+
+
+def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy, stop_at_end: bool,
+                  spacing_m: float = 0.05) -> tuple:
+    """Arc length, points, unit tangents, signed curvature and speed limit along a resampled path."""
+    pts = resample_polyline(path, spacing_m)
+    if len(pts) < 2:
+        return np.zeros(1), pts, np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1)
+    d = np.gradient(pts, axis=0)
+    norm = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+    tangents = d / norm[:, None]
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    if len(pts) >= 5:
+        heading = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
+        curvature = np.gradient(heading, s, edge_order=1)
+        curvature = np.convolve(np.pad(curvature, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+    else:
+        curvature = np.zeros(len(pts))
+    v_limit = np.full(len(pts), float(cruise_mps))
+    if goal_xy is not None:  # slow down into the goal whatever the mode
+        v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.hypot(*(pts - goal_xy).T)))
+    if stop_at_end:
+        v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.maximum(s[-1] - s, 0.0)))
+    return s, pts, tangents, curvature, v_limit
+
+
+def cut_polyline(path: np.ndarray, length_m: float) -> np.ndarray:
+    """The first length_m of a polyline (all of it when shorter)."""
+    seg = np.hypot(*np.diff(path, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= length_m:
+        return path
+    k = int(np.searchsorted(s, length_m))
+    f = (length_m - s[k - 1]) / max(seg[k - 1], 1e-12)
+    return np.vstack([path[:k], path[k - 1] + f * (path[k] - path[k - 1])])
+
+
