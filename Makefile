@@ -47,7 +47,7 @@ bench: setup
 	$(BIN)/agpf bench scenarios --n 50
 	$(BIN)/agpf bench pipeline
 
-# Refresh the golden recordings of tests/test_replay.py ON PURPOSE, after a change that is meant to alter the
+# Refresh the golden recordings of tests/replay/test_replay.py ON PURPOSE, after a change that is meant to alter the
 # planners' outputs (then commit them with a message that says what changed and why).
 GOLDEN_PORT ?= 17431
 golden: setup

@@ -1,9 +1,6 @@
-import sys
-from pathlib import Path
+"""Fixtures for every test: prepared known maps, the autopilot and a client over UDP."""
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="session")
@@ -15,12 +12,16 @@ def known_maps():
     return {name: KnownMap.build(load_world(name)) for name in ("map1", "map2")}
 
 
-def run_cli(*args, cwd=None):
-    """Run `agpf` in a subprocess; returns (exit code, last stdout line as JSON, stderr)."""
-    import json
-    import subprocess
+@pytest.fixture
+def link():
+    """The internal autopilot and an offboard client over real UDP on loopback."""
+    from services.vehicle_sim.autopilot import InternalAutopilot
+    from services.vehicle_sim.offboard import OffboardClient
+    from tests.harness import free_udp_port
 
-    proc = subprocess.run([sys.executable, "-m", "agpf.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
-    lines = [line for line in proc.stdout.splitlines() if line.strip()]
-    return proc.returncode, (json.loads(lines[-1]) if lines else None), proc.stderr
+    client_port = free_udp_port()
+    ap = InternalAutopilot(home_enu=(1.0, 2.0, 0.0), local_port=0, remote_port=client_port)
+    client = OffboardClient(local_port=client_port, origin_enu=(1.0, 2.0, 0.0))
+    yield ap, client
+    ap.close()
+    client.close()

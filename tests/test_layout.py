@@ -102,3 +102,17 @@ def test_the_apf_baseline_is_its_own_planner_with_the_same_step():
     assert type(apf).step is type(agpf).step  # one cycle skeleton; each decides in its own _decide
     code = (ROOT / "services" / "planner_local" / "core.py").read_text()
     assert 'planner == "apf"' not in code and "self.planner" not in code
+
+
+def test_the_tests_mirror_the_layout():
+    """Unit tests sit in tests/unit/ under the path of what they test; scenario, service and replay tests apart;
+    multi-process missions go through one harness (tests/harness.py)."""
+    tests = ROOT / "tests"
+    kinds = {p.name for p in tests.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert kinds == {"unit", "scenario", "service", "replay", "data"}, kinds
+    assert [p.name for p in tests.glob("test_*.py")] == ["test_layout.py"]
+    for folder in (tests / "unit").rglob("*"):
+        if folder.is_dir() and folder.name != "__pycache__":
+            assert (ROOT / folder.relative_to(tests / "unit")).is_dir(), folder
+    for path in tests.rglob("test_*.py"):  # `agpf up` runs only through the harness (up, Mission)
+        assert '"agpf.cli", "up"' not in path.read_text() or path.name == "test_layout.py", path

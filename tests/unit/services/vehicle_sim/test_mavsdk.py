@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from services.vehicle_sim.autopilot import InternalAutopilot
-from tests.test_mavlink import free_port
+from tests.harness import free_udp_port as free_port
 
 mavsdk = pytest.importorskip("mavsdk", minversion="4.0", reason="the test extra installs mavsdk 4.x")
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from tests.conftest import run_cli
+from tests.harness import run_cli
 
 PLAN_KEYS = {"algo", "success", "reason", "length_m", "plan_time_s", "n_waypoints", "metrics"}
 METRIC_KEYS = {"jerk_p50", "jerk_p95", "jerk_max", "max_heading_change_deg_per_m", "min_clearance_m"}

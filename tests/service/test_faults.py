@@ -21,8 +21,7 @@ from agpf import replay as rp
 from runtime.mcap_io import is_complete, read_messages
 from runtime.bus import ZenohBus, zenoh_config
 from shared.world.model import load_world
-from tests.conftest import ROOT, run_cli
-from tests.test_system import free_port
+from tests.harness import ROOT, Mission, free_udp_port, run_cli
 
 pytestmark = pytest.mark.slow
 FIGURES = ROOT / "out" / "figures"
@@ -32,80 +31,6 @@ def figure(name: str, **values) -> None:
     FIGURES.mkdir(parents=True, exist_ok=True)
     (FIGURES / f"{name}.json").write_text(json.dumps(values, indent=1))
     print(f"\nFIGURE {name}: {json.dumps(values)}")
-
-
-RUNNING: list = []
-
-
-@pytest.fixture(autouse=True)
-def _stop_leftover_missions():
-    yield
-    while RUNNING:
-        proc = RUNNING.pop()
-        if proc.poll() is None:  # a test failed mid-mission: stop it as Ctrl-C would
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc.stdout:
-            proc.stdout.close()
-
-
-class Mission:
-    """`agpf up` in a subprocess on a free port, recorded, with a watcher on its router."""
-
-    def __init__(self, tmp_path: Path, world: str = "map3", rate: float = 3.0, extra=(), record=True):
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.record = tmp_path / f"{world}.mcap" if record else None
-        self.world = load_world(world)
-        argv = [sys.executable, "-m", "agpf.cli", "up", "--scenario", world, "--rate", str(rate), "--listen",
-                self.endpoint, "--timeout", "150", *map(str, extra)]
-        if record:
-            argv += ["--record", str(self.record)]
-        self.stderr = open(tmp_path / "up.err", "wb")
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.stderr, cwd=ROOT)
-        RUNNING.append(self.proc)
-        self.states: list[dict] = []
-        self.events: list[dict] = []
-        self.bus = None
-        end = time.monotonic() + 30
-        while self.bus is None:
-            try:
-                self.bus = ZenohBus(zenoh_config("client", connect=[self.endpoint]))
-            except Exception:
-                assert time.monotonic() < end and self.proc.poll() is None, "the router did not come up"
-                time.sleep(0.2)
-        self.bus.subscribe("agpf/uav0/vehicle/state", lambda k, msg: self.states.append(msg))
-        self.bus.subscribe("agpf/uav0/event", lambda k, msg: self.events.append(msg))
-
-    def wait_flying(self, for_s: float = 1.5, timeout_s: float = 90.0) -> dict:
-        """Block until the mission has been under way for `for_s` of sim time; the latest state."""
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if self.states and self.states[-1].get("mission_start_s") is not None \
-                    and self.states[-1]["stamp"] >= self.states[-1]["mission_start_s"] + for_s:
-                return self.states[-1]
-            assert self.proc.poll() is None, "agpf up ended before the flight"
-            time.sleep(0.05)
-        raise AssertionError("the vehicle did not start its mission")
-
-    def pid(self, service: str) -> int:
-        pids = subprocess.run(["pgrep", "-f", f"services.{service} .*127.0.0.1:{self.port}"], capture_output=True,
-                              text=True).stdout.split()
-        assert len(pids) == 1, (service, pids)
-        return int(pids[0])
-
-    def kill(self, service: str) -> None:
-        os.kill(self.pid(service), signal.SIGKILL)
-
-    def result(self, timeout_s: float = 200.0) -> tuple[int, dict]:
-        stdout, _ = self.proc.communicate(timeout=timeout_s)
-        self.bus.close()
-        self.stderr.close()
-        return self.proc.returncode, json.loads(stdout.decode().strip().splitlines()[-1])
 
 
 def _states_of(path) -> list[dict]:
@@ -280,7 +205,7 @@ class UdpCut:
 def test_mavlink_uplink_lost_the_autopilot_holds_then_lands_and_the_mission_resumes(tmp_path):
     """PX4's offboard-loss failsafe, through the same MAVLink code as PX4 SITL: the internal autopilot runs as
     its own process (`agpf autopilot`), behind a relay that cuts the companion's uplink for 10 s."""
-    ap_port, vehicle_port = free_port(), free_port()
+    ap_port, vehicle_port = free_udp_port(), free_udp_port()
     relay = None
     autopilot = None
     try:
@@ -444,8 +369,7 @@ def _hypothesis_junk(mission: Mission, examples: int = 400) -> int:
     from hypothesis import strategies as st
 
     from shared import messages as m
-    from tests.test_messages import SAMPLES
-    from tests.test_robustness import as_bytes, json_values, mutations
+    from tests.samples import SAMPLES, as_bytes, json_values, mutations
 
     pids = [mission.pid(s) for s in ("planner_global", "planner_local", "sensor_sim", "vehicle_sim")]
     payloads = {key: st.one_of(st.binary(max_size=300), json_values.map(as_bytes),
@@ -533,53 +457,46 @@ def _listening(pids: set[int]) -> list[str]:
 
 
 def test_secure_mission_ignores_a_logged_in_tool_that_sends_setpoints_and_refuses_strangers(tmp_path):
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    record = tmp_path / "secure.mcap"
-    err_path = tmp_path / "up.err"
-    with open(err_path, "wb") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "3",
-                                 "--listen", endpoint, "--timeout", "150", "--record", str(record), "--secure"],
-                                stdout=subprocess.PIPE, stderr=err, cwd=ROOT)
-        end = time.monotonic() + 30
-        tool_conf = None
-        while tool_conf is None:
-            assert time.monotonic() < end and proc.poll() is None
-            for line in err_path.read_text(errors="replace").splitlines():
-                if "--zenoh-config" in line:
-                    tool_conf = line.rsplit(" ", 1)[1]
-            time.sleep(0.1)
-        tool = ZenohBus(zenoh_config(config_file=tool_conf))
-        states = []
-        tool.subscribe("agpf/uav0/vehicle/state", lambda k, msg: states.append(msg))
-        end = time.monotonic() + 60
-        while not (states and states[-1].get("mission_start_s") is not None):
-            assert time.monotonic() < end
-            time.sleep(0.05)
-        anonymous = tmp_path / "anonymous.json5"
-        anonymous.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 2000},
-                                         "scouting": {"multicast": {"enabled": False}}}))
-        with pytest.raises(Exception):
-            ZenohBus(zenoh_config(config_file=anonymous))
-        pids = {proc.pid} | {int(p) for p in subprocess.run(["pgrep", "-f", f"services\\..* .*{port}"],
-                                                           capture_output=True, text=True).stdout.split()}
-        listening = _listening(pids)
-        hijack = 0
-        t_end = time.monotonic() + 3.0
-        while time.monotonic() < t_end:  # a logged-in tool tries to steer the vehicle 3 m off its path
-            s = states[-1]
-            tool.put_raw("agpf/uav0/cmd/setpoint", json.dumps({
-                "stamp": s["stamp"], "seq": 10**9 + hijack, "position": [s["position"][0] + 3.0, s["position"][1],
-                                                                         3.0],
-                "velocity": None, "acceleration": None, "yaw_rad": None, "mode": "FOLLOW_GLOBAL"}).encode())
-            tool.put_raw("agpf/uav0/vehicle/state", json.dumps({**s, "seq": 10**9 + hijack,
-                                                                "position": [9.0, 9.0, 3.0]}).encode())
-            hijack += 1
-            time.sleep(0.01)
-        stdout, _ = proc.communicate(timeout=200)
-        tool.close()
-    result = json.loads(stdout.decode().strip().splitlines()[-1])
-    assert proc.returncode == 0 and result["secure"] and result["reached_goal"] and not result["collided"]
+    mission = Mission(tmp_path, rate=3.0, extra=["--secure"], watch=False)
+    port, endpoint, record, proc = mission.port, mission.endpoint, mission.record, mission.proc
+    end = time.monotonic() + 30
+    tool_conf = None
+    while tool_conf is None:
+        assert time.monotonic() < end and proc.poll() is None
+        for line in mission.err_path.read_text(errors="replace").splitlines():
+            if "--zenoh-config" in line:
+                tool_conf = line.rsplit(" ", 1)[1]
+        time.sleep(0.1)
+    tool = ZenohBus(zenoh_config(config_file=tool_conf))
+    states = []
+    tool.subscribe("agpf/uav0/vehicle/state", lambda k, msg: states.append(msg))
+    end = time.monotonic() + 60
+    while not (states and states[-1].get("mission_start_s") is not None):
+        assert time.monotonic() < end
+        time.sleep(0.05)
+    anonymous = tmp_path / "anonymous.json5"
+    anonymous.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 2000},
+                                     "scouting": {"multicast": {"enabled": False}}}))
+    with pytest.raises(Exception):
+        ZenohBus(zenoh_config(config_file=anonymous))
+    pids = {proc.pid} | {int(p) for p in subprocess.run(["pgrep", "-f", f"services\\..* .*{port}"],
+                                                       capture_output=True, text=True).stdout.split()}
+    listening = _listening(pids)
+    hijack = 0
+    t_end = time.monotonic() + 3.0
+    while time.monotonic() < t_end:  # a logged-in tool tries to steer the vehicle 3 m off its path
+        s = states[-1]
+        tool.put_raw("agpf/uav0/cmd/setpoint", json.dumps({
+            "stamp": s["stamp"], "seq": 10**9 + hijack, "position": [s["position"][0] + 3.0, s["position"][1],
+                                                                     3.0],
+            "velocity": None, "acceleration": None, "yaw_rad": None, "mode": "FOLLOW_GLOBAL"}).encode())
+        tool.put_raw("agpf/uav0/vehicle/state", json.dumps({**s, "seq": 10**9 + hijack,
+                                                            "position": [9.0, 9.0, 3.0]}).encode())
+        hijack += 1
+        time.sleep(0.01)
+    tool.close()
+    code, result = mission.result()
+    assert code == 0 and result["secure"] and result["reached_goal"] and not result["collided"]
     intruding = [d for t, _, _, d, _ in read_messages(record)
                  if t in ("agpf/uav0/cmd/setpoint", "agpf/uav0/vehicle/state") and json.loads(d)["seq"] >= 10**9]
     figure("secure_mission", hijack_messages_sent=2 * hijack, hijack_messages_delivered=len(intruding),

@@ -12,12 +12,8 @@ import time
 import pytest
 
 from agpf import replay as rp
-from tests.conftest import ROOT, run_cli
-from tests.test_system import free_port
-
-DATA = ROOT / "tests" / "data"
-GOLDEN = {"map3": DATA / "golden_map3.mcap", "dyn1": DATA / "golden_dyn1.mcap"}
-
+from tests.harness import free_port, run_cli
+from tests.samples import GOLDEN
 
 @pytest.mark.parametrize("world", sorted(GOLDEN))
 @pytest.mark.parametrize("service", ["planner_local", "planner_global"])

@@ -11,22 +11,7 @@ from services.vehicle_sim.autopilot import InternalAutopilot
 from services.vehicle_sim.mavlink_link import enu_to_ned, ned_to_enu, px4_custom_mode
 from services.vehicle_sim.offboard import MissionSequencer, OffboardClient
 from shared.types import Setpoint
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def link():
-    client_port = free_port()
-    ap = InternalAutopilot(home_enu=(1.0, 2.0, 0.0), local_port=0, remote_port=client_port)
-    client = OffboardClient(local_port=client_port, origin_enu=(1.0, 2.0, 0.0))
-    yield ap, client
-    ap.close()
-    client.close()
+from tests.harness import free_udp_port
 
 
 def run(ap, client, seconds, setpoint=None):
@@ -325,7 +310,7 @@ def test_agpf_autopilot_answers_an_offboard_client_over_udp():
     import sys
     import time
 
-    listen, send = free_port(), free_port()
+    listen, send = free_udp_port(), free_udp_port()
     client = OffboardClient(local_port=send)
     proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "autopilot", "--rate", "5", "--listen-port",
                              str(listen), "--send-port", str(send)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)

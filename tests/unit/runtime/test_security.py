@@ -13,8 +13,7 @@ import pytest
 
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import OWNERS, USERS, write_configs
-from tests.conftest import ROOT, run_cli
-from tests.test_system import free_port
+from tests.harness import ROOT, free_port, run_cli
 
 
 @pytest.fixture

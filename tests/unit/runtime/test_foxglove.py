@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from runtime.mcap_io import read_messages
 from runtime.foxglove import SCHEMA_NAMES
-from tests.conftest import ROOT, run_cli
+from tests.harness import ROOT, run_cli
 
 GOLDEN = ROOT / "tests" / "data" / "golden_dyn1.mcap"
 

@@ -11,25 +11,9 @@ import pytest
 from agpf.supervisor import SERVICES, compose_services
 from runtime.mcap_io import read_messages
 from shared import messages as m
-from tests.conftest import run_cli
+from tests.harness import Mission, free_port, run_cli, up
 
-RATE = "5"
 AVOID = {"AVOID_STATIC", "AVOID_DYNAMIC"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def up(world, tmp_path, record=True):
-    port = free_port()
-    args = ["up", "--scenario", world, "--rate", RATE, "--listen", f"tcp/127.0.0.1:{port}", "--timeout", "150"]
-    if record:
-        args += ["--record", tmp_path / f"{world}.mcap"]
-    code, result, err = run_cli(*args)
-    return code, result, err, port
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +60,7 @@ def test_the_recording_replays_exactly(map3_run, service):
 
 
 def test_the_recording_has_valid_foxglove_channels(map3_run):
-    from tests.test_foxglove import assert_foxglove_channels_valid
+    from tests.unit.runtime.test_foxglove import assert_foxglove_channels_valid
 
     _, result, _, _ = map3_run
     assert_foxglove_channels_valid(result["record"])
@@ -172,26 +156,18 @@ def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):
 def test_ctrl_c_stops_everything_and_leaves_a_valid_recording(tmp_path):
     """SIGINT to `agpf up` mid-flight: every child exits, the recording is finalised (summary and footer)."""
     import signal
-    import subprocess
-    import sys
-    import time
 
     from mcap.reader import make_reader
 
-    port = free_port()
-    out = tmp_path / "interrupted.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "map3", "--rate", "2", "--listen",
-                             f"tcp/127.0.0.1:{port}", "--record", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
-    time.sleep(12.0)  # services up, the vehicle flying
-    proc.send_signal(signal.SIGINT)
-    stdout, _ = proc.communicate(timeout=30)
-    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    mission = Mission(tmp_path, rate=2.0)
+    mission.wait_flying(for_s=2.0)
+    mission.proc.send_signal(signal.SIGINT)
+    _, result = mission.result(timeout_s=30)
     assert result["reason"] == "interrupted"
     for s in result["services"].values():
         with pytest.raises(ProcessLookupError):
             os.kill(s["pid"], 0)
-    with open(out, "rb") as f:
+    with open(mission.record, "rb") as f:
         summary = make_reader(f).get_summary()  # only a finished file has one
     assert summary is not None and summary.statistics.message_count > 100
 
@@ -245,15 +221,11 @@ def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recordi
     import subprocess
     import sys
 
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    out = tmp_path / "echo.mcap"
-    mission = subprocess.Popen([sys.executable, "-m", "agpf.cli", "up", "--scenario", "dyn1", "--rate", "3",
-                                "--listen", endpoint, "--record", str(out)], stdout=subprocess.PIPE,
-                               stderr=subprocess.DEVNULL)
+    mission = Mission(tmp_path, world="dyn1", rate=3.0, watch=False)
     echo = subprocess.run([sys.executable, "-m", "agpf.cli", "echo", "agpf/**", "--timeout", "14", "--connect",
-                           endpoint], capture_output=True, text=True, timeout=60)
-    mission.communicate(timeout=200)
+                           mission.endpoint], capture_output=True, text=True, timeout=60)
+    mission.result()
+    out = mission.record
     lines = [json.loads(line) for line in echo.stdout.splitlines() if line.startswith('{"key"')]
     keys = {line["key"] for line in lines}
     assert {m.key(k, "uav0") for k in m.KEYS} <= keys, {m.key(k, "uav0") for k in m.KEYS} - keys

@@ -7,10 +7,9 @@ from agpf.outcome import MissionOutcome
 from services.vehicle_sim.node import at_goal
 from services.vehicle_sim.offboard import MissionSequencer
 from shared.world.model import known_world_document, load_world, world_document
-from tests.test_mavlink import link  # noqa: F401  (the fixture: autopilot and client over real UDP)
 
 
-def test_the_vehicle_does_not_arm_before_the_system_can_fly_it(link):  # noqa: F811
+def test_the_vehicle_does_not_arm_before_the_system_can_fly_it(link):
     ap, client = link
     seq = MissionSequencer(altitude_m=3.0, ready=False)
 

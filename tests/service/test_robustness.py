@@ -20,31 +20,9 @@ from runtime.bus import MemoryBus
 from shared.planning.planners import plan
 from shared.timeline import Timeline
 from shared.world.model import load_world
-from tests.test_messages import SAMPLES
+from tests.samples import SAMPLES, as_bytes, json_values, mutations
 
 FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-json_values = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**12, 10**12) | st.floats(allow_nan=False) | st.text(max_size=20),
-    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=10), inner, max_size=5),
-    max_leaves=30)
-
-
-def mutations(sample: dict):
-    """A valid message with one field dropped, retyped, made non-finite, or blown up."""
-    keys = sorted(sample)
-    return st.one_of(
-        st.sampled_from(keys).map(lambda k: {kk: v for kk, v in sample.items() if kk != k}),
-        st.tuples(st.sampled_from(keys), json_values).map(lambda kv: {**sample, kv[0]: kv[1]}),
-        st.sampled_from(keys).map(lambda k: {**sample, k: [1.0] * 200_001}),
-        st.sampled_from(keys).map(lambda k: {**sample, k: float("nan")}),
-        st.sampled_from(keys).map(lambda k: {**sample, k: float("inf")}),
-    )
-
-
-def as_bytes(payload) -> bytes:
-    return json.dumps(payload, allow_nan=True).encode()  # NaN and Infinity as a careless sender writes them
-
 
 @pytest.mark.parametrize("name", sorted(SAMPLES))
 def test_decode_refuses_bad_payloads_by_name_and_never_crashes(name):
@@ -242,7 +220,7 @@ def test_a_setpoint_is_flown_only_while_fresh():
 def bad_recordings(tmp_path_factory):
     """Broken copies of a recorder-written file (256 kB chunks, so a cut keeps some): name -> (path, usable)."""
     from runtime.mcap_io import Recording
-    from tests.test_replay import GOLDEN
+    from tests.samples import GOLDEN
     from agpf.replay import load_recording
 
     d = tmp_path_factory.mktemp("bad")
@@ -269,7 +247,7 @@ def bad_recordings(tmp_path_factory):
 @pytest.mark.parametrize("command", [["inspect"], ["recover"], ["replay", "--check"], ["plot", "--out", "x.png"],
                                      ["export", "--out", "x.mcap"]])
 def test_broken_recordings_give_one_line_or_what_is_readable(bad_recordings, command, tmp_path):
-    from tests.conftest import run_cli
+    from tests.harness import run_cli
 
     for name, (path, usable) in ((k, v) for k, v in bad_recordings.items() if k != "whole"):
         args = [command[0], path, *[str(tmp_path / a) if a.startswith("x.") else a for a in command[1:]]]

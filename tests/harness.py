@@ -1,0 +1,133 @@
+"""The one harness for multi-process tests: the CLI in a subprocess, free loopback ports, `agpf up` missions.
+
+`run_cli` runs `agpf` and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
+mission to its end; `Mission` starts one in the background with a watcher on its router, for tests that act
+on it while it flies (kill a service, flood a key) and then read its result.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from runtime.bus import ZenohBus, zenoh_config
+from shared.world.model import load_world
+
+ROOT = Path(__file__).resolve().parents[1]
+RATE = "5"  # the real-time factor of multi-process missions in the tests
+
+
+def run_cli(*args, cwd=None):
+    """Run `agpf` in a subprocess; returns (exit code, last stdout line as JSON, stderr)."""
+    proc = subprocess.run([sys.executable, "-m", "agpf.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    return proc.returncode, (json.loads(lines[-1]) if lines else None), proc.stderr
+
+
+def free_port() -> int:
+    """A free TCP port on loopback (a router's listening port)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_udp_port() -> int:
+    """A free UDP port on loopback (a MAVLink endpoint)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def up(world, tmp_path, record=True, rate=RATE):
+    """`agpf up` to the mission's end on a free port: (exit code, result, stderr, port)."""
+    port = free_port()
+    args = ["up", "--scenario", world, "--rate", rate, "--listen", f"tcp/127.0.0.1:{port}", "--timeout", "150"]
+    if record:
+        args += ["--record", tmp_path / f"{world}.mcap"]
+    code, result, err = run_cli(*args)
+    return code, result, err, port
+
+
+RUNNING: list = []  # the background missions of the running test
+
+
+def stop_leftover_missions() -> None:
+    """Stop what a failed test left flying, as Ctrl-C would."""
+    while RUNNING:
+        proc = RUNNING.pop()
+        if proc.poll() is None:  # a test failed mid-mission: stop it as Ctrl-C would
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc.stdout:
+            proc.stdout.close()
+
+
+class Mission:
+    """`agpf up` in a subprocess on a free port, recorded, with a watcher on its router (`watch`: a client
+    without a login; a --secure mission refuses one). Its stderr goes to `err_path`."""
+
+    def __init__(self, tmp_path: Path, world: str = "map3", rate: float = 3.0, extra=(), record=True,
+                 watch: bool = True):
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.record = tmp_path / f"{world}.mcap" if record else None
+        self.world = load_world(world)
+        argv = [sys.executable, "-m", "agpf.cli", "up", "--scenario", world, "--rate", str(rate), "--listen",
+                self.endpoint, "--timeout", "150", *map(str, extra)]
+        if record:
+            argv += ["--record", str(self.record)]
+        self.err_path = tmp_path / "up.err"
+        self.stderr = open(self.err_path, "wb")
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self.stderr, cwd=ROOT)
+        RUNNING.append(self.proc)
+        self.states: list[dict] = []
+        self.events: list[dict] = []
+        self.bus = None
+        end = time.monotonic() + 30
+        while watch and self.bus is None:
+            try:
+                self.bus = ZenohBus(zenoh_config("client", connect=[self.endpoint]))
+            except Exception:
+                assert time.monotonic() < end and self.proc.poll() is None, "the router did not come up"
+                time.sleep(0.2)
+        if watch:
+            self.bus.subscribe("agpf/uav0/vehicle/state", lambda k, msg: self.states.append(msg))
+            self.bus.subscribe("agpf/uav0/event", lambda k, msg: self.events.append(msg))
+
+    def wait_flying(self, for_s: float = 1.5, timeout_s: float = 90.0) -> dict:
+        """Block until the mission has been under way for `for_s` of sim time; the latest state."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.states and self.states[-1].get("mission_start_s") is not None \
+                    and self.states[-1]["stamp"] >= self.states[-1]["mission_start_s"] + for_s:
+                return self.states[-1]
+            assert self.proc.poll() is None, "agpf up ended before the flight"
+            time.sleep(0.05)
+        raise AssertionError("the vehicle did not start its mission")
+
+    def pid(self, service: str) -> int:
+        pids = subprocess.run(["pgrep", "-f", f"services.{service} .*127.0.0.1:{self.port}"], capture_output=True,
+                              text=True).stdout.split()
+        assert len(pids) == 1, (service, pids)
+        return int(pids[0])
+
+    def kill(self, service: str) -> None:
+        os.kill(self.pid(service), signal.SIGKILL)
+
+    def result(self, timeout_s: float = 200.0) -> tuple[int, dict]:
+        stdout, _ = self.proc.communicate(timeout=timeout_s)
+        if self.bus is not None:
+            self.bus.close()
+        self.stderr.close()
+        return self.proc.returncode, json.loads(stdout.decode().strip().splitlines()[-1])
+
+
