@@ -50,14 +50,17 @@ def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 def avoidance_episodes(trajectory: np.ndarray, mode_changes: list, global_path: np.ndarray | None,
                        tol_m: float) -> list:
-    """Each stretch away from FOLLOW_GLOBAL: its modes, the largest offset from the global path, when it rejoined."""
+    """Each stretch away from FOLLOW_GLOBAL: its modes, the largest offset from the global path, when it rejoined.
+
+    A stretch begins with an avoiding mode and ends at FOLLOW_GLOBAL (or GOAL_REACHED); a HOLD within it is
+    part of it (the vehicle stopped on its way round), a HOLD outside one is none."""
     if len(trajectory) == 0 or global_path is None or len(global_path) < 2:
         return []
     t = trajectory[:, 0]
     offset = distance_to_polyline(trajectory[:, 1:3], global_path)
     spans, current = [], None
     for tc, mode in mode_changes:
-        if mode in AVOIDING:
+        if mode in AVOIDING or (mode == "HOLD" and current is not None):
             if current is None:
                 current = {"start_s": tc, "modes": []}
             if mode not in current["modes"]:

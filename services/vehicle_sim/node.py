@@ -9,8 +9,9 @@ the service, anything that answers the same in a test.
 
 - Take-off only when the system can fly the vehicle: planner_local's first
   fresh setpoint (it streams them only once it has a global path).
-- The planner's setpoints pass the guard (guard.py); older than STALE_S they
-  are replaced by a braking hold (hold.py).
+- The planner's setpoints pass the guard (guard.py) and, while the autopilot
+  flies them, go on to it as they come; older than STALE_S they are replaced by
+  a braking hold (hold.py).
 - The landing follows planner_local's setpoints: their mode says GOAL_REACHED
   and the vehicle is within LANDING_GOAL_TOL_M of them. No event decides it.
 - Events: PHASE on each phase change, LANDED at the end, FAILSAFE when the
@@ -79,6 +80,7 @@ class VehicleNode:
         self.setpoint_mode: str | None = None
         self.mission_start: float | None = None  # sim time of world time 0
         self._own_hold: np.ndarray | None = None
+        self._forwarded = False  # the planner's latest setpoint went out on arrival, since the last tick
         self._phase: str | None = None
         self._last_mode: str | None = None
 
@@ -89,7 +91,16 @@ class VehicleNode:
             return why  # the vehicle keeps the last good one, then holds
         self.setpoint, self.setpoint_stamp = m.setpoint_from_payload(msg), float(msg["stamp"])
         self.setpoint_mode = msg.get("mode")
+        if self._flying_planner():
+            # [decision] straight on to the autopilot, not at the next tick: waiting for it put the setpoint a
+            # tick (~33 ms) behind the vehicle, a tracking error the planner's 0.1 m margin did not allow for
+            self.link.send_setpoint(self.setpoint, int(self.setpoint_stamp * 1000))
+            self._forwarded = True
         return None
+
+    def _flying_planner(self) -> bool:
+        """Whether the autopilot flies planner_local's setpoints now (OFFBOARD, in the FLY phase, no landing)."""
+        return self.seq.phase == "FLY" and not self.seq.land_requested and self.link.mode == "OFFBOARD"
 
     def tick(self, t: float) -> list[tuple[str, dict]]:
         """Tick t of the autopilot's clock: the state and the clock tick, the setpoint sent, any events."""
@@ -115,8 +126,9 @@ class VehicleNode:
         elif planner_sp is not None:
             self._own_hold = None
         sp = seq.step(t, link, planner_sp)
-        if sp is not None:
-            link.send_setpoint(sp, int(t * 1000))
+        if sp is not None and not (sp is self.setpoint and self._forwarded):
+            link.send_setpoint(sp, int(t * 1000))  # the stream goes on; the planner's went out when it came
+        self._forwarded = False
         if seq.phase == "FLY" and link.mode != self._last_mode and link.mode in FAILSAFE_MODES \
                 and not seq.land_requested:
             log.warning("t=%.2f the autopilot left OFFBOARD for %s", t, link.mode)

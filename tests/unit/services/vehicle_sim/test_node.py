@@ -95,3 +95,22 @@ def test_bad_setpoints_never_reach_the_autopilot_and_stale_ones_become_a_braking
     assert node.on_setpoint(setpoint(t, (1.0, 1.0))) is None
     node.tick(t)
     assert node._own_hold is None and np.allclose(link.sent[-1].position, [1, 1, 3])
+
+
+def test_the_planners_setpoints_reach_the_autopilot_as_they_come_once_it_flies_them():
+    """In FLY, a setpoint that clears the guard goes out at once (not a tick later), and is not sent twice."""
+    world = load_world("map3")
+    link = FakeLink()
+    node = VehicleNode(world, link)
+    t = 0.0
+    while node.seq.phase != "FLY":  # the planner streams from the start: take-off, climb
+        node.on_setpoint(setpoint(t, (0.0, 0.0), z=0.0))
+        node.tick(t)
+        t = round(t + 0.02, 6)
+    sent = len(link.sent)
+    assert node.on_setpoint(setpoint(t, (0.3, 0.1))) is None
+    assert len(link.sent) == sent + 1 and list(link.sent[-1].position[:2]) == [0.3, 0.1]  # before any tick
+    node.tick(t)
+    assert len(link.sent) == sent + 1  # the tick does not repeat it
+    node.tick(round(t + 0.02, 6))  # a tick without a new setpoint streams the latest again (PX4 wants a stream)
+    assert len(link.sent) == sent + 2
