@@ -179,7 +179,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
                 "reached": res["reached_goal"], "collided": res["collided"],
                 "min_clearance_m": res["min_clearance_m"],
                 "length_ratio": res["path_length_m"] / res["global_length_m"] if res["reached_goal"] else None,
-                "cycles_s": [c for _, c in run.cycles], "speed_x": res["sim_clock_s"] / max(res["wall_s"], 1e-9)})
+                "cycles_s": [c for mode, c in run.cycles if mode != "GOAL_REACHED"], "speed_x": res["sim_clock_s"] / max(res["wall_s"], 1e-9)})
         if (i + 1) % 10 == 0 or i + 1 == n:
             done = rows["agpf"]
             log.info("%d/%d scenarios: AGPF %d reached, %d collisions; APF %d reached, %d collisions", i + 1, n,
@@ -240,7 +240,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     for world in worlds:
         for mode, c in run_sim(world, "agpf").cycles:
             cycles.setdefault(mode, []).append(c)
-    every = np.concatenate([np.asarray(v) for v in cycles.values()])
+    # the landing's GOAL_REACHED cycles (~0.03 ms each, a third of all since agpf sim lands) are no planning
+    every = np.concatenate([np.asarray(v) for mode, v in cycles.items() if mode != "GOAL_REACHED"])
 
     def pct(seconds):
         return {"n": len(seconds), **latency_summary(seconds, 1e3)}
@@ -256,10 +257,10 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
         scan_s.append(time.perf_counter() - t0)
     scan_ms = np.asarray(scan_s) * 1e3
     speeds, mission_speeds = [], []
-    for _ in range(runs):  # simulated seconds (take-off to disarm) per wall second, and mission seconds
+    for _ in range(runs):  # simulated seconds (boot to disarm) per wall second; the mission's alone
         res = run_sim(load_world("map3"), "agpf").result
         speeds.append(res["sim_clock_s"] / res["wall_s"])
-        mission_speeds.append(res["sim_time_s"] / res["wall_s"])
+        mission_speeds.append(res["sim_time_s"] / res["mission_wall_s"])
     out = {"bench": "local",
            "planner_cycle_ms": {"all": pct(every), **{m: pct(v) for m, v in sorted(cycles.items())}},
            "planner_cycle_target_p99_ms": 5.0,
@@ -271,7 +272,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
                                             "min": float(np.min(mission_speeds))},
            "sim_target_x": 50.0}
     c = out["planner_cycle_ms"]["all"]
-    print(f"planner cycle over {c['n']} cycles (4 paper worlds + 10 random): p50 {c['p50']:.2f} ms, "
+    print(f"planner cycle over {c['n']} planning cycles (4 paper worlds + 10 random; GOAL_REACHED apart): "
+          f"p50 {c['p50']:.2f} ms, "
           f"p99 {c['p99']:.2f} ms, max {c['max']:.2f} ms (target p99 <= 5 ms)", file=sys.stderr)
     for m, v in out["planner_cycle_ms"].items():
         if m != "all":
@@ -279,9 +281,9 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     s = out["scan_200_obstacles_ms"]
     print(f"360-beam scan, 200-obstacle world: p50 {s['p50']:.2f} ms, p99 {s['p99']:.2f} ms (target <= 2 ms)",
           file=sys.stderr)
-    print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time, take-off to disarm (median of "
-          f"{runs}; target >= x50); the mission alone x{out['sim_map3_mission_x_real_time']['median']:.0f}",
-          file=sys.stderr)
+    print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time from boot to disarm (median of "
+          f"{runs}; target >= x50); the mission phase alone (at altitude, to the landing) "
+          f"x{out['sim_map3_mission_x_real_time']['median']:.0f}", file=sys.stderr)
     return out
 
 

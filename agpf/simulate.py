@@ -151,6 +151,7 @@ class InProcessSystem:
         period = 1.0 / self.sim.setpoint_rate_hz
         goal = {"stamp": 0.0, "position": [float(v) for v in self.world.goal[:2]]}
         next_tick, next_republish, goal_put = 0.0, 0.0, False
+        self.mission_wall = [None, None]  # wall clock when the mission began (at altitude) and when it ended
         while True:
             self.autopilot.advance_to_next_message()
             self.client.poll(self.autopilot.time_s)
@@ -167,6 +168,11 @@ class InProcessSystem:
                 next_republish = t + REPUBLISH_S
                 for template, payload in self.global_.republish():
                     self.global_pubs[template].put(payload)
+            out = self.outcome
+            if self.mission_wall[0] is None and out.mission_t0 is not None:
+                self.mission_wall[0] = time.perf_counter()
+            if self.mission_wall[1] is None and (out.landing or out.landed):
+                self.mission_wall[1] = time.perf_counter()
             path = self.global_.latest_path
             if path is not None and not path["success"]:
                 return f"global plan failed: {path['reason']}"
@@ -190,8 +196,10 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0)
     wall = time.perf_counter() - wall0
     result = system.outcome.result(world.goal)
+    began, ended = system.mission_wall
     result.update(reason=reason, wall_s=wall, planner=planner, world=world.name, plan_rate_hz=S.sim.plan_rate_hz,
-                  sim_clock_s=system.t)
+                  sim_clock_s=system.t,
+                  mission_wall_s=(ended or time.perf_counter()) - began if began is not None else None)
     return system.outcome.run(result)
 
 

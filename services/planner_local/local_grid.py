@@ -63,6 +63,14 @@ class LocalGrid:
         ix, iy = self.cell_of(xy)
         return not (0 <= ix < self.size and 0 <= iy < self.size) or bool(self.blocked[iy, ix])
 
+    def blocked_at(self, points: np.ndarray) -> np.ndarray:
+        """is_blocked for each of (K, 2) points at once."""
+        cells = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.origin) / self.cell_m).astype(np.int64)
+        inside = np.all((cells >= 0) & (cells < self.size), axis=1)
+        out = np.ones(len(cells), dtype=bool)
+        out[inside] = self.blocked[cells[inside, 1], cells[inside, 0]]
+        return out
+
     def centres(self, cells: np.ndarray) -> np.ndarray:
         return self.origin + (np.asarray(cells, dtype=float) + 0.5) * self.cell_m
 

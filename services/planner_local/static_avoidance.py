@@ -90,7 +90,7 @@ class StaticAvoidance:
         after = idx > last
         past = self.path.s[idx] - self.path.s[last] >= P.behind_margin_m
         dist = np.hypot(*(wps - xy).T)
-        free = np.array([not grid.is_blocked(w) for w in wps], dtype=bool)
+        free = ~grid.blocked_at(wps)
         several = len(blocking) > 1
         if not touches_edge:
             ok = after & past & free & (dist <= P.lidar_range_m)

@@ -70,11 +70,11 @@ class GlobalPathTracker:
         idx, wps = self.ahead(grid)
         if len(idx) == 0:
             return None
-        for i, w in zip(idx, wps):
-            if self.s[i] >= s_target and not grid.is_blocked(w):
-                return w.copy()
-        free = [w for w in wps if not grid.is_blocked(w)]
-        return free[-1].copy() if free else None
+        free = ~grid.blocked_at(wps)
+        beyond = free & (self.s[idx] >= s_target)
+        if beyond.any():
+            return wps[int(np.argmax(beyond))].copy()
+        return wps[np.nonzero(free)[0][-1]].copy() if free.any() else None
 
     def forward(self, xy, v) -> np.ndarray:
         """The unit direction of travel: the velocity's, or towards the path ahead when hovering."""

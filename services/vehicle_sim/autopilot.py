@@ -101,6 +101,7 @@ class InternalAutopilot:
         self._contact_since: float | None = 0.0  # ground contact began (None: in the air)
         self._landed_since: float | None = None  # when a landing after a flight was detected
         self.events: list[tuple[float, str]] = []
+        self._state_now = None
 
     # ---------------------------------------------------------------- state
 
@@ -382,6 +383,7 @@ class InternalAutopilot:
         return max(int(math.ceil((due - self.time_s) / self.quad.dt_s - 1e-9)), 1)
 
     def _send_telemetry(self) -> None:
+        self._state_now = None  # the vehicle's state of this instant, made once for every message due
         for mid, interval in self.intervals.items():
             due = self._next_send.get(mid, 0.0)
             if self.time_s + 1e-9 >= due:
@@ -394,7 +396,9 @@ class InternalAutopilot:
     def _telemetry(self, mid: int):
         M = mavlink
         mav = self.link.mav
-        st = self.quad.state
+        if self._state_now is None:
+            self._state_now = self.quad.state
+        st = self._state_now
         t_ms = int(self.time_s * 1000) & 0xFFFFFFFF
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
