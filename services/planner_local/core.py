@@ -106,8 +106,8 @@ class _LocalPlannerBase:
         path = np.asarray(d.path, dtype=float)
         if d.mode in (Mode.HOLD, Mode.GOAL_REACHED):
             u_here = None
-        profile = path_profile(path, P.cruise_mps, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end) \
-            if len(path) >= 2 else ()
+        profile = path_profile(path, P.cruise_mps, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end,
+                               P.lateral_acc_mps2) if len(path) >= 2 else ()
         self.mode = d.mode
         self.last_plan = LocalPlan(
             t_s=float(inputs.t_s), mode=str(d.mode), scenario=int(d.scenario), case=int(d.case),

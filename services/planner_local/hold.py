@@ -24,18 +24,18 @@ class Hold:
         xy = np.asarray(inputs.position, dtype=float)[:2]
         if last is not None and len(last.local_path) >= 2 and last.mode != Mode.GOAL_REACHED:
             k = int(np.argmin(np.hypot(*(last.local_path - xy).T)))
+            # brake from the vehicle's speed to a stop along the path last found free, no further than the
+            # braking distance, without a kink where the vehicle is a little off it; blind (stale input) at the
+            # harder stale_brake_mps2
+            # [decision] a blocked-way HOLD flew the whole rest of the last path (0.8 m), re-profiled from
+            # cruise speed every cycle and joined to the vehicle's position with a kink: the curvature
+            # feed-forward asked for up to 5 m/s^2 (MPC_ACC_HOR is 3) and the vehicle cut inside the curve,
+            # towards what it had stopped for (map4 under agpf up: clearance 0.30 m)
+            brake = self.params.stale_brake_mps2 if why.startswith("stale") else self.params.brake_mps2
             ahead = last.local_path[k + 1:]
-            brake = None
-            if why.startswith("stale"):
-                # blind: stop sooner than for a blocked way (no further than the braking distance from the
-                # vehicle's speed), along the path last found free, without a kink where the vehicle is a
-                # little off it
-                brake = self.params.stale_brake_mps2
-                ahead = ahead[np.hypot(*(ahead - xy).T) > 0.1]
-                speed = float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
-                rest = cut_polyline(np.vstack([xy, ahead]), speed * speed / (2.0 * brake) + 0.05)
-            else:
-                rest = np.vstack([xy, ahead])
+            ahead = ahead[np.hypot(*(ahead - xy).T) > 0.1]
+            speed = float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
+            rest = cut_polyline(np.vstack([xy, ahead]), speed * speed / (2.0 * brake) + 0.05)
             if len(rest) >= 2 and float(np.hypot(*np.diff(rest, axis=0).T).sum()) > 0.02:
                 self._at = None
                 return Decision(Mode.HOLD, rest, reason=why, stop_at_end=True, brake_mps2=brake)

@@ -70,6 +70,7 @@ class LocalParams:
     cruise_mps: float = 1.0  # speed along the local path ([decision], the paper gives none)
     brake_mps2: float = 0.8  # deceleration towards the goal
     stale_brake_mps2: float = 2.0  # deceleration of a HOLD on stale input (the planner is blind)
+    lateral_acc_mps2: float = 1.5  # centripetal acceleration allowed in turns (half PX4's MPC_ACC_HOR, 3 m/s^2)
     return_gain: float = 1.0  # return target return_gain x d_N ahead of the nearest path point (Fig. 18)
     global_spacing_m: float = 0.1  # the global path is resampled to waypoints at this spacing
     known_margin_m: float = 0.25  # a return within this of a known obstacle belongs to it
@@ -92,7 +93,8 @@ class LocalParams:
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v}")
         for name in ("cell_m", "map_size_m", "lidar_range_m", "local_path_length_m", "l_O", "d_O", "delta_m",
-                     "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "global_spacing_m", "goal_tol_m", "stale_s"):
+                     "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "lateral_acc_mps2", "global_spacing_m",
+                     "goal_tol_m", "stale_s"):
             if not getattr(self, name) > 0:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         if not self.map_size_m > 2 * self.lidar_range_m:

@@ -231,7 +231,8 @@ def bad_recordings(tmp_path_factory):
     rec.finish()
     data = whole.read_bytes()
     flipped = bytearray(data)
-    for i in range(len(data) // 2, len(data) // 2 + 64):
+    middle = _middle_of_largest_chunk(data)  # damage messages, not an index the reader can do without
+    for i in range(middle, middle + 64):
         flipped[i] ^= 0xFF
     files = {"empty": (b"", False), "text": (b"hello, not a recording\n", False), "header_only": (data[:40], False),
              "cut_in_half": (data[: len(data) // 2], True), "bit_flipped": (bytes(flipped), True)}
@@ -242,6 +243,19 @@ def bad_recordings(tmp_path_factory):
     out["missing"] = (d / "missing.mcap", False)
     out["whole"] = rec.count
     return out
+
+
+def _middle_of_largest_chunk(data: bytes) -> int:
+    """The byte offset of the middle of an MCAP file's largest Chunk record (opcode 0x06)."""
+    offset, best = 8, (0, len(data) // 2)  # after the magic; records: opcode, u64 length, body
+    while offset + 9 <= len(data):
+        opcode, length = data[offset], int.from_bytes(data[offset + 1:offset + 9], "little")
+        if opcode == 0x06 and length > best[0]:
+            best = (length, offset + 9 + length // 2)
+        if opcode == 0x0F:  # the footer
+            break
+        offset += 9 + length
+    return best[1]
 
 
 @pytest.mark.parametrize("command", [["inspect"], ["recover"], ["replay", "--check"], ["plot", "--out", "x.png"],
