@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agpf.outcome import MissionOutcome, SimRun  # noqa: F401 (SimRun: the result type of run_sim)
+from agpf.outcome import MissionOutcome, SimRun
 from runtime.bus import MemoryBus
 from runtime.service import serve_node
 from services.planner_global.node import GlobalNode
