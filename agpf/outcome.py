@@ -25,14 +25,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.vehicle_sim.offboard import AT_ALTITUDE_TOL_M
 from shared.planning.metrics import latency_summary
 from shared.planning.params import within_landing_tolerance
+from shared.timeline import world_time
 from shared.world.geometry import WorldClearance
 from shared.world.model import World
 
 AVOIDING = ("AVOID_STATIC", "AVOID_DYNAMIC", "RETURN")
-SNAPSHOT_EVERY_S = 1.0
-ALTITUDE_TOL_M = 0.15  # at the flight altitude (the mission sequencer's end of take-off)  # plans worth drawing: one a second, and each at a change of mode
+SNAPSHOT_EVERY_S = 1.0  # plans worth drawing: one a second, and each at a change of mode
 
 
 def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -120,7 +121,6 @@ class MissionOutcome:
         self.collided = False
         self.collision_t: float | None = None
         self.last_t = 0.0  # the latest airborne state's clock stamp
-        self.last_state_wall: float | None = None  # for the supervisor's silence check (set by its caller)
         self.path_length = 0.0
         self._last_xy: np.ndarray | None = None
         self.trajectory: list[tuple] = []  # (world t, x, y, z) at record_hz, in the flight
@@ -132,7 +132,6 @@ class MissionOutcome:
         self.mode_changes: list[list] = []  # [world t, mode]
         self.modes: dict[str, float] = {}
         self._last_mode_t: float | None = None
-        self.cycle_ms: list[float] = []
         self.cycles: list[tuple[str, float]] = []  # (mode, ms) of every planner cycle
         self.cases: set[int] = set()
         self.u_series: list[tuple] = []  # (world t, U_DO at the vehicle or nan)
@@ -152,7 +151,7 @@ class MissionOutcome:
             bus.subscribe(template.format(vid=self.vid), getattr(self, handler))
 
     def world_time(self, stamp: float) -> float:
-        return max(stamp - self.mission_t0, 0.0) if self.mission_t0 is not None else 0.0
+        return world_time(stamp, self.mission_t0)
 
     def on_state(self, key, msg) -> None:
         p = np.array(msg["position"], dtype=float)
@@ -161,7 +160,7 @@ class MissionOutcome:
             if msg.get("mission_start_s") is not None:
                 self.mission_t0 = float(msg["mission_start_s"])
             elif "mission_start_s" not in msg and self.mission_t0 is None \
-                    and p[2] >= self.world.altitude_m - ALTITUDE_TOL_M:
+                    and p[2] >= self.world.altitude_m - AT_ALTITUDE_TOL_M:
                 self.mission_t0 = t  # a recording from before states named it: the first state at altitude
             on_ground = bool(msg.get("landed")) and not msg["armed"]
             self.landing = msg["mode"] == "AUTO.LAND"
@@ -204,7 +203,6 @@ class MissionOutcome:
         t, mode = float(msg["stamp"]), msg["mode"]
         with self.lock:
             if "cycle_ms" in msg:
-                self.cycle_ms.append(float(msg["cycle_ms"]))
                 self.cycles.append((mode, float(msg["cycle_ms"])))
             self._local_path = np.array(msg["local_path"], dtype=float).reshape(-1, 2)
             self._local_mode = mode
@@ -263,7 +261,7 @@ class MissionOutcome:
                 "min_dynamic_distance_m": self.min_dynamic if math.isfinite(self.min_dynamic) else None,
                 "sim_time_s": (self.flight_span[1] - self.flight_span[0]) if self.flight_span else 0.0,
                 "path_length_m": self.path_length,
-                "planner_cycle_ms": latency_summary(self.cycle_ms),
+                "planner_cycle_ms": latency_summary([ms for _, ms in self.cycles]),
                 "modes": {k: round(v, 3) for k, v in self.modes.items()},
                 "mode_changes": [list(c) for c in self.mode_changes],
                 "landed": self.landed, "landed_at": None if self.landed_at is None else self.landed_at.tolist(),

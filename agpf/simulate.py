@@ -138,6 +138,7 @@ class InProcessSystem:
                    if name == "state" else [])
         self.goal_pub = self.bus.publisher(key(GOAL))
         self.t = 0.0
+        self.mission_wall = [None, None]  # wall clock when the mission began (at altitude) and when it ended
 
     def _record(self, key: str, data: bytes, encoding: str) -> None:
         # log time = sim time, nudged by 1 ns per message so that the file keeps the order of publication
@@ -150,8 +151,8 @@ class InProcessSystem:
         `limit_of(global_length_m)` is the mission's time limit once the global path is known."""
         period = 1.0 / self.sim.setpoint_rate_hz
         goal = {"stamp": 0.0, "position": [float(v) for v in self.world.goal[:2]]}
+        out = self.outcome
         next_tick, next_republish, goal_put = 0.0, 0.0, False
-        self.mission_wall = [None, None]  # wall clock when the mission began (at altitude) and when it ended
         while True:
             self.autopilot.advance_to_next_message()
             self.client.poll(self.autopilot.time_s)
@@ -168,7 +169,6 @@ class InProcessSystem:
                 next_republish = t + REPUBLISH_S
                 for template, payload in self.global_.republish():
                     self.global_pubs[template].put(payload)
-            out = self.outcome
             if self.mission_wall[0] is None and out.mission_t0 is not None:
                 self.mission_wall[0] = time.perf_counter()
             if self.mission_wall[1] is None and (out.landing or out.landed):
@@ -177,11 +177,11 @@ class InProcessSystem:
             if path is not None and not path["success"]:
                 return f"global plan failed: {path['reason']}"
             mission_limit_s = limit_of(path["length_m"]) if path is not None else 0.0
-            if self.outcome.landed_at_goal(self.world.goal):
+            if out.landed_at_goal(self.world.goal):
                 return "landed at the goal"
-            if self.outcome.collided:
+            if out.collided:
                 return "collision"
-            if self.outcome.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
+            if out.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
                 return f"time limit {mission_limit_s:.0f} s"
 
 

@@ -156,8 +156,8 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     keys_seen: set[str] = set()
     watcher.subscribe_raw("agpf/**", lambda key, data, encoding: keys_seen.add(key))
     mission.subscribe(watcher)
-    watcher.subscribe(f"agpf/{vid}/vehicle/state", lambda key, msg: setattr(mission, "last_state_wall",
-                                                                             time.monotonic()))
+    heard = {"state_wall": None}  # when the latest vehicle/state came (wall clock)
+    watcher.subscribe(f"agpf/{vid}/vehicle/state", lambda key, msg: heard.update(state_wall=time.monotonic()))
     watcher.subscribe(f"agpf/{vid}/event", _log_failsafe)
     children: list[Child] = []
     for name, spec in compose_services().items():
@@ -203,7 +203,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                     {"stamp": mission.last_t, "source": "supervisor", "kind": "COLLISION",
                      "detail": {"min_clearance_m": min(mission.min_static, mission.min_dynamic)}})
                 break
-            lost = _vehicle_lost(children, mission, autopilot)
+            lost = _vehicle_lost(children, heard["state_wall"], autopilot)
             if lost:
                 reason = f"vehicle lost: {lost}"
                 log.error(reason)
@@ -268,13 +268,13 @@ def _stop(children: list[Child], grace_s: float = 5.0) -> None:
                 child.proc.wait()
 
 
-def _vehicle_lost(children: list[Child], mission: MissionOutcome, autopilot: str) -> str | None:
+def _vehicle_lost(children: list[Child], last_state_wall: float | None, autopilot: str) -> str | None:
     """Why the vehicle is gone, if it is: the simulated one dies with vehicle_sim; any falls silent."""
     vehicle = next((c for c in children if c.name == "vehicle_sim"), None)
     if autopilot == "internal" and vehicle is not None and vehicle.proc.poll() is not None:
         return (f"vehicle_sim exited ({vehicle.proc.returncode}); the internal autopilot and its vehicle went "
                 "with it, so it is not restarted")
-    if mission.last_state_wall is not None and time.monotonic() - mission.last_state_wall > VEHICLE_SILENT_S:
+    if last_state_wall is not None and time.monotonic() - last_state_wall > VEHICLE_SILENT_S:
         return f"no vehicle/state for {VEHICLE_SILENT_S:.0f} s (the MAVLink link or vehicle_sim is down)"
     return None
 

@@ -171,7 +171,7 @@ def encode_parsed(name: str, payload: dict) -> tuple[bytes, dict]:
     What is validated is what a receiver parses: the JSON text read back (numpy values serialised as numbers
     and lists; NaN and infinity refused by the serialiser)."""
     try:
-        data = json.dumps(payload, allow_nan=False, separators=(",", ":"), default=_plain)
+        data = json.dumps(payload, allow_nan=False, separators=(",", ":"), default=json_default)
     except ValueError:
         raise MessageError(f"{name}: numbers must be finite") from None
     except TypeError as exc:
@@ -197,7 +197,7 @@ def _reject_constant(token: str):
     raise ValueError(f"{token} is not allowed")
 
 
-def _plain(value):
+def json_default(value):
     """numpy arrays and scalars as JSON types (json.dumps' `default`: called only for what it cannot write)."""
     if isinstance(value, np.ndarray):
         return value.tolist()

@@ -12,6 +12,11 @@ that agree with one another.
 from __future__ import annotations
 
 
+def world_time(stamp: float, mission_start_s: float | None) -> float:
+    """World time (DESIGN.md 3: obstacle motion, `start_s`) of a clock stamp: 0 until the mission starts."""
+    return max(stamp - mission_start_s, 0.0) if mission_start_s is not None else 0.0
+
+
 class Timeline:
     def __init__(self, max_jump_s: float = 5.0, resync_after: int = 20):
         self.max_jump_s = max_jump_s

@@ -12,6 +12,7 @@ import numpy as np
 
 from runtime.bus import DEFAULT_ENDPOINT
 from shared.errors import InputError
+from shared.messages import json_default
 
 log = logging.getLogger("agpf")
 
@@ -32,12 +33,7 @@ def emit(result: dict) -> None:
     print(json.dumps(result, allow_nan=False, default=jsonable), flush=True)
 
 
-def jsonable(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+jsonable = json_default  # numpy values in a result: the messages' own rule
 
 
 def finite_or_none(value: float):

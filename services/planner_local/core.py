@@ -65,10 +65,6 @@ class _LocalPlannerBase:
     def global_wps(self) -> np.ndarray | None:
         return self.path.wps
 
-    @property
-    def goal(self) -> np.ndarray | None:
-        return self.path.goal
-
     def set_global_path(self, path_xy: np.ndarray) -> None:
         """Adopt a global path (its last point is the goal); resampled to waypoints every global_spacing_m."""
         self.path.set_path(path_xy)
@@ -121,9 +117,7 @@ class LocalPlanner(_LocalPlannerBase):
     """AGPF local planning over a known map and a global path."""
 
     def __init__(self, known_grid: Grid, bounds_min, bounds_max, altitude_m: float,
-                 params: LocalParams | None = None, planner: str = "agpf"):
-        if planner != "agpf":
-            raise ParameterError("planner", f"LocalPlanner is AGPF; use local_planner({planner!r}, ...)")
+                 params: LocalParams | None = None):
         super().__init__(known_grid, bounds_min, bounds_max, altitude_m, params)
         self.memory = ObstacleMemory(self.known, self.params)
         self.static = StaticAvoidance(self.params, self.path)

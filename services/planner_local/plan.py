@@ -98,7 +98,7 @@ class LocalPlan:
 
 
 def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy, stop_at_end: bool,
-                  lateral_acc_mps2: float = np.inf, spacing_m: float = 0.05) -> tuple:
+                  lateral_acc_mps2: float, spacing_m: float = 0.05) -> tuple:
     """Arc length, points, unit tangents, signed curvature and speed limit along a resampled path.
 
     The speed limit is the cruise speed, at most sqrt(lateral_acc / |curvature|) in turns (the feed-forward
@@ -122,14 +122,13 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
         v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.hypot(*(pts - goal_xy).T)))
     if stop_at_end:
         v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.maximum(s[-1] - s, 0.0)))
-    if np.isfinite(lateral_acc_mps2):
-        # [decision] a turn tighter than the cruise speed allows: the setpoint asked for up to 5 m/s^2 of
-        # centripetal acceleration (MPC_ACC_HOR is 3), the vehicle could not follow and cut inside the turn,
-        # towards the obstacle the path went round (map4 under agpf up --rate 5: clearance 0.30 m)
-        v_limit = np.minimum(v_limit, np.sqrt(lateral_acc_mps2 / np.maximum(np.abs(curvature), 1e-9)))
-        ds = np.diff(s)
-        for i in range(len(v_limit) - 2, -1, -1):  # brake ahead of a turn, not in it
-            v_limit[i] = min(v_limit[i], math.sqrt(v_limit[i + 1] ** 2 + 2.0 * brake_mps2 * ds[i]))
+    # [decision] a turn tighter than the cruise speed allows: the setpoint asked for up to 5 m/s^2 of
+    # centripetal acceleration (MPC_ACC_HOR is 3), the vehicle could not follow and cut inside the turn,
+    # towards the obstacle the path went round (map4 under agpf up --rate 5: clearance 0.30 m)
+    v_limit = np.minimum(v_limit, np.sqrt(lateral_acc_mps2 / np.maximum(np.abs(curvature), 1e-9)))
+    ds = np.diff(s)
+    for i in range(len(v_limit) - 2, -1, -1):  # brake ahead of a turn, not in it
+        v_limit[i] = min(v_limit[i], math.sqrt(v_limit[i + 1] ** 2 + 2.0 * brake_mps2 * ds[i]))
     return s, pts, tangents, curvature, v_limit
 
 

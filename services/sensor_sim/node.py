@@ -17,7 +17,7 @@ import numpy as np
 
 from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared import messages as m
-from shared.timeline import Timeline
+from shared.timeline import Timeline, world_time
 
 SCAN, TRACKS, TRUTH = "agpf/{vid}/sensor/scan", "agpf/{vid}/sensor/tracks", "agpf/sim/truth"
 
@@ -58,8 +58,7 @@ class SensorNode:
             return []
         self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
         vs = self.state
-        t0 = vs.get("mission_start_s")
-        world_t = max(t - t0, 0.0) if t0 is not None else 0.0
+        world_t = world_time(t, vs.get("mission_start_s"))
         pos = np.array(vs["position"], dtype=float)
         p = self.params
         ranges = self.lidar.scan(world_t, pos, vs["yaw_rad"], self.rng)

@@ -101,7 +101,6 @@ class InternalAutopilot:
         self._contact_since: float | None = 0.0  # ground contact began (None: in the air)
         self._landed_since: float | None = None  # when a landing after a flight was detected
         self.events: list[tuple[float, str]] = []
-        self._state_now = None
 
     # ---------------------------------------------------------------- state
 
@@ -383,22 +382,20 @@ class InternalAutopilot:
         return max(int(math.ceil((due - self.time_s) / self.quad.dt_s - 1e-9)), 1)
 
     def _send_telemetry(self) -> None:
-        self._state_now = None  # the vehicle's state of this instant, made once for every message due
+        st = None  # the vehicle's state of this instant, made once for every message due
         for mid, interval in self.intervals.items():
             due = self._next_send.get(mid, 0.0)
             if self.time_s + 1e-9 >= due:
                 nxt = due + interval  # keeps the average rate on the 4 ms physics grid
                 self._next_send[mid] = nxt if nxt > self.time_s else self.time_s + interval
-                msg = self._telemetry(mid)
+                st = self.quad.state if st is None else st
+                msg = self._telemetry(mid, st)
                 if msg is not None:
                     self.link.send(msg)
 
-    def _telemetry(self, mid: int):
+    def _telemetry(self, mid: int, st):
         M = mavlink
         mav = self.link.mav
-        if self._state_now is None:
-            self._state_now = self.quad.state
-        st = self._state_now
         t_ms = int(self.time_s * 1000) & 0xFFFFFFFF
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)

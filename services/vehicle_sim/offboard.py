@@ -138,6 +138,7 @@ class OffboardClient:
 # what the companion asks of the autopilot's streams: ATTITUDE at the rate of LOCAL_POSITION_NED (PX4 sends it at
 # 100 Hz on the onboard link; the vehicle state takes both at 30 Hz), so both describe the same instant
 STREAM_INTERVALS_S = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 1 / 30}
+AT_ALTITUDE_TOL_M = 0.15  # the take-off ends this close below the flight altitude
 
 
 class MissionSequencer:
@@ -189,7 +190,7 @@ class MissionSequencer:
         if self.phase == "TAKEOFF":
             self._climb_z = min(self._climb_z + self.climb_mps * dt, self.altitude_m)
             target = np.array([self._hold[0], self._hold[1], self._climb_z])
-            if client.position is not None and client.position[2] >= self.altitude_m - 0.15:
+            if client.position is not None and client.position[2] >= self.altitude_m - AT_ALTITUDE_TOL_M:
                 self.phase = "FLY"
                 self._hold = np.array([self._hold[0], self._hold[1], self.altitude_m])
             return Setpoint(target, np.array([0.0, 0.0, self.climb_mps if self._climb_z < self.altitude_m else 0.0]))
