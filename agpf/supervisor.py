@@ -36,6 +36,7 @@ import yaml
 from agpf.outcome import MissionOutcome
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
+from runtime.service import PARENT_ENV
 from shared.world.model import World
 
 log = logging.getLogger("agpf.up")
@@ -75,7 +76,8 @@ class Child:
 
     def start(self) -> None:
         logf = open(self.log_path, "ab")
-        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.PIPE, preexec_fn=_pdeathsig,
+        env = {**os.environ, PARENT_ENV: str(os.getpid())}  # the child also watches for this process to go
+        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.PIPE, preexec_fn=_pdeathsig, env=env,
                                      cwd=ROOT)
         self.pids.append(self.proc.pid)
         threading.Thread(target=self._echo, args=(self.proc, logf), daemon=True).start()

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass
 
 from runtime.bus import DEFAULT_ENDPOINT, ZenohBus, zenoh_config
@@ -119,6 +121,9 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    parent = os.environ.get(PARENT_ENV)
+    if parent and parent.isdigit():  # before the session opens: opening waits up to 10 s for the router
+        threading.Thread(target=_exit_with_parent, args=(stop, int(parent)), name="parent", daemon=True).start()
     conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
     bus = ZenohBus(conf)
     ctx = ServiceContext(name, world, args.vid, args.rate, args.set, bus, stop, args)
@@ -138,13 +143,30 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
 
 
 CLOSE_WAIT_S = 2.0
+PARENT_ENV = "AGPF_PARENT_PID"  # set by the supervisor: the service ends when that process is gone
+PARENT_GONE_GRACE_S = 3.0
+
+
+def _exit_with_parent(stop: threading.Event, parent_pid: int, poll_s: float = 0.25) -> None:
+    """End the service when its supervisor is gone, even if the main thread is stuck in a native call.
+
+    The supervisor's death signal (PR_SET_PDEATHSIG: SIGTERM) sets `stop` only when the main thread next runs
+    Python; in about 1 heavy run in 5 a service outlived its killed supervisor by more than 5 s
+    (tests/service/test_faults.py; the cause is not found, a main thread held in native code is one way).
+    Reparenting is seen here, in a thread of its own: stop, then exit after PARENT_GONE_GRACE_S if the clean
+    stop has not ended the process by then."""
+    while not stop.wait(poll_s):
+        if os.getppid() != parent_pid:
+            logging.getLogger("agpf.service").warning("the supervisor (pid %d) is gone: stopping", parent_pid)
+            stop.set()
+            time.sleep(PARENT_GONE_GRACE_S)
+            sys.stderr.flush()
+            os._exit(0)
 
 
 def _close_or_exit(bus, code: int) -> None:
     """Close the bus; a close that hangs (a router killed under it: Zenoh may wait for it) ends the process
     anyway after CLOSE_WAIT_S, so a stopped service never outlives its supervisor."""
-    import os
-
     closer = threading.Thread(target=bus.close, name="bus-close", daemon=True)
     closer.start()
     closer.join(CLOSE_WAIT_S)
