@@ -53,9 +53,9 @@ GOLDEN_PORT ?= 17431
 golden: setup
 	mkdir -p out/golden tests/data
 	$(BIN)/agpf up --scenario map3 --rate 5 --listen tcp/127.0.0.1:$(GOLDEN_PORT) --record out/golden/map3.mcap > out/golden/map3.json
-	$(BIN)/agpf export out/golden/map3.mcap --until 12 --out tests/data/golden_map3.mcap > /dev/null
+	$(BIN)/agpf export out/golden/map3.mcap --until 16 --out tests/data/golden_map3.mcap > /dev/null
 	$(BIN)/agpf up --scenario dyn1 --rate 5 --listen tcp/127.0.0.1:$(GOLDEN_PORT) --record out/golden/dyn1.mcap > out/golden/dyn1.json
-	$(BIN)/agpf export out/golden/dyn1.mcap --until 14 --out tests/data/golden_dyn1.mcap > /dev/null
+	$(BIN)/agpf export out/golden/dyn1.mcap --until 17 --out tests/data/golden_dyn1.mcap > /dev/null
 	for f in tests/data/golden_*.mcap; do \
 	  $(BIN)/agpf replay $$f --check > /dev/null && $(BIN)/agpf replay $$f --check --service planner_global > /dev/null || exit 1; \
 	done

@@ -204,9 +204,12 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
     return out
 
 
+def _fmt(v, fmt="{:.2f}") -> str:
+    return "—" if v is None else fmt.format(v)
+
+
 def _print_scenarios(out: dict) -> None:
-    def f(v, fmt="{:.2f}"):
-        return "—" if v is None else fmt.format(v)
+    f = _fmt
     lines = [f"{out['n']} random scenarios from seed {out['seed']} ({out['with_moving_obstacle']} with a moving "
              "obstacle)", f"{'':28s}{'AGPF':>12s}{'APF':>12s}"]
     a, b = out["agpf"], out["apf"]
@@ -221,6 +224,74 @@ def _print_scenarios(out: dict) -> None:
         ("planner cycle p99 (ms)", f(a["planner_cycle_ms"]["p99"]), f(b["planner_cycle_ms"]["p99"])),
     ]:
         lines.append(f"{label:28s}{va:>12s}{vb:>12s}")
+    print("\n".join(lines), file=sys.stderr)
+
+
+SPEEDS_MPS = (1.0, 2.0, 3.0, 5.0)
+SPEED_TARGETS = {"collisions": 0, "success_rate_up_to_3_mps": 0.98, "mean_speed_over_cruise_at_3_mps": 0.7,
+                 "planner_cycle_p99_ms": 5.0}
+
+
+def bench_speed(n: int, seed: int, speeds=SPEEDS_MPS, settings_list: list[str] | None = None) -> dict:
+    """The random closed-loop suite flown at each cruise speed (a wish the safety envelope limits).
+
+    Each world is `random_scenario_doc(seed + i, cruise_mps=V)`: 8 known obstacles, 3 unknown cylinders (most
+    on the route), and in about half of them a sphere timed to cross the route as the vehicle gets there at V.
+    """
+    from agpf.simulate import Settings, run_sim
+    from agpf.simulate import warm_up as warm_up_loop
+    from shared.world.generate import random_scenario_doc
+    from shared.world.model import parse_world
+
+    warm_up_loop()
+    out = {"bench": "speed", "n": n, "seed": seed, "settings": settings_list or [], "targets": SPEED_TARGETS,
+           "speeds": []}
+    for v in speeds:
+        settings = Settings.from_list([f"cruise_mps={v:g}", *(settings_list or [])])
+        rows, cycles = [], []
+        for i in range(n):
+            world = parse_world(random_scenario_doc(seed + i, cruise_mps=v))
+            run = run_sim(world, "agpf", settings)
+            res = run.result
+            rows.append({"seed": seed + i, "moving": any(o.is_moving for o in world.obstacles),
+                         "ok": res["reached_goal"] and not res["collided"], **{k: res[k] for k in (
+                             "reached_goal", "collided", "min_clearance_m", "mean_speed_mps", "max_speed_mps",
+                             "sim_time_s", "speed_limited_s")}})
+            cycles += [c for mode, c in run.cycles if mode != "GOAL_REACHED"]
+        ok = [r for r in rows if r["ok"]]
+        flown = sum(r["sim_time_s"] for r in rows)
+        row = {"cruise_mps": v, "success_rate": len(ok) / max(n, 1), "collisions": sum(r["collided"] for r in rows),
+               "with_moving_obstacle": sum(r["moving"] for r in rows),
+               "mean_speed_mps": float(np.mean([r["mean_speed_mps"] for r in ok])) if ok else None,
+               "max_speed_mps": max((r["max_speed_mps"] for r in rows), default=None),
+               "mission_time_s_median": float(np.median([r["sim_time_s"] for r in ok])) if ok else None,
+               "min_clearance_m": min((r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None),
+                                      default=None),
+               "speed_limited_fraction": sum(r["speed_limited_s"] for r in rows) / flown if flown else None,
+               "planner_cycle_ms": latency_summary(np.asarray(cycles, dtype=float) * 1e3),
+               "failed_seeds": [r["seed"] for r in rows if not r["ok"]]}
+        out["speeds"].append(row)
+        log.info("cruise %g m/s: %d/%d reached without collision, %d collisions, mean speed %s m/s", v, len(ok), n,
+                 row["collisions"], "—" if row["mean_speed_mps"] is None else f"{row['mean_speed_mps']:.2f}")
+    _print_speed(out)
+    return out
+
+
+def _print_speed(out: dict) -> None:
+    f = _fmt
+    lines = [f"{out['n']} random closed-loop worlds from seed {out['seed']}, flown at each cruise speed "
+             "(the safety envelope limits it)",
+             f"{'cruise':>7s}{'success':>9s}{'coll.':>6s}{'mean v':>8s}{'max v':>7s}{'time p50':>9s}{'min clr':>8s}"
+             f"{'limited':>8s}{'cyc p99':>8s}  failed seeds"]
+    for r in out["speeds"]:
+        lines.append(f"{r['cruise_mps']:>7g}{f(100 * r['success_rate'], '{:.0f} %'):>9s}{r['collisions']:>6d}"
+                     f"{f(r['mean_speed_mps']):>8s}{f(r['max_speed_mps']):>7s}"
+                     f"{f(r['mission_time_s_median'], '{:.1f}'):>9s}{f(r['min_clearance_m']):>8s}"
+                     f"{f(None if r['speed_limited_fraction'] is None else 100 * r['speed_limited_fraction'], '{:.0f} %'):>8s}"
+                     f"{f(r['planner_cycle_ms']['p99']):>8s}  {r['failed_seeds']}")
+    lines.append("targets: 0 collisions at every speed; >= 98 % success up to 3 m/s; mean speed >= 0.7 x cruise at "
+                 "3 m/s; planner cycle p99 <= 5 ms (mean v and time over the successful flights; limited: share of "
+                 "flight time the envelope held the speed below the wish)")
     print("\n".join(lines), file=sys.stderr)
 
 

@@ -91,7 +91,7 @@ class SimRun:
     astar_path: np.ndarray
     mode_changes: list
     snapshots: list  # plans worth drawing: (t, mode, case, target, local A*, local path)
-    distance_series: np.ndarray  # (K, 3) t, clearance to static, to moving obstacles
+    distance_series: np.ndarray  # (K, 4) t, clearance to static, to moving obstacles, horizontal speed
     u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
     cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
 
@@ -124,7 +124,10 @@ class MissionOutcome:
         self.path_length = 0.0
         self._last_xy: np.ndarray | None = None
         self.trajectory: list[tuple] = []  # (world t, x, y, z) at record_hz, in the flight
-        self.distances: list[tuple] = []  # (world t, to static, to moving)
+        self.distances: list[tuple] = []  # (world t, to static, to moving, horizontal speed)
+        self.max_speed = 0.0  # horizontal, in the flight
+        self.limited: dict[str, float] = {}  # seconds of flight the safety envelope held the speed, by cause
+        self._limited_by = ""
         self.flight_span: list[float] = []  # world time of the first and the latest state in the flight
         self.global_path: np.ndarray | None = None
         self.astar_path: np.ndarray | None = None
@@ -141,6 +144,7 @@ class MissionOutcome:
         self._local_mode: str | None = None
         self.cross_track: list[float] = []
         self.goal_reached_event = False
+        self.cruise_limited: dict | None = None  # planner_local's SPEED_LIMITED: the wish and what it flies
         self.failsafes: list[list] = []  # [clock t, autopilot mode]
         self.rejected: dict[str, dict[str, int]] = {}  # service -> key -> messages it refused
 
@@ -184,9 +188,11 @@ class MissionOutcome:
                 self.path_length += float(np.hypot(*(p[:2] - self._last_xy)))
             self._last_xy = p[:2].copy()
             self.flight_span = [self.flight_span[0] if self.flight_span else wt, wt]
+            speed = float(np.hypot(*msg["velocity"][:2]))
+            self.max_speed = max(self.max_speed, speed)
             if not self.trajectory or wt - self.trajectory[-1][0] >= self.record_period - 1e-9:
                 self.trajectory.append((wt, *p))
-                self.distances.append((wt, d_s, d_m))
+                self.distances.append((wt, d_s, d_m, speed))
             if self._local_path is not None and len(self._local_path) >= 2 \
                     and self._local_mode not in ("HOLD", "GOAL_REACHED"):
                 self.cross_track.append(float(distance_to_polyline(p[None, :2], self._local_path)[0]))
@@ -213,7 +219,11 @@ class MissionOutcome:
             if self._last_mode_t is not None and self.mode_changes:
                 prev = self.mode_changes[-1][1]
                 self.modes[prev] = self.modes.get(prev, 0.0) + max(wt - self._last_mode_t, 0.0)
+                if self._limited_by:
+                    self.limited[self._limited_by] = self.limited.get(self._limited_by, 0.0) \
+                        + max(wt - self._last_mode_t, 0.0)
             self._last_mode_t = wt
+            self._limited_by = msg.get("limited_by", "")
             changed = not self.mode_changes or self.mode_changes[-1][1] != mode
             if changed:
                 self.mode_changes.append([wt, mode])
@@ -235,6 +245,8 @@ class MissionOutcome:
                 self.rejected[msg["source"]] = dict(msg["detail"].get("counts", {}))
             elif msg["kind"] == "GOAL_REACHED":
                 self.goal_reached_event = True
+            elif msg["kind"] == "SPEED_LIMITED":
+                self.cruise_limited = dict(msg["detail"])
 
     # ---------------------------------------------------------------- the outcome
 
@@ -253,14 +265,19 @@ class MissionOutcome:
         reached = self.landed_at_goal(goal_xy)
         with self.lock:
             m_all = min(self.min_static, self.min_dynamic)
+            span = (self.flight_span[1] - self.flight_span[0]) if self.flight_span else 0.0
             pcts = {k: (float(np.percentile(self.cross_track, q)) if self.cross_track else None)
                     for k, q in (("p50", 50), ("p95", 95), ("max", 100))}
             return {
                 "reached_goal": reached, "collided": self.collided,
                 "min_clearance_m": m_all if math.isfinite(m_all) else None,
                 "min_dynamic_distance_m": self.min_dynamic if math.isfinite(self.min_dynamic) else None,
-                "sim_time_s": (self.flight_span[1] - self.flight_span[0]) if self.flight_span else 0.0,
+                "sim_time_s": span,
                 "path_length_m": self.path_length,
+                "mean_speed_mps": self.path_length / span if span > 0 else None, "max_speed_mps": self.max_speed,
+                "speed_limited_s": round(sum(self.limited.values()), 3),
+                "speed_limited_by": {k: round(v, 3) for k, v in sorted(self.limited.items())},
+                "cruise_limited": self.cruise_limited,
                 "planner_cycle_ms": latency_summary([ms for _, ms in self.cycles]),
                 "modes": {k: round(v, 3) for k, v in self.modes.items()},
                 "mode_changes": [list(c) for c in self.mode_changes],
@@ -284,7 +301,7 @@ class MissionOutcome:
                           self.global_path if self.global_path is not None else empty,
                           self.astar_path if self.astar_path is not None else empty,
                           [list(c) for c in self.mode_changes], list(self.snapshots),
-                          np.array(self.distances, dtype=float).reshape(-1, 3),
+                          np.array(self.distances, dtype=float).reshape(-1, 4),
                           np.array(self.u_series, dtype=float).reshape(-1, 2),
                           [(mode, ms / 1e3) for mode, ms in self.cycles])
 

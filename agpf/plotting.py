@@ -171,6 +171,43 @@ def plot_sim(world, run, path: Path) -> None:
     save(fig, path)
 
 
+def plot_speed(world, run, path: Path, near_time_s: float, vehicle_radius_m: float, open_speed_mps: float,
+               cruise_mps: float) -> None:
+    """Speed against clearance along a flight, with the safety envelope's limits (`agpf sim --speed-plot`)."""
+    d = run.distance_series
+    res = run.result
+    clearance = np.minimum(d[:, 1], d[:, 2]) if len(d) else np.zeros(0)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.6), gridspec_kw={"width_ratios": [1, 1.4]})
+    sc = ax.scatter(clearance, d[:, 3], c=d[:, 0], s=6, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="time (s)")
+    c = np.linspace(vehicle_radius_m, max(float(np.nanmax(clearance[np.isfinite(clearance)], initial=2.0)), 2.0), 50)
+    ax.plot(c, np.minimum((c - vehicle_radius_m) / near_time_s, open_speed_mps), "k--", lw=1,
+            label=f"near an obstacle: (clearance - {vehicle_radius_m:g}) / {near_time_s:g} s")
+    ax.axhline(open_speed_mps, color="0.4", ls=":", lw=1, label=f"open space: {open_speed_mps:.2f} m/s (5 m LiDAR)")
+    ax.axhline(cruise_mps, color="#1f77b4", ls="-", lw=0.8, label=f"cruise_mps = {cruise_mps:g} (the wish)")
+    ax.axvline(res["collision_threshold_m"], color="#d62728", ls="--", lw=1, label="collision threshold")
+    ax.set_xlabel("clearance to the nearest obstacle's surface (m)")
+    ax.set_ylabel("horizontal speed (m/s)")
+    ax.set_xlim(0, None)
+    ax.set_ylim(0, max(cruise_mps, open_speed_mps) * 1.15)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"{world.name} at cruise_mps={cruise_mps:g}: speed against clearance", fontsize=10)
+    ax2.plot(d[:, 0], d[:, 3], "-", color="#1f77b4", label="speed (m/s)")
+    ax2.plot(d[:, 0], clearance, "-", color="#e45756", lw=1, label="clearance (m)")
+    ax2.axhline(res["collision_threshold_m"], color="#d62728", ls="--", lw=1)
+    for t, mode in run.mode_changes:
+        ax2.axvline(t, color=MODE_COLORS.get(mode, "k"), lw=0.8, alpha=0.5)
+    ax2.set_ylim(0, max(cruise_mps, open_speed_mps) * 1.15)
+    ax2.set_xlabel("time (s); vertical lines: mode changes")
+    ax2.legend(fontsize=7, loc="upper right")
+    verdict = ("reached the goal" if res["reached_goal"] else "did not reach the goal") + \
+        (", COLLIDED" if res["collided"] else ", no collision")
+    ax2.set_title(f"{verdict}; mean {res['mean_speed_mps'] or 0:.2f} m/s, max {res['max_speed_mps']:.2f} m/s; "
+                  f"speed held by the envelope {res['speed_limited_s']:.1f} of {res['sim_time_s']:.1f} s",
+                  fontsize=9)
+    save(fig, path)
+
+
 def _draw_flown(ax, world, traj: np.ndarray, mode_changes) -> None:
     """The flown path (rows t, x, y, z) coloured by the planner's mode, the endpoints and the map's frame."""
     if len(traj) > 1:

@@ -272,10 +272,10 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
             cycles.append((rec.msg["stamp"], node.plan))
             result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  out[0][1], rec.log_ns))
-            events += [payload for suffix, payload in out[1:]]
-        for rec, payload in _pair(event_segments, n, events):
+            events += [(payload, rec.log_ns) for suffix, payload in out[1:]]
+        for rec, payload, log_ns in _pair(event_segments, n, events):
             result.comparisons.append(Comparison(_suffix(EVENT), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
-                                                 payload, rec.log_ns))
+                                                 payload, log_ns))
         stamps = [t for t, _ in cycles]
         for rec in (setpoint_segments[n] if n < len(setpoint_segments) else []):
             t = rec.msg["stamp"]
@@ -293,13 +293,16 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
 
 
 def _pair(recorded_segments, n, replayed):
-    """Recorded and replayed messages of one instance, in order; a missing partner is an empty payload."""
+    """(recorded, replayed, log time) of one instance's messages, in order; a missing partner is an empty payload.
+    `replayed` holds (payload, log time of the cycle that made it); the log time is the replayed message's own,
+    so that a file written from the replay keeps its events in their cycles' order."""
     recorded = recorded_segments[n] if n < len(recorded_segments) else []
     for i in range(max(len(recorded), len(replayed))):
+        payload, log_ns = replayed[i] if i < len(replayed) else ({}, None)
         if i < len(recorded):
-            yield recorded[i], replayed[i] if i < len(replayed) else {}
+            yield recorded[i], payload, recorded[i].log_ns if log_ns is None else log_ns
         else:  # the replay produced an event the recording does not have
-            yield Message("event", 0, b"", {"stamp": replayed[i]["stamp"], "seq": None}), replayed[i]
+            yield Message("event", log_ns, b"", {"stamp": payload["stamp"], "seq": None}), payload, log_ns
 
 
 def _replay_global(messages, world, vid, overrides) -> ReplayResult:
@@ -442,11 +445,15 @@ def write_replayed(messages: list[Message], result: ReplayResult, out: str | Pat
                 for c in result.comparisons}
     rows = [(r.log_ns, r.key, r.data) for r in messages
             if (r.key, r.msg.get("stamp"), r.msg.get("seq")) not in replaced]
-    for c in result.comparisons:
+    last_seq: dict[str, int] = {}
+    for c in sorted(result.comparisons, key=lambda c: c.log_ns):
+        key = f"agpf/{vid}/{c.key}"
+        seq = c.recorded.get("seq")
+        if seq is None:  # an output the recording does not have: numbered on from the one before (a seq that
+            seq = last_seq.get(key, -1) + 1  # went back would read as a restarted service)
+        last_seq[key] = seq
         if c.replayed:
-            key = f"agpf/{vid}/{c.key}"
-            payload = {**c.replayed, "seq": c.recorded.get("seq") or 0}
-            rows.append((c.log_ns, key, m.encode(m.type_of_key(key), payload)))
+            rows.append((c.log_ns, key, m.encode(m.type_of_key(key), {**c.replayed, "seq": seq})))
     rows.sort(key=lambda row: row[0])
     rec = Recording(out, foxglove=foxglove, world=world)
     try:

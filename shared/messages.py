@@ -61,6 +61,7 @@ SCHEMAS: dict[str, dict] = {
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
         "local_target": {"oneOf": [VEC2, {"type": "null"}]}, "local_astar": POLYLINE, "local_path": POLYLINE,
         "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"},
+        "speed_limit_mps": {"type": ["number", "null"], "minimum": 0}, "limited_by": {"type": "string"},
         "cycle_ms": {"type": "number", "minimum": 0},
         "inputs": {"type": "object", "additionalProperties": False,
                    "properties": {k: REF for k in ("scan", "tracks", "state", "global")}},
@@ -256,7 +257,8 @@ def local_plan_payload(stamp: float, seq: int, plan) -> dict:
             "local_target": None if plan.local_target is None else list(map(float, plan.local_target)),
             "local_astar": np.asarray(plan.local_astar, dtype=float).reshape(-1, 2).tolist(),
             "local_path": np.asarray(plan.local_path, dtype=float).reshape(-1, 2).tolist(),
-            "u_do": None if plan.u_do is None else float(plan.u_do), "reason": plan.reason}
+            "u_do": None if plan.u_do is None else float(plan.u_do), "reason": plan.reason,
+            "speed_limit_mps": plan.speed_limit_mps, "limited_by": plan.limited_by}
 
 
 def vehicle_state_payload(stamp: float, seq: int, state, armed: bool, mode: str,

@@ -7,7 +7,7 @@ from agpf.cli.common import EXIT_OK, InputError, emit
 
 
 def cmd_bench(args) -> int:
-    from agpf.bench import bench_global, bench_local, bench_pipeline, bench_scenarios
+    from agpf.bench import bench_global, bench_local, bench_pipeline, bench_scenarios, bench_speed
 
     if args.what == "pipeline":
         results = {t: bench_pipeline(cycles=args.cycles, topology=t) for t in ("client", "peer")}
@@ -16,6 +16,13 @@ def cmd_bench(args) -> int:
         emit(bench_global(runs=args.runs, seed=args.seed))
     elif args.what == "local":
         emit(bench_local(runs=args.runs, seed=args.seed))
+    elif args.what == "speed":
+        if args.n < 1:
+            raise InputError("--n", f"must be >= 1, got {args.n}")
+        speeds = tuple(float(v) for v in args.speeds.split(",")) if args.speeds else None
+        if speeds is not None and not all(v > 0 for v in speeds):
+            raise InputError("--speeds", f"must be positive speeds separated by commas, got {args.speeds!r}")
+        emit(bench_speed(args.n, args.seed, speeds or (1.0, 2.0, 3.0, 5.0), args.set))
     else:
         if args.n < 1:
             raise InputError("--n", f"must be >= 1, got {args.n}")
@@ -26,13 +33,16 @@ def cmd_bench(args) -> int:
 def register(sub) -> None:
     """Add this group's commands to the `agpf` parser."""
     p = sub.add_parser("bench", help="benchmarks that print figures")
-    p.add_argument("what", choices=["global", "local", "scenarios", "pipeline"],
+    p.add_argument("what", choices=["global", "local", "scenarios", "speed", "pipeline"],
                    help="global: planning speed; local: planner cycle, scan and sim speed; "
                         "scenarios: AGPF vs APF on random closed-loop worlds; "
+                        "speed: the random worlds flown at cruise 1, 2, 3 and 5 m/s; "
                         "pipeline: scan-to-setpoint latency through Zenoh and a planner_local process")
     p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
     p.add_argument("--seed", type=int, default=7, help="seed of the generated worlds")
     p.add_argument("--n", type=int, default=50, help="scenarios: how many random worlds")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="scenarios: settings as for `agpf sim`")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="scenarios, speed: settings as for `agpf sim`")
+    p.add_argument("--speeds", metavar="V,V,...", help="speed: the cruise speeds (m/s; default 1,2,3,5)")
     p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
     p.set_defaults(func=cmd_bench)

@@ -40,6 +40,14 @@ def cmd_sim(args) -> int:
         from agpf.plotting import plot_sim
         plot_sim(world, run, Path(args.plot))
         log.info("plot written to %s", args.plot)
+    if args.speed_plot:
+        from agpf.plotting import plot_speed
+        from services.planner_local.envelope import max_open_speed, speed_scaled
+
+        P = speed_scaled(settings.local.validate())
+        plot_speed(world, run, Path(args.speed_plot), P.near_time_s, P.vehicle_radius_m,
+                   max_open_speed(settings.local.validate()), settings.local.cruise_mps)
+        log.info("speed plot written to %s", args.speed_plot)
     if args.out:
         full = {**res, "trajectory": run.trajectory.tolist(), "mode_changes": run.mode_changes}
         Path(args.out).write_text(json.dumps(full, default=jsonable) + "\n")
@@ -112,6 +120,7 @@ def register(sub) -> None:
                         "(e.g. sim.plan_rate_hz=2, quad.MPC_XY_P=0.95)")
     p.add_argument("--out", help="write the result with the trajectory and mode changes to this JSON file")
     p.add_argument("--plot", help="draw the flight (paper Fig. 27-32 style) into this PNG file")
+    p.add_argument("--speed-plot", help="draw speed against clearance, with the safety envelope, into this PNG")
     p.add_argument("--record", help="record every message to this MCAP file (the channels of `agpf up --record`)")
     p.set_defaults(func=cmd_sim)
 

@@ -21,11 +21,13 @@ every return (Table 1), no global path following.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
+from services.planner_local.envelope import SpeedEnvelope, speed_scaled
 from services.planner_local.hold import Hold
 from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
 from services.planner_local.memory import ObstacleMemory
@@ -50,8 +52,12 @@ class _LocalPlannerBase:
 
     def __init__(self, known_grid: Grid, bounds_min, bounds_max, altitude_m: float,
                  params: LocalParams | None = None):
-        self.params = (params or LocalParams()).validate()
+        self.requested = (params or LocalParams()).validate()
+        self.params = speed_scaled(self.requested)  # cruise_mps within the envelope, margins at that speed
         self.known = KnownLayers.build(known_grid, self.params.danger_m)
+        self.envelope = SpeedEnvelope(self.params, self.known.distance_m, known_grid.origin, known_grid.cell_m)
+        self._obstacles = np.zeros((0, 2))  # this cycle's returns and remembered ones (the envelope's map)
+        self._measured: PlannerInputs | None = None  # this cycle's inputs as measured (before _from_reference)
         self.bounds_min = np.asarray(bounds_min, dtype=float)
         self.bounds_max = np.asarray(bounds_max, dtype=float)
         self.altitude_m = float(altitude_m)
@@ -72,6 +78,7 @@ class _LocalPlannerBase:
 
     def step(self, inputs: PlannerInputs) -> LocalPlan:
         P = self.params
+        self._measured = inputs
         if self.path.wps is None:
             return self._finish(inputs, self.hold.decide(inputs, "no global path", self.last_plan))
         scan = inputs.scan
@@ -84,33 +91,105 @@ class _LocalPlannerBase:
         if self.mode == Mode.GOAL_REACHED or self.path.at_goal(xy):
             return self._finish(inputs, Decision(Mode.GOAL_REACHED, self.path.goal[None, :], reason="at the goal"))
         hits = scan_points(scan.ranges, scan.angles_rad, scan.position, scan.yaw_rad)
-        decision, u_here = self._decide(inputs, xy, hits)
+        inputs = self._from_reference(inputs)
+        decision, u_here = self._decide(inputs, np.asarray(inputs.position, dtype=float)[:2], hits)
         return self._finish(inputs, decision, u_here)
+
+    def _from_reference(self, inputs: PlannerInputs) -> PlannerInputs:
+        """The cycle plans from where the last plan's setpoint is now (its velocity, and its position, at most
+        reference_tol_m from the vehicle's).
+
+        [decision] Planned from the measured state, each new path started along the vehicle's velocity (Eq. 21)
+        and put the turn round an obstacle a little farther ahead: at 3 m/s the vehicle never turned, and flew
+        on into the obstacle. From the reference the turn stays where it is, and the position loop brings the
+        vehicle round it (as trajectory planners replan from their reference).
+        """
+        last = self.last_plan
+        P = self.params
+        if last is None or last.mode in (Mode.HOLD, Mode.GOAL_REACHED) or len(last.local_path) < 2 \
+                or inputs.t_s - last.t_s > 2.5 * P.plan_period_s:
+            return inputs
+        sp = last.setpoint_at(inputs.t_s)
+        offset = np.asarray(sp.position[:2], dtype=float) - np.asarray(inputs.position[:2], dtype=float)
+        gap = math.hypot(*offset)
+        if gap > P.reference_tol_m:  # no further than reference_tol_m from the vehicle (no jump at the limit)
+            offset *= P.reference_tol_m / gap
+        position = np.array([inputs.position[0] + offset[0], inputs.position[1] + offset[1], inputs.position[2]])
+        velocity = np.array([sp.velocity[0], sp.velocity[1], inputs.velocity[2]])
+        return dataclasses.replace(inputs, position=position, velocity=velocity)
 
     def _decide(self, inputs: PlannerInputs, xy: np.ndarray, hits: np.ndarray) -> tuple[Decision, float | None]:
         raise NotImplementedError
 
     def _grid(self, xy, points: np.ndarray) -> LocalGrid:
         P = self.params
+        self._obstacles = points
         self.last_grid = build_local_grid(self.known, xy, points, P.map_size_m, P.lidar_range_m, P.inflate_m,
                                           P.danger_m, self.bounds_min, self.bounds_max)
         return self.last_grid
 
     def _finish(self, inputs: PlannerInputs, d: Decision, u_here: float | None = None) -> LocalPlan:
-        """The cycle's plan from its decision, with the speed profile; the one place the mode is set."""
+        """The cycle's plan from its decision, with the speed profile within the safety envelope; the one place
+        the mode is set."""
         P = self.params
-        path = np.asarray(d.path, dtype=float)
         if d.mode in (Mode.HOLD, Mode.GOAL_REACHED):
             u_here = None
-        profile = path_profile(path, P.cruise_mps, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end,
-                               P.lateral_acc_mps2) if len(path) >= 2 else ()
+        limits: list = []  # the envelope's verdict on the path flown
+        speed = self._start_speed(inputs, d)
+        path = np.asarray(d.path, dtype=float)
+        profile = self._profile(path, d, speed, inputs, limits)
+        last = self.last_plan
+        if limits and profile[4][0] < speed - P.envelope_brake_mps2 * P.plan_period_s and last is not None \
+                and last.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and len(last.local_path) >= 2:
+            # [decision] a new path the vehicle cannot take at its speed (it asks for a harder slowdown than the
+            # envelope's braking, as a turn planned just ahead does): the rest of the last path, which was
+            # feasible, while it is the less abrupt of the two. At 2-3 m/s the vehicle overshot such turns.
+            xy = np.asarray(inputs.position, dtype=float)[:2]
+            k = int(np.argmin(np.hypot(*(last.local_path - xy).T)))
+            rest = np.vstack([xy, last.local_path[k + 1:]])
+            kept_limits: list = []
+            kept = self._profile(rest, d, speed, inputs, kept_limits)
+            if kept and kept[4][0] > profile[4][0] + 1e-6:
+                d = Decision(Mode(last.mode), rest, Scenario(last.scenario), Case(last.case), last.local_target,
+                             last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed")
+                path, profile, limits = rest, kept, kept_limits
         self.mode = d.mode
         self.last_plan = LocalPlan(
             t_s=float(inputs.t_s), mode=str(d.mode), scenario=int(d.scenario), case=int(d.case),
             local_target=None if d.target is None else np.asarray(d.target, dtype=float),
             local_astar=np.asarray(d.astar, dtype=float), local_path=path, altitude_m=self.altitude_m,
-            u_do=u_here, reason=d.reason, stop_at_end=d.stop_at_end, _profile=profile)
+            u_do=u_here, reason=d.reason, stop_at_end=d.stop_at_end,
+            speed_limit_mps=float(min(limits[0].v[0], P.cruise_mps)) if limits else None,
+            limited_by=limits[0].limited_by if limits else "", _profile=profile)
         return self.last_plan
+
+    def _start_speed(self, inputs: PlannerInputs, d: Decision) -> float:
+        """The speed a new plan starts from: what the last plan commands now.
+
+        [decision] Not the measured one: the vehicle lags its setpoint, and each plan restarting from the lagging
+        speed never got it going. A HOLD brakes from the measured speed, and so does a plan after a gap.
+        """
+        last = self.last_plan
+        if last is not None and last.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and len(last.local_path) >= 2 \
+                and d.mode != Mode.HOLD and inputs.t_s - last.t_s <= 2.5 * self.params.plan_period_s:
+            return float(np.hypot(*last.setpoint_at(inputs.t_s).velocity[:2]))
+        return float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
+
+    def _profile(self, path: np.ndarray, d: Decision, speed: float, inputs: PlannerInputs, limits: list) -> tuple:
+        """plan.path_profile of `path`, within the envelope (its verdict appended to `limits`) unless a HOLD (it
+        brakes along a path found free) or at the goal."""
+        P = self.params
+        if len(path) < 2:
+            return ()
+        def envelope(pts, s):
+            limits.append(self.envelope.limit(pts, s, self._obstacles, np.asarray(inputs.scan.position)[:2],
+                                              inputs.tracks, inputs.t_s - inputs.state_stamp_s))
+            return limits[-1]
+
+        bounded = d.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and inputs.scan is not None
+        return path_profile(path, P.cruise_mps, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end,
+                            P.lateral_acc_mps2, turn_brake_mps2=P.envelope_brake_mps2, v0_mps=speed,
+                            accel_mps2=P.accel_mps2, envelope=envelope if bounded else None)
 
 
 class LocalPlanner(_LocalPlannerBase):
@@ -158,6 +237,9 @@ class LocalPlanner(_LocalPlannerBase):
         blocking = self.static.blocking(xy, grid, unknown_pts)
         if blocking:
             target, case = self.static.target(xy, grid, blocking)
+            kept = self._keep_avoidance(xy, grid, target, cloud, v_dir)
+            if kept is not None:
+                return kept, u_here
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, case) if target is not None else None
             return d or self.hold.decide(inputs, "no way past the obstacle on the path", self.last_plan), u_here
 
@@ -176,6 +258,31 @@ class LocalPlanner(_LocalPlannerBase):
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, Case.BEHIND) if target is not None else None
             return d or self.hold.decide(inputs, "global path blocked", self.last_plan), u_here
         return Decision(Mode.FOLLOW_GLOBAL, path, scenario, reason=why), u_here
+
+
+    def _keep_avoidance(self, xy, grid: LocalGrid, target, cloud, v_dir) -> Decision | None:
+        """The rollout along the last AVOID_STATIC plan's A* waypoints, while they stay free and lead to the same
+        target (A* runs again when they do not).
+
+        [decision] Round an obstacle met head-on both sides are equally short: A* took one, then the other,
+        cycle after cycle, and at 3 m/s the vehicle flew the average of the two, into the obstacle.
+        """
+        P = self.params
+        last = self.last_plan
+        if last is None or last.mode != Mode.AVOID_STATIC or target is None or last.local_target is None \
+                or np.hypot(*(last.local_target - target)) > 1e-6 or len(last.local_astar) < 2:
+            return None
+        wps = last.local_astar
+        k = int(np.argmin(np.hypot(*(wps - xy).T)))
+        wps = np.vstack([xy, wps[k + 1:]]) if k + 1 < len(wps) else np.vstack([xy, wps[-1]])
+        ahead = wps[np.hypot(*(wps - xy).T) > P.inflate_m + grid.cell_m]  # the vehicle may stand in a zone
+        if len(ahead) == 0 or grid.blocked_at(ahead).any():
+            return None
+        path, why = self.paths.rollout(xy, wps, cloud, grid, v_dir, P.d_A, self.path.goal)
+        if why == "collision" or len(path) < 2:
+            return None
+        return Decision(Mode.AVOID_STATIC, path, Scenario.ON_PATH, Case(last.case), last.local_target.copy(),
+                        wps, why)
 
 
 class APFLocalPlanner(_LocalPlannerBase):

@@ -31,11 +31,16 @@ class Hold:
             # cruise speed every cycle and joined to the vehicle's position with a kink: the curvature
             # feed-forward asked for up to 5 m/s^2 (MPC_ACC_HOR is 3) and the vehicle cut inside the curve,
             # towards what it had stopped for (map4 under agpf up: clearance 0.30 m)
-            brake = self.params.stale_brake_mps2 if why.startswith("stale") else self.params.brake_mps2
+            P = self.params
+            brake = P.stale_brake_mps2 if why.startswith("stale") else P.brake_mps2
             ahead = last.local_path[k + 1:]
             ahead = ahead[np.hypot(*(ahead - xy).T) > 0.1]
             speed = float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
-            rest = cut_polyline(np.vstack([xy, ahead]), speed * speed / (2.0 * brake) + 0.05)
+            way = np.vstack([xy, ahead])
+            room = float(np.hypot(*np.diff(way, axis=0).T).sum()) - 0.05
+            # faster than brake_mps2 can stop within what is left of the path: as hard as the envelope counts on
+            brake = max(brake, min(speed * speed / (2.0 * max(room, 0.01)), P.envelope_brake_mps2))
+            rest = cut_polyline(way, speed * speed / (2.0 * brake) + 0.05)
             if len(rest) >= 2 and float(np.hypot(*np.diff(rest, axis=0).T).sum()) > 0.02:
                 self._at = None
                 return Decision(Mode.HOLD, rest, reason=why, stop_at_end=True, brake_mps2=brake)

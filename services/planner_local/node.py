@@ -16,6 +16,8 @@ scan of t may or may not be here yet: it is left for the next cycle).
 from __future__ import annotations
 
 import bisect
+import dataclasses
+import logging
 import math
 import time
 from collections import deque
@@ -28,6 +30,8 @@ from shared.planning.params import parse_settings, replace_from_strings
 from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
 from shared.types import Setpoint
+
+log = logging.getLogger("agpf.planner_local")
 
 PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agpf/{vid}/event"
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
@@ -56,12 +60,19 @@ class LocalNode:
         pairs = parse_settings(self.settings)
         self.rate_hz = float(pairs.pop("plan_rate_hz", 10.0))
         self.planner_kind = pairs.pop("planner", "agpf")
-        self.params = replace_from_strings(LocalParams(), pairs)
+        self.params = dataclasses.replace(replace_from_strings(LocalParams(), pairs), plan_period_s=1.0 / self.rate_hz)
         self.world = world
         self.known = known or KnownMap.build(world)
         self.core = local_planner(self.planner_kind, self.known.grid, world.bounds_min, world.bounds_max,
                                   world.altitude_m, self.params)
         self.period = 1.0 / self.rate_hz
+        wished, allowed = self.core.requested.cruise_mps, self.core.params.cruise_mps
+        self._limited = None  # a cruise speed the envelope does not allow: said once, in an event and the log
+        if allowed < wished - 1e-9:
+            self._limited = {"requested_mps": wished, "allowed_mps": allowed,
+                             "reason": f"stopping within the {self.core.params.lidar_range_m:g} m LiDAR range"}
+            log.warning("cruise_mps=%g is more than the vehicle can stop within its %g m LiDAR range: flying at "
+                        "most %.2f m/s", wished, self.core.params.lidar_range_m, allowed)
         self.scan = self.tracks = self.state = self.global_msg = None  # what the last cycle used
         self._scans: deque = deque(maxlen=HISTORY + 1)  # (message, decoded), sorted by stamp
         self._tracks: deque = deque(maxlen=HISTORY + 1)
@@ -175,6 +186,10 @@ class LocalNode:
         self.plan = plan
         out = [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
+        if self._limited is not None:
+            out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",
+                                "detail": self._limited}))
+            self._limited = None
         if plan.mode != self.mode:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "MODE",
                                 "detail": {"mode": plan.mode, "previous": self.mode, "reason": plan.reason}}))

@@ -71,6 +71,16 @@ class LocalParams:
     brake_mps2: float = 0.8  # deceleration towards the goal
     stale_brake_mps2: float = 2.0  # deceleration of a HOLD on stale input (the planner is blind)
     lateral_acc_mps2: float = 1.5  # centripetal acceleration allowed in turns (half PX4's MPC_ACC_HOR, 3 m/s^2)
+    accel_mps2: float = 1.5  # the setpoint speeds up from the vehicle's speed at most this fast (half MPC_ACC_HOR)
+    # the safety envelope (envelope.py): what the vehicle can stop within bounds its speed, whatever cruise_mps says
+    vehicle_radius_m: float = 0.3  # the vehicle's body (the collision threshold)
+    envelope_brake_mps2: float = 2.0  # braking the envelope counts on (2/3 of MPC_ACC_HOR); also ahead of turns
+    loop_delay_s: float = 0.45  # before braking starts, besides the planning period: vehicle_sim's stale limit
+    # 0.3 s + MAVLink 0.02 s + the thrust's response 0.13 s
+    plan_period_s: float = 0.1  # the planning period (planner_local sets it from plan_rate_hz)
+    near_time_s: float = 0.5  # near obstacles the speed is at most (clearance - vehicle radius) / near_time_s
+    reference_tol_m: float = 0.2  # a cycle plans from the last plan's setpoint, at most this far from the vehicle
+    speed_margin_s: float = 0.05  # danger_m and inflate_m grow by this (m per m/s) above 1 m/s
     return_gain: float = 1.0  # return target return_gain x d_N ahead of the nearest path point (Fig. 18)
     global_spacing_m: float = 0.1  # the global path is resampled to waypoints at this spacing
     known_margin_m: float = 0.25  # a return within this of a known obstacle belongs to it
@@ -94,7 +104,8 @@ class LocalParams:
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v}")
         for name in ("cell_m", "map_size_m", "lidar_range_m", "local_path_length_m", "l_O", "d_O", "delta_m",
                      "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "lateral_acc_mps2", "global_spacing_m",
-                     "goal_tol_m", "stale_s"):
+                     "goal_tol_m", "stale_s", "accel_mps2", "vehicle_radius_m", "envelope_brake_mps2",
+                     "plan_period_s", "near_time_s"):
             if not getattr(self, name) > 0:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         if not self.map_size_m > 2 * self.lidar_range_m:
@@ -103,6 +114,8 @@ class LocalParams:
             raise ParameterError("d_m", "must not exceed R_L (Eq. 19)")
         if not 0 < self.c_deg <= 90:
             raise ParameterError("c_deg", f"must be in (0, 90], got {self.c_deg}")
+        if not self.danger_m > self.vehicle_radius_m:
+            raise ParameterError("danger_m", f"must exceed the vehicle radius {self.vehicle_radius_m} m")
         if self.arc_samples < 3:
             raise ParameterError("arc_samples", "must be >= 3")
         return self

@@ -60,6 +60,8 @@ class LocalPlan:
     u_do: float | None  # U_DO at the vehicle of the most threatening track (Eq. 18)
     reason: str = ""  # why (e.g. the rollout's end, or why HOLD)
     stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
+    speed_limit_mps: float | None = None  # the safety envelope's speed at the vehicle (envelope.py)
+    limited_by: str = ""  # what holds the vehicle below the wished speed ("" when nothing)
     _profile: tuple = field(default=(), repr=False, compare=False)
 
     def setpoint_at(self, t_s: float) -> Setpoint:
@@ -70,19 +72,19 @@ class LocalPlan:
         path = self.local_path
         if self.mode == "GOAL_REACHED" or len(path) < 2:
             return Setpoint(np.array([path[-1, 0], path[-1, 1], z]), np.zeros(3), np.zeros(3))
-        s, pts, tangents, curvature, v_limit = self._profile
+        s, pts, tangents, curvature, v_limit, along_acc = self._profile
         travelled = self._travelled(max(t_s - self.t_s, 0.0))
         i = min(int(np.searchsorted(s, travelled)), len(s) - 1)
         speed = float(np.interp(travelled, s, v_limit))
         vel = np.array([speed * tangents[i, 0], speed * tangents[i, 1], 0.0])
-        if self.mode == "HOLD" and self.reason.startswith("stale"):  # braking blind: the along-track
-            # deceleration v dv/ds as feed-forward, and no turn
-            # feed-forward, which would take the acceleration the brake needs (MPC_ACC_HOR)
-            dv_ds = float(np.interp(travelled, s, np.gradient(v_limit, s))) if len(s) >= 2 else 0.0
-            along = speed * dv_ds * tangents[i]
+        # [decision] the along-track acceleration v dv/ds as feed-forward: without it the velocity loop
+        # (MPC_XY_VEL_P_ACC 1.8: tau 0.55 s) lagged a braking setpoint by ~1 m/s at 3 m/s, into the obstacle
+        along = float(np.interp(travelled, s, along_acc)) * tangents[i]
+        if self.mode == "HOLD" and self.reason.startswith("stale"):  # braking blind: no turn feed-forward,
+            # which would take the acceleration the brake needs (MPC_ACC_HOR)
             return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([along[0], along[1], 0.0]))
         normal = np.array([-tangents[i, 1], tangents[i, 0]])
-        acc = speed * speed * curvature[i] * normal
+        acc = speed * speed * curvature[i] * normal + along
         return Setpoint(np.array([pts[i, 0], pts[i, 1], z]), vel, np.array([acc[0], acc[1], 0.0]))
 
     def _travelled(self, tau_s: float, dt_s: float = 0.02) -> float:
@@ -98,15 +100,28 @@ class LocalPlan:
 
 
 def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy, stop_at_end: bool,
-                  lateral_acc_mps2: float, spacing_m: float = 0.05) -> tuple:
-    """Arc length, points, unit tangents, signed curvature and speed limit along a resampled path.
+                 lateral_acc_mps2: float, spacing_m: float = 0.05, turn_brake_mps2: float | None = None,
+                 v0_mps: float | None = None, accel_mps2: float = 1.5, envelope=None) -> tuple:
+    """Arc length, points, unit tangents, signed curvature, speed limit and along-track acceleration along a
+    resampled path.
 
     The speed limit is the cruise speed, at most sqrt(lateral_acc / |curvature|) in turns (the feed-forward
-    v^2 kappa stays within what the vehicle can fly), slowing at brake_mps2 into the goal, into a HOLD's stop
-    and ahead of every turn."""
+    v^2 kappa stays within what the vehicle can fly), slowing at brake_mps2 into the goal and into a HOLD's stop,
+    at turn_brake_mps2 ahead of every turn; within `envelope(pts, s)` (envelope.py: the profile ends at its
+    free distance); from the vehicle's speed v0_mps on, speeding up at most at accel_mps2."""
     pts = resample_polyline(path, spacing_m)
     if len(pts) < 2:
-        return np.zeros(1), pts, np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1)
+        return np.zeros(1), pts, np.array([[1.0, 0.0]]), np.zeros(1), np.zeros(1), np.zeros(1)
+    # [decision] the path flown is the local path averaged over the way the vehicle covers in 0.3 s (at least 5
+    # points), from the vehicle on: at 3 m/s the rollout's wiggles, which the vehicle never flies, held the
+    # speed to ~1 m/s through the lateral limit. The envelope judges these points, the ones flown.
+    half = max(2, int(round(0.15 * cruise_mps / spacing_m)))
+    if len(pts) > 2 * half + 1 and half > 2:
+        kernel = np.ones(2 * half + 1) / (2 * half + 1)
+        padded = np.pad(pts, ((half, half), (0, 0)), mode="reflect", reflect_type="odd")
+        smooth = np.column_stack([np.convolve(padded[:, k], kernel, mode="valid") for k in (0, 1)])
+        smooth[0] = pts[0]
+        pts = smooth
     d = np.gradient(pts, axis=0)
     norm = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
     tangents = d / norm[:, None]
@@ -114,10 +129,16 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
     if len(pts) >= 5:
         heading = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
         curvature = np.gradient(heading, s, edge_order=1)
-        curvature = np.convolve(np.pad(curvature, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+        curvature = np.convolve(np.pad(curvature, half, mode="edge"), np.ones(2 * half + 1) / (2 * half + 1),
+                                mode="valid")
     else:
         curvature = np.zeros(len(pts))
     v_limit = np.full(len(pts), float(cruise_mps))
+    if envelope is not None:
+        limit = envelope(pts, s)
+        keep = max(int(np.searchsorted(s, limit.free_m + 1e-9, side="right")), 2)
+        s, pts, tangents, curvature = s[:keep], pts[:keep], tangents[:keep], curvature[:keep]
+        v_limit = np.minimum(v_limit[:keep], limit.v[:keep])
     if goal_xy is not None:  # slow down into the goal whatever the mode
         v_limit = np.minimum(v_limit, np.sqrt(2.0 * brake_mps2 * np.hypot(*(pts - goal_xy).T)))
     if stop_at_end:
@@ -127,9 +148,17 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
     # towards the obstacle the path went round (map4 under agpf up --rate 5: clearance 0.30 m)
     v_limit = np.minimum(v_limit, np.sqrt(lateral_acc_mps2 / np.maximum(np.abs(curvature), 1e-9)))
     ds = np.diff(s)
+    turn_brake = brake_mps2 if turn_brake_mps2 is None else turn_brake_mps2
     for i in range(len(v_limit) - 2, -1, -1):  # brake ahead of a turn, not in it
-        v_limit[i] = min(v_limit[i], math.sqrt(v_limit[i + 1] ** 2 + 2.0 * brake_mps2 * ds[i]))
-    return s, pts, tangents, curvature, v_limit
+        v_limit[i] = min(v_limit[i], math.sqrt(v_limit[i + 1] ** 2 + 2.0 * turn_brake * ds[i]))
+    if v0_mps is not None:  # [decision] no step in the setpoint's speed: from the vehicle's own, within accel_mps2
+        v_limit[0] = min(v_limit[0], float(v0_mps))
+        for i in range(1, len(v_limit)):
+            v_limit[i] = min(v_limit[i], math.sqrt(v_limit[i - 1] ** 2 + 2.0 * accel_mps2 * ds[i - 1]))
+    # the along-track acceleration v dv/ds = d(v^2 / 2) / ds, within what the passes asked of the vehicle
+    along = np.gradient(0.5 * v_limit ** 2, s) if len(s) >= 2 else np.zeros(len(s))
+    along = np.clip(along, -max(brake_mps2, turn_brake), accel_mps2 if v0_mps is not None else turn_brake)
+    return s, pts, tangents, curvature, v_limit, along
 
 
 def cut_polyline(path: np.ndarray, length_m: float) -> np.ndarray:

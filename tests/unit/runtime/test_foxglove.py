@@ -96,7 +96,9 @@ def test_foxglove_messages_carry_the_recorded_data(exported):
         assert laser["start_angle"] == scan["angle_min_rad"]
         assert [laser["pose"]["position"][k] for k in "xyz"] == scan["position"]
     # dyn1: its sphere moves, so it is drawn from sim/truth where it is at each moment
-    truth = topics["agpf/sim/truth"]
+    # (from the first world/known on: the scene knows an obstacle's size from the world)
+    known_from = topics["agpf/uav0/world/known"][0][0]
+    truth = [(t, msg) for t, msg in topics["agpf/sim/truth"] if t >= known_from]
     moving = [e for _, u in topics["foxglove/obstacles"] for e in u["entities"] if e["id"] == "moving/d1"]
     assert len(moving) == len(truth)
     first = next(o for o in truth[0][1]["obstacles"] if o["id"] == "d1")

@@ -1,0 +1,110 @@
+"""The safety envelope (services/planner_local/envelope.py): what the vehicle can stop within bounds its speed."""
+
+import numpy as np
+import pytest
+
+from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs, Scan
+from services.planner_local.envelope import SpeedEnvelope, max_open_speed, speed_scaled, stopping_distance, v_stop
+from services.planner_local.node import LocalNode
+from services.planner_local.plan import path_profile
+from services.sensor_sim.lidar import LidarSim
+from shared.planning.planners import KnownMap, plan
+from shared.types import Track
+from shared.world.model import parse_world
+
+OPEN = {"name": "open", "bounds": {"min": [-1, -1], "max": [21, 5]}, "altitude": 3, "start": [0, 2, 3],
+        "goal": [20, 2, 3], "obstacles": []}
+
+
+def test_v_stop_is_the_speed_whose_stopping_distance_is_the_room():
+    for v in (0.5, 1.0, 3.0, 7.0):
+        d = stopping_distance(v, 2.0, 0.55)
+        assert float(v_stop(d, 2.0, 0.55)) == pytest.approx(v)
+    assert float(v_stop(0.0, 2.0, 0.55)) == 0.0
+
+
+def test_a_cruise_speed_beyond_what_the_lidar_range_allows_is_limited_and_reported():
+    world = parse_world(OPEN)
+    node = LocalNode(world, ["cruise_mps=10"])
+    allowed = node.core.params.cruise_mps
+    assert allowed == pytest.approx(max_open_speed(node.core.requested)) and 2.5 < allowed < 4.0
+    # the local path is long enough to stop within, and stays in the observed disc
+    P = node.core.params
+    assert P.local_path_length_m >= stopping_distance(allowed, P.envelope_brake_mps2, 0.55) - 1e-9
+    assert P.local_path_length_m <= P.lidar_range_m
+    assert node._limited == {"requested_mps": 10.0, "allowed_mps": allowed,
+                             "reason": "stopping within the 5 m LiDAR range"}
+    # the paper's speed is flown as set, with Table 4's 0.8 m local path
+    P1 = speed_scaled(LocalParams().validate())
+    assert P1.cruise_mps == 1.0 and P1.local_path_length_m == pytest.approx(0.8, abs=0.01)
+
+
+def _envelope(doc):
+    world = parse_world(doc)
+    known = KnownMap.build(world)
+    P = speed_scaled(LocalParams(cruise_mps=3.0).validate())
+    from services.planner_local.local_grid import KnownLayers
+    layers = KnownLayers.build(known.grid, P.danger_m)
+    return P, SpeedEnvelope(P, layers.distance_m, known.grid.origin, known.grid.cell_m)
+
+
+def test_the_profile_stops_short_of_an_obstacle_on_the_path():
+    P, env = _envelope(OPEN)
+    path = np.column_stack([np.linspace(0, 4, 81), np.full(81, 2.0)])
+    wall = np.column_stack([np.full(21, 3.0), np.linspace(1.0, 3.0, 21)])  # returns across the path at x = 3
+
+    prof = path_profile(path, P.cruise_mps, P.brake_mps2, None, False, P.lateral_acc_mps2,
+                        turn_brake_mps2=P.envelope_brake_mps2, v0_mps=3.0, accel_mps2=P.accel_mps2,
+                        envelope=lambda pts, s: env.limit(pts, s, wall, np.array([0.0, 2.0]), (), 0.0))
+    s, pts, v = prof[0], prof[1], prof[4]
+    assert pts[-1, 0] <= 3.0 - P.danger_m + 0.06  # the profile ends before the danger zone
+    assert v[-1] == pytest.approx(0.0, abs=0.05)
+    # at every point the vehicle could still stop in the room left, after the loop's delay
+    assert np.all(stopping_distance(v, P.envelope_brake_mps2, 0.55) <= s[-1] - s + 1e-6)
+    # and the vehicle's speed falls no faster than the envelope's braking (no step in the setpoint)
+    assert v[0] < 3.0 and np.all(np.diff(v ** 2) / (2 * np.diff(s)) >= -P.envelope_brake_mps2 - 1e-6)
+
+
+def test_a_scan_falling_behind_slows_the_vehicle_by_itself():
+    """The observed disc is centred where the scan was taken: a vehicle flying on from there has less room."""
+    P, env = _envelope(OPEN)
+    path = np.column_stack([np.linspace(3, 7, 81), np.full(81, 2.0)])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    fresh = env.limit(path, s, np.zeros((0, 2)), np.array([3.0, 2.0]), (), 0.0)
+    stale = env.limit(path, s, np.zeros((0, 2)), np.array([1.0, 2.0]), (), 0.0)
+    assert fresh.limited_by == "" and stale.limited_by == "observed range"
+    assert stale.free_m < fresh.free_m and stale.v[0] < fresh.v[0]
+
+
+def test_a_moving_obstacle_crossing_ahead_ends_the_free_distance_where_it_will_be():
+    P, env = _envelope(OPEN)
+    path = np.column_stack([np.linspace(0, 4, 81), np.full(81, 2.0)])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    # a sphere 1 s (at 3 m/s) up the path, 1.5 m to the side, coming across at 1.5 m/s
+    crossing = Track("d", np.array([3.0, 0.5]), np.array([0.0, 1.5]), 0.3)
+    away = Track("d", np.array([3.0, 0.5]), np.array([0.0, -1.5]), 0.3)
+    hit = env.limit(path, s, np.zeros((0, 2)), np.array([0.0, 2.0]), (crossing,), 0.0)
+    clear = env.limit(path, s, np.zeros((0, 2)), np.array([0.0, 2.0]), (away,), 0.0)
+    assert hit.limited_by == "moving obstacle" and hit.free_m < 3.0
+    assert clear.free_m == pytest.approx(s[-1])
+
+
+def test_the_planner_at_cruise_10_never_commands_more_than_it_can_stop_within():
+    """A cycle of the planner itself, at a wish of 10 m/s in the open: the setpoint speed stays within the
+    envelope and the vehicle-side guard's limit."""
+    world = parse_world(OPEN)
+    known = KnownMap.build(world)
+    lp = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m,
+                      LocalParams(cruise_mps=10.0))
+    lp.set_global_path(plan("agpf", known).path)
+    lidar = LidarSim(world)
+    speed, x = 0.0, 2.0
+    for k in range(40):
+        t = 0.1 * k
+        pos = np.array([x, 2.0, 3.0])
+        scan = Scan(t, lidar.scan(t, pos), lidar.params.beam_angles_rad(), pos)
+        p = lp.step(PlannerInputs(t, pos, np.array([speed, 0.0, 0.0]), t, scan, ()))
+        speed = float(np.hypot(*p.setpoint_at(t + 0.1).velocity[:2]))
+        x += 0.1 * speed
+        assert speed <= lp.params.cruise_mps + 1e-6 < 5.0
+    assert speed > 0.9 * lp.params.cruise_mps  # and it does fly at what the envelope allows
