@@ -246,9 +246,16 @@ def bench_speed(n: int, seed: int, speeds=SPEEDS_MPS, settings_list: list[str] |
     warm_up_loop()
     out = {"bench": "speed", "n": n, "seed": seed, "settings": settings_list or [], "targets": SPEED_TARGETS,
            "speeds": []}
+    planner_log = logging.getLogger("agpf.planner_local")
     for v in speeds:
         settings = Settings.from_list([f"cruise_mps={v:g}", *(settings_list or [])])
         rows, cycles = [], []
+        level = planner_log.level
+        allowed = min(v, _open_speed(settings))
+        if allowed < v:
+            log.warning("cruise %g m/s is more than the vehicle can stop within its LiDAR range: the envelope "
+                        "flies at most %.2f m/s", v, _open_speed(settings))
+            planner_log.setLevel(logging.ERROR)  # (said once here, not in every flight)
         for i in range(n):
             world = parse_world(random_scenario_doc(seed + i, cruise_mps=v))
             run = run_sim(world, "agpf", settings)
@@ -258,9 +265,10 @@ def bench_speed(n: int, seed: int, speeds=SPEEDS_MPS, settings_list: list[str] |
                              "reached_goal", "collided", "min_clearance_m", "mean_speed_mps", "max_speed_mps",
                              "sim_time_s", "speed_limited_s")}})
             cycles += [c for mode, c in run.cycles if mode != "GOAL_REACHED"]
+        planner_log.setLevel(level)
         ok = [r for r in rows if r["ok"]]
         flown = sum(r["sim_time_s"] for r in rows)
-        row = {"cruise_mps": v, "success_rate": len(ok) / max(n, 1), "collisions": sum(r["collided"] for r in rows),
+        row = {"cruise_mps": v, "envelope_open_mps": allowed, "success_rate": len(ok) / max(n, 1), "collisions": sum(r["collided"] for r in rows),
                "with_moving_obstacle": sum(r["moving"] for r in rows),
                "mean_speed_mps": float(np.mean([r["mean_speed_mps"] for r in ok])) if ok else None,
                "max_speed_mps": max((r["max_speed_mps"] for r in rows), default=None),
@@ -275,6 +283,11 @@ def bench_speed(n: int, seed: int, speeds=SPEEDS_MPS, settings_list: list[str] |
                  row["collisions"], "—" if row["mean_speed_mps"] is None else f"{row['mean_speed_mps']:.2f}")
     _print_speed(out)
     return out
+
+
+def _open_speed(settings) -> float:
+    from services.planner_local.envelope import max_open_speed
+    return max_open_speed(settings.local.validate())
 
 
 def _print_speed(out: dict) -> None:

@@ -220,15 +220,18 @@ class LocalPlanner(_LocalPlannerBase):
             wps, path, why = made
             return Decision(mode, path, scenario, case, np.asarray(target, dtype=float), wps, why)
 
-        # Scenario 3: a dynamic obstacle approaching (Eq. 18)
-        threat, u_here = self.dynamic.threat(xy, v, inputs.tracks)
+        # Scenario 3: a dynamic obstacle approaching (Eq. 18), judged by the vehicle's measured motion (the
+        # reference's velocity turns with each new plan: the threat came and went cycle by cycle)
+        measured = self._measured or inputs
+        v_meas = np.asarray(measured.velocity, dtype=float)
+        threat, u_here = self.dynamic.threat(xy, v_meas, inputs.tracks)
         if threat is not None:
-            forward = self.path.forward(xy, v)
-            for target in self.dynamic.targets(xy, v, threat, grid, forward):
+            forward = self.path.forward(xy, v_meas)
+            for target in self.dynamic.targets(xy, v_meas, threat, grid, forward):
                 d = via_astar(target, Mode.AVOID_DYNAMIC, Scenario.DYNAMIC)
                 if d is not None:
                     return d, u_here
-            evasion = self.dynamic.evasion(xy, v, threat, grid, forward)
+            evasion = self.dynamic.evasion(xy, v_meas, threat, grid, forward)
             if evasion is not None:
                 target, path = evasion
                 return Decision(Mode.AVOID_DYNAMIC, path, Scenario.DYNAMIC, target=target, reason="evade"), u_here

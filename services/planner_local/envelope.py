@@ -79,6 +79,15 @@ def speed_scaled(P: LocalParams) -> LocalParams:
         behind_margin_m=max(P.behind_margin_m, P.behind_margin_m * v))
 
 
+def static_returns(points: np.ndarray, tracks, P: LocalParams) -> np.ndarray:
+    """The points not on a moving track (within its radius + track_exclusion_m)."""
+    keep = np.ones(len(points), dtype=bool)
+    for tr in tracks:
+        if math.hypot(*tr.velocity) >= P.dyn_min_speed_mps:
+            keep &= np.hypot(*(points - np.asarray(tr.position, dtype=float)[:2]).T) > tr.radius_m + P.track_exclusion_m
+    return points[keep] if len(points) else points
+
+
 @dataclass(frozen=True)
 class EnvelopeLimit:
     v: np.ndarray  # speed limit at each profile point
@@ -111,9 +120,13 @@ class SpeedEnvelope:
 
     def limit(self, pts: np.ndarray, s: np.ndarray, obstacle_pts: np.ndarray, scan_xy, tracks,
               state_age_s: float) -> EnvelopeLimit:
-        """The envelope's speed limit along a profile (points pts at arc lengths s)."""
+        """The envelope's speed limit along a profile (points pts at arc lengths s).
+
+        [decision] The returns of a moving obstacle count through its prediction only: held to a crawl by
+        the clearance rule while it evaded one, the vehicle was caught (seed 1016 at 1 m/s)."""
         P = self.params
         a, t_d = P.envelope_brake_mps2, delay_s(P, state_age_s)
+        obstacle_pts = static_returns(obstacle_pts, tracks, P)
         clear = self.clearance(pts, obstacle_pts)
         danger = clear < P.danger_m
         lead = int(np.argmin(danger)) if not danger.all() else len(danger)  # a danger zone the vehicle is in
@@ -121,6 +134,9 @@ class SpeedEnvelope:
         hit = np.nonzero(danger[lead:])[0]
         if len(hit):
             free_m, why = float(s[lead + hit[0]]), "obstacle"
+        deeper = np.nonzero(clear[:lead] < clear[0] - 0.02)[0]  # out of a danger zone, never further in
+        if len(deeper):
+            free_m, why = float(s[deeper[0]]), "obstacle"
         if scan_xy is not None:
             out = np.nonzero(np.hypot(*(pts - scan_xy).T) > P.lidar_range_m - P.danger_m)[0]
             if len(out) and s[out[0]] < free_m:
@@ -129,8 +145,8 @@ class SpeedEnvelope:
         if k is not None and s[k] < free_m:
             free_m, why = float(s[k]), "moving obstacle"
         v_free = v_stop(free_m - s, a, t_d)
-        v_near = np.maximum((clear - P.vehicle_radius_m) / P.near_time_s, CRAWL_MPS)
-        v_near[:lead] = CRAWL_MPS
+        v_near = np.maximum((clear - P.vehicle_radius_m) / P.near_time_s, 0.0)
+        v_near[:lead] = CRAWL_MPS  # leaving the danger zone the vehicle stands in
         v = np.minimum(v_free, v_near)
         if v[0] >= P.cruise_mps - 0.05:
             why = ""

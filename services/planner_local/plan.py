@@ -121,7 +121,10 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
         padded = np.pad(pts, ((half, half), (0, 0)), mode="reflect", reflect_type="odd")
         smooth = np.column_stack([np.convolve(padded[:, k], kernel, mode="valid") for k in (0, 1)])
         smooth[0] = pts[0]
-        pts = smooth
+        step = np.hypot(*np.diff(smooth, axis=0).T)
+        pts = smooth[np.concatenate([[True], step > 1e-6])]  # a path folding back can average points together
+        if len(pts) < 2:
+            pts = resample_polyline(path, spacing_m)
     d = np.gradient(pts, axis=0)
     norm = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
     tangents = d / norm[:, None]
