@@ -13,6 +13,7 @@ as a REJECTED event with the counts per key.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
@@ -157,11 +158,20 @@ def _exit_with_parent(stop: threading.Event, parent_pid: int, poll_s: float = 0.
     stop has not ended the process by then."""
     while not stop.wait(poll_s):
         if os.getppid() != parent_pid:
-            logging.getLogger("agpf.service").warning("the supervisor (pid %d) is gone: stopping", parent_pid)
-            stop.set()
-            time.sleep(PARENT_GONE_GRACE_S)
-            sys.stderr.flush()
-            os._exit(0)
+            try:
+                logging.getLogger("agpf.service").warning("the supervisor (pid %d) is gone: stopping", parent_pid)
+                stop.set()
+                time.sleep(PARENT_GONE_GRACE_S)
+                _flush_stderr()
+            finally:  # whatever the logging or the flush did (the supervisor's end of the stderr pipe is gone)
+                os._exit(0)
+
+
+def _flush_stderr() -> None:
+    """Flush stderr, whose reader may be gone: a BrokenPipeError here ended the thread that was to exit the
+    process, and the service outlived its killed supervisor."""
+    with contextlib.suppress(OSError, ValueError):
+        sys.stderr.flush()
 
 
 def _close_or_exit(bus, code: int) -> None:
@@ -172,7 +182,7 @@ def _close_or_exit(bus, code: int) -> None:
     closer.join(CLOSE_WAIT_S)
     if closer.is_alive():
         logging.getLogger("agpf.service").warning("the bus did not close within %.0f s: exiting", CLOSE_WAIT_S)
-        sys.stderr.flush()
+        _flush_stderr()
         os._exit(code)
 
 
