@@ -18,6 +18,7 @@ event decides it.
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import os
 import signal
@@ -55,12 +56,22 @@ def compose_services(path: Path = ROOT / "compose.yaml") -> dict[str, dict]:
     return out
 
 
-def _pdeathsig():
+def _pdeathsig(sig: int = signal.SIGTERM) -> None:
     """In the child: die with the parent (Linux prctl PR_SET_PDEATHSIG)."""
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, sig)
     except OSError:
         pass
+
+
+def _death_signal(name: str) -> int:
+    """What a child gets when the supervisor dies: the recorder SIGTERM (it closes its file), the others
+    SIGKILL (nothing to save).
+
+    [decision] On SIGTERM, and with a watcher thread of their own, services still outlived a killed
+    supervisor in about 1 heavy run in 3 (sensor_sim, planner_global: a main thread held in native code
+    keeps Python's handler and the watcher from running); the kernel's SIGKILL needs neither."""
+    return signal.SIGTERM if name == "recorder" else signal.SIGKILL
 
 
 @dataclass
@@ -77,8 +88,8 @@ class Child:
     def start(self) -> None:
         logf = open(self.log_path, "ab")
         env = {**os.environ, PARENT_ENV: str(os.getpid())}  # the child also watches for this process to go
-        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.PIPE, preexec_fn=_pdeathsig, env=env,
-                                     cwd=ROOT)
+        self.proc = subprocess.Popen(self.argv, stdout=logf, stderr=subprocess.PIPE, env=env, cwd=ROOT,
+                                     preexec_fn=functools.partial(_pdeathsig, _death_signal(self.name)))
         self.pids.append(self.proc.pid)
         threading.Thread(target=self._echo, args=(self.proc, logf), daemon=True).start()
 
