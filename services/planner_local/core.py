@@ -55,7 +55,7 @@ class _LocalPlannerBase:
         self.requested = (params or LocalParams()).validate()
         self.params = speed_scaled(self.requested)  # cruise_mps within the envelope, margins at that speed
         self.known = KnownLayers.build(known_grid, self.params.danger_m)
-        self.envelope = SpeedEnvelope(self.params, self.known.distance_m, known_grid.origin, known_grid.cell_m)
+        self.envelope = SpeedEnvelope(self.params, self.known)
         self._obstacles = np.zeros((0, 2))  # this cycle's returns and remembered ones (the envelope's map)
         self._measured: PlannerInputs | None = None  # this cycle's inputs as measured (before _from_reference)
         self.bounds_min = np.asarray(bounds_min, dtype=float)
@@ -104,10 +104,9 @@ class _LocalPlannerBase:
         on into the obstacle. From the reference the turn stays where it is, and the position loop brings the
         vehicle round it (as trajectory planners replan from their reference).
         """
-        last = self.last_plan
         P = self.params
-        if last is None or last.mode in (Mode.HOLD, Mode.GOAL_REACHED) or len(last.local_path) < 2 \
-                or inputs.t_s - last.t_s > 2.5 * P.plan_period_s:
+        last = self._continued(inputs.t_s)
+        if last is None:
             return inputs
         sp = last.setpoint_at(inputs.t_s)
         offset = np.asarray(sp.position[:2], dtype=float) - np.asarray(inputs.position[:2], dtype=float)
@@ -138,9 +137,8 @@ class _LocalPlannerBase:
         speed = self._start_speed(inputs, d)
         path = np.asarray(d.path, dtype=float)
         profile = self._profile(path, d, speed, inputs, limits)
-        last = self.last_plan
-        if limits and profile[4][0] < speed - P.envelope_brake_mps2 * P.plan_period_s and last is not None \
-                and last.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and len(last.local_path) >= 2:
+        last = self._flying()
+        if limits and last is not None and profile[4][0] < speed - P.envelope_brake_mps2 * P.plan_period_s:
             # [decision] a new path the vehicle cannot take at its speed (it asks for a harder slowdown than the
             # envelope's braking, as a turn planned just ahead does): the rest of the last path, which was
             # feasible, while it is the less abrupt of the two. At 2-3 m/s the vehicle overshot such turns.
@@ -169,11 +167,22 @@ class _LocalPlannerBase:
         [decision] Not the measured one: the vehicle lags its setpoint, and each plan restarting from the lagging
         speed never got it going. A HOLD brakes from the measured speed, and so does a plan after a gap.
         """
-        last = self.last_plan
-        if last is not None and last.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and len(last.local_path) >= 2 \
-                and d.mode != Mode.HOLD and inputs.t_s - last.t_s <= 2.5 * self.params.plan_period_s:
+        last = self._continued(inputs.t_s)
+        if last is not None and d.mode != Mode.HOLD:
             return float(np.hypot(*last.setpoint_at(inputs.t_s).velocity[:2]))
         return float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
+
+    def _flying(self) -> LocalPlan | None:
+        """The last plan when it flies a path (not a HOLD, not at the goal)."""
+        last = self.last_plan
+        if last is None or last.mode in (Mode.HOLD, Mode.GOAL_REACHED) or len(last.local_path) < 2:
+            return None
+        return last
+
+    def _continued(self, t_s: float) -> LocalPlan | None:
+        """The last plan when this cycle continues it: flying, and made at most 2.5 planning periods ago."""
+        last = self._flying()
+        return last if last is not None and t_s - last.t_s <= 2.5 * self.params.plan_period_s else None
 
     def _profile(self, path: np.ndarray, d: Decision, speed: float, inputs: PlannerInputs, limits: list) -> tuple:
         """plan.path_profile of `path`, within the envelope (its verdict appended to `limits`) unless a HOLD (it
@@ -181,6 +190,7 @@ class _LocalPlannerBase:
         P = self.params
         if len(path) < 2:
             return ()
+
         def envelope(pts, s):
             limits.append(self.envelope.limit(pts, s, self._obstacles, np.asarray(inputs.scan.position)[:2],
                                               inputs.tracks, inputs.t_s - inputs.state_stamp_s))
@@ -261,7 +271,6 @@ class LocalPlanner(_LocalPlannerBase):
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, Case.BEHIND) if target is not None else None
             return d or self.hold.decide(inputs, "global path blocked", self.last_plan), u_here
         return Decision(Mode.FOLLOW_GLOBAL, path, scenario, reason=why), u_here
-
 
     def _keep_avoidance(self, xy, grid: LocalGrid, target, cloud, v_dir) -> Decision | None:
         """The rollout along the last AVOID_STATIC plan's A* waypoints, while they stay free and lead to the same

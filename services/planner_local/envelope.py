@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.planner_local.local_grid import KnownLayers
+from services.planner_local.memory import off_moving_tracks
 from services.planner_local.params import LocalParams
 
 CRAWL_MPS = 0.3  # leaving a danger zone the vehicle already stands in
@@ -65,8 +67,9 @@ def max_open_speed(P: LocalParams) -> float:
 def speed_scaled(P: LocalParams) -> LocalParams:
     """The coefficients at the speed the vehicle will fly: the wish, limited by the envelope in open space.
 
-    The local path is at least the stopping distance long (0.8 m at 1 m/s: Table 4's), within the observed disc; the braking into
-    the goal grows with the speed (up to envelope_brake_mps2: 0.8 m/s^2 from 3 m/s took 5.6 m); the margins
+    The local path is at least the stopping distance long (0.8 m at 1 m/s: Table 4's), within the observed disc;
+    the braking into the goal grows with the speed (up to envelope_brake_mps2: 0.8 m/s^2 from 3 m/s took 5.6 m);
+    the margins
     (danger_m, inflate_m) grow by speed_margin_s per m/s above 1 m/s; the dynamic-avoidance arc d_m and the
     Scenario 2 target's distance past the obstacle keep the same time ahead as at 1 m/s.
     """
@@ -74,18 +77,10 @@ def speed_scaled(P: LocalParams) -> LocalParams:
     extra = P.speed_margin_s * max(v - 1.0, 0.0)
     length = min(stopping_distance(v, P.envelope_brake_mps2, delay_s(P)), P.lidar_range_m - P.danger_m - extra)
     return dataclasses.replace(
-        P, cruise_mps=v, brake_mps2=max(P.brake_mps2, min(P.envelope_brake_mps2, P.brake_mps2 * v)), danger_m=P.danger_m + extra, inflate_m=P.inflate_m + extra,
+        P, cruise_mps=v, brake_mps2=max(P.brake_mps2, min(P.envelope_brake_mps2, P.brake_mps2 * v)),
+        danger_m=P.danger_m + extra, inflate_m=P.inflate_m + extra,
         local_path_length_m=max(P.local_path_length_m, length), d_m=min(max(P.d_m, P.d_m * v), P.lidar_range_m),
         behind_margin_m=max(P.behind_margin_m, P.behind_margin_m * v))
-
-
-def static_returns(points: np.ndarray, tracks, P: LocalParams) -> np.ndarray:
-    """The points not on a moving track (within its radius + track_exclusion_m)."""
-    keep = np.ones(len(points), dtype=bool)
-    for tr in tracks:
-        if math.hypot(*tr.velocity) >= P.dyn_min_speed_mps:
-            keep &= np.hypot(*(points - np.asarray(tr.position, dtype=float)[:2]).T) > tr.radius_m + P.track_exclusion_m
-    return points[keep] if len(points) else points
 
 
 @dataclass(frozen=True)
@@ -97,19 +92,13 @@ class EnvelopeLimit:
 
 
 class SpeedEnvelope:
-    def __init__(self, params: LocalParams, known_distance_m: np.ndarray, known_origin, known_cell_m: float):
+    def __init__(self, params: LocalParams, known: KnownLayers):
         self.params = params
-        self._known_d = known_distance_m
-        self._known_origin = np.asarray(known_origin, dtype=float)
-        self._known_cell = float(known_cell_m)
+        self.known = known
 
     def clearance(self, pts: np.ndarray, obstacle_pts: np.ndarray) -> np.ndarray:
         """Distance from each point to the nearest known obstacle cell or observed return."""
-        cells = np.floor((pts - self._known_origin) / self._known_cell).astype(np.int64)
-        ny, nx = self._known_d.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
-        c = np.zeros(len(pts))  # outside the known map: no room
-        c[inside] = self._known_d[cells[inside, 1], cells[inside, 0]]
+        c = self.known.distance_at(pts, outside=0.0)  # outside the known map: no room
         if len(obstacle_pts):
             lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
             near = obstacle_pts[np.all((obstacle_pts >= lo) & (obstacle_pts <= hi), axis=1)]
@@ -126,7 +115,7 @@ class SpeedEnvelope:
         the clearance rule while it evaded one, the vehicle was caught (seed 1016 at 1 m/s)."""
         P = self.params
         a, t_d = P.envelope_brake_mps2, delay_s(P, state_age_s)
-        obstacle_pts = static_returns(obstacle_pts, tracks, P)
+        obstacle_pts = obstacle_pts[off_moving_tracks(obstacle_pts, tracks, P)]
         clear = self.clearance(pts, obstacle_pts)
         danger = clear < P.danger_m
         lead = int(np.argmin(danger)) if not danger.all() else len(danger)  # a danger zone the vehicle is in

@@ -36,6 +36,16 @@ class KnownLayers:
             else np.full(grid.shape, np.inf)
         return cls(grid, dist, dist <= danger_m)
 
+    def distance_at(self, points: np.ndarray, outside: float) -> np.ndarray:
+        """distance_m at the cell of each of (K, 2) points; `outside` where a point leaves the known map."""
+        g = self.grid
+        cells = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - g.origin) / g.cell_m).astype(np.int64)
+        ny, nx = g.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
+        out = np.full(len(cells), float(outside))
+        out[inside] = self.distance_m[cells[inside, 1], cells[inside, 0]]
+        return out
+
 
 @dataclass(frozen=True)
 class LocalGrid:

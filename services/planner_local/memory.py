@@ -25,13 +25,7 @@ class ObstacleMemory:
         """Returns not explained by a known obstacle (farther than known_margin_m from every known cell)."""
         if len(hits) == 0:
             return np.zeros(0, dtype=bool)
-        g = self.known.grid
-        cells = np.floor((hits - g.origin) / g.cell_m).astype(np.int64)
-        ny, nx = g.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
-        dist = np.full(len(hits), np.inf)
-        dist[inside] = self.known.distance_m[cells[inside, 1], cells[inside, 0]]
-        return dist > self.params.known_margin_m
+        return self.known.distance_at(hits, outside=np.inf) > self.params.known_margin_m
 
     def remember(self, t_s: float, xy, unknown_hits: np.ndarray, tracks) -> np.ndarray:
         """Keep this scan's unknown static returns; the cell centres of those seen within memory_s but not now."""
@@ -45,10 +39,7 @@ class ObstacleMemory:
         x0, x1, y0, y1 = max(cx - half, 0), min(cx + half + 1, nx), max(cy - half, 0), min(cy + half + 1, ny)
         iy, ix = np.nonzero(self._expiry[y0:y1, x0:x1] >= t_s)
         old = np.column_stack([ix + x0, iy + y0])
-        keep = np.ones(len(unknown_hits), dtype=bool)
-        for tr in tracks:
-            if math.hypot(*tr.velocity) >= P.dyn_min_speed_mps:
-                keep &= np.hypot(*(unknown_hits - tr.position).T) > tr.radius_m + P.track_exclusion_m
+        keep = off_moving_tracks(unknown_hits, tracks, P)
         cells = np.floor((unknown_hits[keep] - g.origin) / g.cell_m).astype(np.int64)
         inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
         cells = cells[inside]
@@ -58,3 +49,13 @@ class ObstacleMemory:
             old = old[~now[old[:, 1], old[:, 0]]]
         self._expiry[cells[:, 1], cells[:, 0]] = t_s + P.memory_s
         return g.centres(old) if len(old) else np.zeros((0, 2))
+
+
+def off_moving_tracks(points: np.ndarray, tracks, P: LocalParams) -> np.ndarray:
+    """Which points are not on a moving track (farther than its radius + track_exclusion_m from it)."""
+    keep = np.ones(len(points), dtype=bool)
+    for tr in tracks:
+        if math.hypot(*tr.velocity) >= P.dyn_min_speed_mps:
+            away = np.hypot(*(points - np.asarray(tr.position, dtype=float)[:2]).T)
+            keep &= away > tr.radius_m + P.track_exclusion_m
+    return keep

@@ -45,7 +45,7 @@ def _envelope(doc):
     P = speed_scaled(LocalParams(cruise_mps=3.0).validate())
     from services.planner_local.local_grid import KnownLayers
     layers = KnownLayers.build(known.grid, P.danger_m)
-    return P, SpeedEnvelope(P, layers.distance_m, known.grid.origin, known.grid.cell_m)
+    return P, SpeedEnvelope(P, layers)
 
 
 def test_the_profile_stops_short_of_an_obstacle_on_the_path():
