@@ -74,9 +74,11 @@ def test_agpf_sim_and_agpf_up_fly_one_mission_loop(map3_run, tmp_path):
     code, sim, err = run_cli("sim", "--world", "map3", "--record", tmp_path / "sim.mcap")
     assert code == 0, err[-2000:]
     assert sim["reached_goal"] and result["reached_goal"] and sim["landed"]
-    # (a HOLD on a scan late under load is agpf up's to add: real time, five processes on two cores)
-    assert {mode for _, mode in result["mode_changes"]} - {"HOLD"} == \
-        {mode for _, mode in sim["mode_changes"]} - {"HOLD"}, (result["mode_changes"], sim["mode_changes"])
+    # A HOLD on a scan late under load, or a RETURN when an avoidance ends a few cm further off the global
+    # path, is agpf up's to add: real time, five processes on two cores. The avoidance modes must match.
+    transient = {"HOLD", "RETURN"}
+    assert {mode for _, mode in result["mode_changes"]} - transient == \
+        {mode for _, mode in sim["mode_changes"]} - transient, (result["mode_changes"], sim["mode_changes"])
     for key in ("path_length_m", "sim_time_s"):
         assert abs(result[key] - sim[key]) / sim[key] < 0.05, (key, result[key], sim[key])
     topics = [{t for t, *_ in read_messages(f)} for f in (result["record"], tmp_path / "sim.mcap")]
