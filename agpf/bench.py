@@ -428,8 +428,7 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
             got.set()
 
     bus.subscribe("agpf/uav0/cmd/setpoint", on_setpoint)
-    pubs = {k: bus.publisher(f"agpf/uav0/{k}") for k in ("vehicle/state", "sensor/scan", "sensor/tracks",
-                                                          "plan/global")}
+    pubs = {k: bus.publisher(f"agpf/uav0/{k}") for k in ("vehicle/state", "sensor/scan", "plan/global")}
     clock = bus.publisher("agpf/sim/clock")
     lidar = LidarSim(world)
     latencies, lost = [], 0
@@ -448,7 +447,6 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
             pos = np.array([xy[0], xy[1], world.altitude_m])
             state = VehicleState(pos, np.array([0.3, 0.3, 0.0]), 0.0, 0.0, 0.0, False)
             t_scan = t - 0.01  # a cycle at t takes the newest scan stamped before t
-            pubs["sensor/tracks"].put(m.tracks_payload(t_scan, 0, []))
             ranges = lidar.scan(t_scan, pos)
             got.clear()
             arrived["want"] = t

@@ -100,7 +100,8 @@ class MissionOutcome:
     """What a mission did, from its messages. Thread-safe: a Zenoh session calls it from several threads."""
 
     # the keys it listens to (with {vid}) and the handler of each
-    INPUTS = {"agpf/{vid}/vehicle/state": "on_state", "agpf/{vid}/plan/global": "on_global",
+    INPUTS = {"agpf/sim/truth/{vid}": "on_truth", "agpf/{vid}/vehicle/state": "on_state",
+              "agpf/{vid}/plan/global": "on_global",
               "agpf/{vid}/plan/local": "on_plan", "agpf/{vid}/event": "on_event"}
 
     def __init__(self, world: World, vid: str = "uav0", radius_m: float = 0.3, record_hz: float = 10.0,
@@ -147,6 +148,8 @@ class MissionOutcome:
         self.cruise_limited: dict | None = None  # planner_local's SPEED_LIMITED: the wish and what it flies
         self.failsafes: list[list] = []  # [clock t, autopilot mode]
         self.rejected: dict[str, dict[str, int]] = {}  # service -> key -> messages it refused
+        self._truth: dict | None = None  # the latest true state (agpf/sim/truth/<vid>)
+        self.estimate_errors: list[float] = []  # horizontal |estimate - truth| of each airborne state (m)
 
     # ---------------------------------------------------------------- inputs
 
@@ -157,7 +160,24 @@ class MissionOutcome:
     def world_time(self, stamp: float) -> float:
         return world_time(stamp, self.mission_t0)
 
+    def on_truth(self, key, msg) -> None:
+        """The vehicle's true state (vehicle_sim's): what the mission is judged by."""
+        with self.lock:
+            self._truth = msg
+        self._judge(msg)
+
     def on_state(self, key, msg) -> None:
+        """The estimated state: judged by only when no truth comes (a recording from before there was one)."""
+        with self.lock:
+            truth = self._truth
+            if truth is not None:
+                if truth["stamp"] == msg["stamp"] and truth["position"][2] >= 0.5 * self.world.altitude_m:
+                    self.estimate_errors.append(float(np.hypot(*np.subtract(msg["position"][:2],
+                                                                            truth["position"][:2]))))
+                return
+        self._judge(msg)
+
+    def _judge(self, msg) -> None:
         p = np.array(msg["position"], dtype=float)
         t = float(msg["stamp"])
         with self.lock:
@@ -278,6 +298,8 @@ class MissionOutcome:
                 "speed_limited_s": round(sum(self.limited.values()), 3),
                 "speed_limited_by": {k: round(v, 3) for k, v in sorted(self.limited.items())},
                 "cruise_limited": self.cruise_limited,
+                "estimate_error_m": {k: float(np.percentile(self.estimate_errors, q)) if self.estimate_errors
+                                     else None for k, q in (("p50", 50), ("p95", 95), ("max", 100))},
                 "planner_cycle_ms": latency_summary([ms for _, ms in self.cycles]),
                 "modes": {k: round(v, 3) for k, v in self.modes.items()},
                 "mode_changes": [list(c) for c in self.mode_changes],

@@ -227,7 +227,7 @@ def _merge(settings: list[str], overrides: list[str]) -> list[str]:
 
 
 def _replay_local(messages, world, vid, overrides) -> ReplayResult:
-    from services.planner_local.node import EVENT, PLAN, SETPOINT, LocalNode
+    from services.planner_local.node import EVENT, PLAN, SETPOINT, TRACKS, LocalNode
 
     plans = [r for r in messages if r.key == m.key(PLAN, vid)]
     if not plans:
@@ -240,6 +240,12 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     setpoint_segments = _segments([r for r in messages if r.key == m.key(SETPOINT, vid)])
     event_segments = _segments([r for r in messages if r.key == m.key(EVENT, vid)
                                 and r.msg.get("source") == "planner_local"])
+    # the tracks of the scans that recorded cycles took (a recording cut after a cycle's tracks, before its
+    # plan, holds tracks no replayed cycle makes)
+    perceived = {(r["stamp"], r["seq"]) for p in plans for r in p.msg.get("inputs", {}).get("perceived", [])}
+    tracks_segments = _segments([r for r in messages if r.key == m.key(TRACKS, vid)
+                                 and (r.msg.get("inputs", {}).get("scan") or {}).get("stamp") is not None
+                                 and (r.msg["inputs"]["scan"]["stamp"], r.msg["inputs"]["scan"]["seq"]) in perceived])
     recorded_settings = plans[0].msg.get("settings", [])
     result = ReplayResult("planner_local", recorded_settings, overrides)
     known = None
@@ -250,10 +256,19 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
         known = node.known  # the known map does not depend on the local planner's settings
         cycles: list[tuple[float, object]] = []
         events: list[dict] = []
+        tracks: list[dict] = []
+        scan_key = m.key("agpf/{vid}/sensor/scan", vid)
         for rec in segment:
             refs = rec.msg.get("inputs")
             missing = refs is None
             refs = refs or {}
+            for r in refs.get("perceived", []):  # every scan perception took in the cycle, in order
+                msg = index[scan_key].get((r["stamp"], r["seq"]))
+                if msg is None:
+                    missing = True
+                    continue
+                used.add((scan_key, r["stamp"], r["seq"]))
+                node.on_scan(msg)
             for name, suffix, handler in feeds:
                 r = refs.get(name)
                 if r is None:
@@ -270,11 +285,19 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                 continue
             out = node.cycle(rec.msg["stamp"])
             cycles.append((rec.msg["stamp"], node.plan))
+            plan = next(payload for key, payload in out if key == PLAN)
             result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
-                                                 out[0][1], rec.log_ns))
-            events += [(payload, rec.log_ns) for suffix, payload in out[1:]]
+                                                 plan, rec.log_ns))
+            events += [(payload, rec.log_ns) for key, payload in out if key == EVENT]
+            tracks += [(payload, rec.log_ns) for key, payload in out if key == TRACKS]
         for rec, payload, log_ns in _pair(event_segments, n, events):
             result.comparisons.append(Comparison(_suffix(EVENT), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
+                                                 payload, log_ns))
+        by_scan = {(p["inputs"]["scan"]["stamp"], p["inputs"]["scan"]["seq"]): (p, log_ns) for p, log_ns in tracks}
+        for rec in (tracks_segments[n] if n < len(tracks_segments) else []):  # paired by the scan they are of
+            payload, log_ns = by_scan.get((rec.msg["inputs"]["scan"]["stamp"], rec.msg["inputs"]["scan"]["seq"]),
+                                          (None, rec.log_ns))
+            result.comparisons.append(Comparison(_suffix(TRACKS), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  payload, log_ns))
         stamps = [t for t, _ in cycles]
         for rec in (setpoint_segments[n] if n < len(setpoint_segments) else []):
@@ -380,11 +403,11 @@ def effect_of_change(comparisons: list[Comparison]) -> dict:
             elif spans:
                 spans[-1]["open"] = False
             d = path_deviation(c.recorded.get("local_path", []), c.replayed.get("local_path", []))
-            if d > worst[0]:
+            if d > worst[0] and math.isfinite(d):  # (a path against none is in the mode spans)
                 worst = (d, c.stamp)
         elif c.key == "plan/global":
             d = path_deviation(c.recorded.get("path", []), c.replayed.get("path", []))
-            if d > worst[0]:
+            if d > worst[0] and math.isfinite(d):
                 worst = (d, c.stamp)
         elif c.key == "cmd/setpoint":
             d = float(np.linalg.norm(np.subtract(c.recorded["position"], c.replayed["position"])))

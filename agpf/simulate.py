@@ -20,6 +20,7 @@ writes every message to MCAP like the recorder (log time = sim time).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import time
@@ -28,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agpf.outcome import MissionOutcome, SimRun
+from shared.planning.metrics import latency_summary
 from runtime.bus import MemoryBus
 from runtime.service import serve_node
 from services.planner_global.node import GlobalNode
@@ -36,11 +38,13 @@ from services.planner_local.node import LocalNode
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
 from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.estimate import StateEstimate, StateNoise
 from services.vehicle_sim.mavlink_link import MemoryMavlink
 from services.vehicle_sim.node import VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
 from services.vehicle_sim.quad import QuadParams
 from shared.errors import ParameterError
+from shared.noise import expand_noise
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
 from shared.world.model import World, known_document
 
@@ -63,7 +67,7 @@ class SimParams:
     time_limit_s: float = 0.0  # mission time; 0 = 3 x the global path at cruise speed + 30 s
     record_hz: float = 10.0  # trajectory samples per second in the result
     rejoin_tol_m: float = 0.3  # back on the global path within this distance
-    seed: int = 0  # sensor noise seed (noise is off by default)
+    seed: int = 0  # seeds the LiDAR's and the state's noise (off by default: --set noise=realistic)
 
     def validate(self) -> "SimParams":
         for name in ("plan_rate_hz", "setpoint_rate_hz", "vehicle_radius_m", "record_hz", "rejoin_tol_m"):
@@ -84,13 +88,15 @@ class Settings:
     sim: SimParams = field(default_factory=SimParams)
     quad: QuadParams = field(default_factory=QuadParams)
     lidar: LidarParams = field(default_factory=LidarParams)
+    state: StateNoise = field(default_factory=StateNoise)
     global_: PlannerParams = field(default_factory=PlannerParams)
     items: dict[str, list[str]] = field(default_factory=dict)  # the NAME=VALUE items per group, as given
 
     @classmethod
     def from_list(cls, items: list[str] | None) -> "Settings":
-        groups: dict[str, dict[str, str]] = {"local": {}, "sim": {}, "quad": {}, "lidar": {}, "global": {}}
-        for name, value in parse_settings(items).items():
+        groups: dict[str, dict[str, str]] = {"local": {}, "sim": {}, "quad": {}, "lidar": {}, "state": {},
+                                             "global": {}}
+        for name, value in parse_settings(expand_noise(items)).items():
             prefix, _, rest = name.partition(".")
             if rest and prefix in groups:
                 groups[prefix][rest] = value
@@ -99,10 +105,13 @@ class Settings:
         out = cls()
         out.local = out.local.with_settings(groups["local"])
         out.global_ = out.global_.with_settings(groups["global"])
-        for key in ("sim", "quad", "lidar"):
+        for key in ("sim", "quad", "lidar", "state"):
             current = getattr(out, key)
             setattr(out, key, replace_from_strings(current, groups[key], f"{key}."))
         out.items = {k: [f"{n}={v}" for n, v in g.items()] for k, g in groups.items()}
+        for key in ("lidar", "state"):  # sim.seed seeds the noise unless a seed of its own is given
+            if "seed" not in groups[key]:
+                setattr(out, key, dataclasses.replace(getattr(out, key), seed=out.sim.seed))
         return out
 
 
@@ -125,9 +134,9 @@ class InProcessSystem:
         self.client = OffboardClient(origin_enu=origin, link=companion_end)
         doc = world.document if world.document is not None else {}
         local_items = S.items.get("local", []) + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
-        self.vehicle = VehicleNode(world, self.client)
+        self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(S.state))
         self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
-        self.sensor = SensorNode(world, S.lidar, seed=S.sim.seed)
+        self.sensor = SensorNode(world, S.lidar)
         self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None)
         key, lock = (lambda template: template.format(vid=vid)), contextlib.nullcontext()
         self.vehicle_pubs = serve_node(self.bus, self.vehicle, key, lock)
@@ -185,20 +194,24 @@ class InProcessSystem:
                 return f"time limit {mission_limit_s:.0f} s"
 
 
-def run_sim(world: World, planner: str = "agpf", settings: Settings | None = None, record=None) -> SimRun:
+def run_sim(world: World, planner: str = "agpf", settings: Settings | None = None, record=None,
+            observers=()) -> SimRun:
     """Fly the world's mission through the services' nodes; returns the result of DESIGN.md section 2 and
-    the series behind it. `record`: a runtime.mcap_io.Recording that receives every message."""
+    the series behind it. `record`: a runtime.mcap_io.Recording that receives every message; `observers`:
+    objects whose `subscribe(bus)` listens too (agpf.perception_score.PerceptionScore)."""
     S = settings or Settings()
     S.sim.validate()
     wall0 = time.perf_counter()
     system = InProcessSystem(world, planner, S, record=record)
+    for observer in observers:
+        observer.subscribe(system.bus)
     with _services_quiet():
         reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0)
     wall = time.perf_counter() - wall0
     result = system.outcome.result(world.goal)
     began, ended = system.mission_wall
     result.update(reason=reason, wall_s=wall, planner=planner, world=world.name, plan_rate_hz=S.sim.plan_rate_hz,
-                  sim_clock_s=system.t,
+                  sim_clock_s=system.t, perception_ms=latency_summary(system.local.perception_ms),
                   mission_wall_s=(ended or time.perf_counter()) - began if began is not None else None)
     return system.outcome.run(result)
 

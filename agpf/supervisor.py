@@ -38,6 +38,7 @@ from agpf.outcome import MissionOutcome
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
 from runtime.service import PARENT_ENV
+from shared.noise import expand_noise, with_prefix
 from shared.world.model import World
 
 log = logging.getLogger("agpf.up")
@@ -145,6 +146,20 @@ class GoalRegistry:
         self._pub.put(goal)
 
 
+def service_settings(name: str, settings: list[str] | None) -> list[str]:
+    """The `--set` items of one service: `NAME.x=v` as `x=v`; the noise profile's (and `lidar.*`, `state.*`)
+    to sensor_sim and vehicle_sim; `sim.seed` seeds both."""
+    items = expand_noise(settings)
+    own = with_prefix(items, name)
+    seed = with_prefix(items, "sim")
+    seed = [s for s in seed if s.startswith("seed=")]
+    if name == "sensor_sim":
+        return seed + with_prefix(items, "lidar") + own
+    if name == "vehicle_sim":
+        return seed + with_prefix(items, "state") + own
+    return own
+
+
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
            listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None,
            secure: bool = False) -> dict:
@@ -184,7 +199,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             argv += ["--out", str(Path(record).resolve())]
         if name == "vehicle_sim":
             argv += ["--autopilot", autopilot]
-        argv += [a for s in (settings or []) if s.startswith(name + ".") for a in ("--set", s[len(name) + 1:])]
+        argv += [a for s in service_settings(name, settings) for a in ("--set", s)]
         children.append(Child(name, argv, log_dir / f"{name}.log"))
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

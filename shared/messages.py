@@ -64,7 +64,8 @@ SCHEMAS: dict[str, dict] = {
         "speed_limit_mps": {"type": ["number", "null"], "minimum": 0}, "limited_by": {"type": "string"},
         "cycle_ms": {"type": "number", "minimum": 0},
         "inputs": {"type": "object", "additionalProperties": False,
-                   "properties": {k: REF for k in ("scan", "tracks", "state", "global")}},
+                   "properties": {**{k: REF for k in ("scan", "tracks", "state", "global")},
+                                  "perceived": {"type": "array", "maxItems": 100, "items": REF}}},
         "settings": SETTINGS},
         ["mode", "local_path"]),
     "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {
@@ -83,11 +84,14 @@ SCHEMAS: dict[str, dict] = {
         "range_max_m": {"type": "number", "exclusiveMinimum": 0},
         "ranges": {"type": "array", "maxItems": 10000, "items": {"type": ["number", "null"], "minimum": 0}}},
         ["position", "yaw_rad", "angle_min_rad", "angle_increment_rad", "ranges"]),
-    "agpf.Tracks": _schema("agpf.Tracks", "Moving obstacles within range: position and velocity", {
+    "agpf.Tracks": _schema("agpf.Tracks", "Obstacles perception estimates from one scan (the stamp is the scan's)", {
         "tracks": {"type": "array", "maxItems": 1000, "items": {
             "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity", "radius_m"],
             "properties": {"id": {"type": "string"}, "position": VEC2, "velocity": VEC2,
-                           "radius_m": {"type": "number", "minimum": 0}}}}}, ["tracks"]),
+                           "radius_m": {"type": "number", "minimum": 0}, "moving": {"type": "boolean"},
+                           "covariance": {"type": "array", "items": {"type": "number"}, "minItems": 16,
+                                          "maxItems": 16}}}},  # 4 x 4 of (x, y, vx, vy), row by row
+        "inputs": {"type": "object", "additionalProperties": False, "properties": {"scan": REF}}}, ["tracks"]),
     "agpf.Event": _schema("agpf.Event", "Something happened: mode change, goal reached, collision, failsafe", {
         "source": {"type": "string"}, "kind": {"type": "string"}, "detail": {"type": "object"}},
         ["source", "kind"]),
@@ -97,6 +101,7 @@ SCHEMAS: dict[str, dict] = {
 KEYS: dict[str, str] = {
     "agpf/sim/clock": "agpf.Clock",
     "agpf/sim/truth": "agpf.Truth",
+    "agpf/sim/truth/{vid}": "agpf.VehicleState",
     "agpf/{vid}/mission/goal": "agpf.Goal",
     "agpf/{vid}/world/known": "agpf.KnownWorld",
     "agpf/{vid}/plan/global": "agpf.GlobalPath",
@@ -104,7 +109,7 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/cmd/setpoint": "agpf.Setpoint",
     "agpf/{vid}/vehicle/state": "agpf.VehicleState",
     "agpf/{vid}/sensor/scan": "agpf.Scan",
-    "agpf/{vid}/sensor/tracks": "agpf.Tracks",
+    "agpf/{vid}/perception/tracks": "agpf.Tracks",
     "agpf/{vid}/event": "agpf.Event",
 }
 
@@ -221,18 +226,27 @@ def scan_payload(stamp: float, seq: int, ranges: np.ndarray, angle_min_rad: floa
 def scan_from_payload(msg: dict):
     ranges = np.array([np.inf if r is None else r for r in msg["ranges"]], dtype=float)
     angles = msg["angle_min_rad"] + msg["angle_increment_rad"] * np.arange(len(ranges))
-    return Scan(float(msg["stamp"]), ranges, angles, np.array(msg["position"], dtype=float), float(msg["yaw_rad"]))
+    return Scan(float(msg["stamp"]), ranges, angles, np.array(msg["position"], dtype=float), float(msg["yaw_rad"]),
+                float(msg.get("range_max_m", 5.0)))
 
 
-def tracks_payload(stamp: float, seq: int, tracks) -> dict:
-    return {"stamp": stamp, "seq": seq, "tracks": [
+def tracks_payload(stamp: float, seq: int, tracks, scan_ref: dict | None = None) -> dict:
+    """perception/tracks: every confirmed track of the scan stamped `stamp` (`scan_ref`: that scan)."""
+    out = {"stamp": stamp, "seq": seq, "tracks": [
         {"id": t.id, "position": list(map(float, t.position)), "velocity": list(map(float, t.velocity)),
-         "radius_m": float(t.radius_m)} for t in tracks]}
+         "radius_m": float(t.radius_m), "moving": bool(t.moving),
+         **({} if t.covariance is None else {"covariance": [float(v) for v in np.ravel(t.covariance)]})}
+        for t in tracks]}
+    if scan_ref is not None:
+        out["inputs"] = {"scan": scan_ref}
+    return out
 
 
 def tracks_from_payload(msg: dict) -> tuple:
     return tuple(Track(t["id"], np.array(t["position"], dtype=float), np.array(t["velocity"], dtype=float),
-                       float(t["radius_m"])) for t in msg["tracks"])
+                       float(t["radius_m"]),
+                       None if "covariance" not in t else np.array(t["covariance"], dtype=float).reshape(4, 4),
+                       bool(t.get("moving", True))) for t in msg["tracks"])
 
 
 def setpoint_payload(stamp: float, seq: int, sp, mode: str | None = None) -> dict:

@@ -39,12 +39,14 @@ class VehicleState:
 
 @dataclass(frozen=True)
 class Track:
-    """A moving obstacle as the vehicle knows it (the paper's assumption): position and velocity."""
+    """An obstacle as perception estimates it from the scans: position, velocity, extent, covariance."""
 
     id: str
     position: np.ndarray  # (2,) m, ENU
     velocity: np.ndarray  # (2,) m/s, ENU
-    radius_m: float  # radius of its cross-section bound
+    radius_m: float  # radius of its cross-section
+    covariance: np.ndarray | None = None  # (4, 4) of (x, y, vx, vy)
+    moving: bool = True
 
 
 @dataclass(frozen=True)
@@ -54,8 +56,9 @@ class Scan:
     stamp_s: float
     ranges: np.ndarray
     angles_rad: np.ndarray
-    position: np.ndarray  # (3,) sensor position at the scan
+    position: np.ndarray  # (3,) sensor position at the scan (the vehicle's estimate)
     yaw_rad: float = 0.0
+    range_max_m: float = 5.0
 
 
 def scan_points(ranges: np.ndarray, angles_rad: np.ndarray, position, yaw_rad: float = 0.0) -> np.ndarray:

@@ -18,7 +18,7 @@ from services.planner_local.core import PlannerInputs, local_planner
 from services.planner_local.node import LocalNode
 
 log = logging.getLogger("agpf.planner_local")
-RING_CAPACITY = {"scan": 8, "tracks": 8, "global": 4}  # messages kept between two cycles, per input
+RING_CAPACITY = {"scan": 8, "global": 4}  # messages kept between two cycles, per input
 
 
 def main(ctx) -> int:

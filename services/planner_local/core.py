@@ -30,7 +30,7 @@ from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
 from services.planner_local.envelope import SpeedEnvelope, speed_scaled
 from services.planner_local.hold import Hold
 from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
-from services.planner_local.memory import ObstacleMemory
+from services.planner_local.memory import ObstacleMemory, off_moving_tracks
 from services.planner_local.params import MODES, PLANNERS, Case, LocalParams, Mode, Scenario
 from services.planner_local.paths import PathMaker
 from services.planner_local.plan import Decision, LocalPlan, PlannerInputs, path_profile
@@ -217,7 +217,9 @@ class LocalPlanner(_LocalPlannerBase):
         P = self.params
         v = np.asarray(inputs.velocity, dtype=float)
         unknown = self.memory.unknown_mask(hits)
-        remembered = self.memory.remember(inputs.t_s, xy, hits[unknown], inputs.tracks)
+        static = inputs.static_hits if inputs.static_hits is not None and len(inputs.static_hits) == len(hits) \
+            else off_moving_tracks(hits, inputs.tracks, P)
+        remembered = self.memory.remember(inputs.t_s, xy, hits[unknown & static], inputs.free_space)
         grid = self._grid(xy, np.vstack([hits, remembered]))
         unknown_pts = np.vstack([hits[unknown], remembered])
         cloud = cloud_from_points(np.vstack([hits, remembered]) if P.repel_known else unknown_pts, P.l_O, P.d_O)
@@ -246,8 +248,10 @@ class LocalPlanner(_LocalPlannerBase):
                 target, path = evasion
                 return Decision(Mode.AVOID_DYNAMIC, path, Scenario.DYNAMIC, target=target, reason="evade"), u_here
 
-        # Scenario 2: unknown obstacle(s) on the global path ahead
-        blocking = self.static.blocking(xy, grid, unknown_pts)
+        # Scenario 2: unknown static obstacle(s) on the global path ahead (a moving one is Scenario 3's, or
+        # receding: the rollout and the envelope keep clear of it without a detour latched behind it)
+        still = np.vstack([hits[unknown & off_moving_tracks(hits, inputs.tracks, P)], remembered])
+        blocking = self.static.blocking(xy, grid, still)
         if blocking:
             target, case = self.static.target(xy, grid, blocking)
             kept = self._keep_avoidance(xy, grid, target, cloud, v_dir)

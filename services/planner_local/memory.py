@@ -2,7 +2,8 @@
 
 [decision] The grid of one scan forgets what the next one cannot see (an obstacle hidden behind another, a
 side seen only from one angle); A* then flips between routes and the vehicle dithers. Unknown static
-returns are remembered for memory_s on the known map's grid; returns on a tracked moving obstacle are not.
+returns are remembered for memory_s on the known map's grid; those of a moving obstacle, or of one perception
+found where a beam saw free space, are not; and a remembered cell a beam has passed through since is forgotten.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ class ObstacleMemory:
             return np.zeros(0, dtype=bool)
         return self.known.distance_at(hits, outside=np.inf) > self.params.known_margin_m
 
-    def remember(self, t_s: float, xy, unknown_hits: np.ndarray, tracks) -> np.ndarray:
-        """Keep this scan's unknown static returns; the cell centres of those seen within memory_s but not now."""
+    def remember(self, t_s: float, xy, static_hits: np.ndarray, free_space=None) -> np.ndarray:
+        """Keep this scan's unknown static returns; the cell centres of those seen within memory_s but not now,
+        less those a beam has passed through since (`free_space`, perception.FreeSpace)."""
         P = self.params
         g = self.known.grid
         if P.memory_s <= 0:
@@ -39,8 +41,11 @@ class ObstacleMemory:
         x0, x1, y0, y1 = max(cx - half, 0), min(cx + half + 1, nx), max(cy - half, 0), min(cy + half + 1, ny)
         iy, ix = np.nonzero(self._expiry[y0:y1, x0:x1] >= t_s)
         old = np.column_stack([ix + x0, iy + y0])
-        keep = off_moving_tracks(unknown_hits, tracks, P)
-        cells = np.floor((unknown_hits[keep] - g.origin) / g.cell_m).astype(np.int64)
+        if free_space is not None and len(old):
+            gone = free_space.seen_after(old, self._expiry[old[:, 1], old[:, 0]] - P.memory_s)
+            self._expiry[old[gone, 1], old[gone, 0]] = -np.inf
+            old = old[~gone]
+        cells = np.floor((static_hits - g.origin) / g.cell_m).astype(np.int64)
         inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
         cells = cells[inside]
         if len(old) and len(cells):

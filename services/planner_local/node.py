@@ -1,16 +1,25 @@
 """planner_local without the bus: latest inputs in, messages out (the service and `agpf replay` share it).
 
-`LocalNode` keeps the latest scan, tracks, vehicle state and global path, and
-on each clock tick returns the messages the service publishes: `plan/local`
-at plan_rate_hz of sim time, MODE and GOAL_REACHED events, and the moving
-setpoint of the current plan. Each `plan/local` names the inputs its cycle
-used (`inputs`: stamp and seq of each) and the `--set` items of the node
-(`settings`), so that a recording alone replays the cycle exactly.
+`LocalNode` keeps the latest scans, vehicle states and global path, and on
+each clock tick returns the messages the service publishes: `plan/local` at
+plan_rate_hz of sim time, MODE and GOAL_REACHED events, the moving setpoint of
+the current plan, and for every scan, in stamp order, what perception made of
+it (`perception/tracks`, perception.py: the planner's moving obstacles).
+
+[decision] Perception runs here, not as a sixth service: it needs the known map
+planner_local holds, a process hop would add a scan period of latency to every
+track on a 2-core machine, and in here `agpf replay --check` recomputes the
+tracks along with the plans from the recorded scans.
+
+Each `plan/local` names the inputs its cycle used (`inputs`: stamp and seq of
+each, and of every scan perception took in the cycle, `perceived`) and the
+`--set` items of the node (`settings`), so that a recording alone replays the
+cycle exactly.
 
 Which inputs a cycle at tick t uses does not depend on arrival races: the
 newest vehicle state stamped <= t (vehicle_sim sends it before the tick) and
-the newest scan and tracks stamped < t (sensor_sim answers tick t, so its
-scan of t may or may not be here yet: it is left for the next cycle).
+the newest scan stamped < t (sensor_sim answers tick t, so its scan of t may
+or may not be here yet: it is left for the next cycle).
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ from collections import deque
 import numpy as np
 
 from services.planner_local.core import LocalParams, PlannerInputs, local_planner
+from services.planner_local.perception import Perception, PerceptionParams, PerceptionResult
 from shared import messages as m
 from shared.planning.params import parse_settings, replace_from_strings
 from shared.planning.planners import KnownMap
@@ -34,8 +44,9 @@ from shared.types import Setpoint
 log = logging.getLogger("agpf.planner_local")
 
 PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agpf/{vid}/event"
+TRACKS = "agpf/{vid}/perception/tracks"
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
-FUTURE_S = 1.0  # a scan or tracks stamped further ahead of the vehicle's clock is refused
+FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
 
 
 def ref(msg: dict | None) -> dict | None:
@@ -51,20 +62,27 @@ def global_path_id(msg: dict) -> tuple:
 class LocalNode:
     # what the node reads (key template -> its name in plan/local's `inputs`, its handler) and writes: the service
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
-    INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/sensor/tracks": ("tracks", "on_tracks"),
-              "agpf/{vid}/vehicle/state": ("state", "on_state"), "agpf/{vid}/plan/global": ("global", "on_global")}
-    OUTPUTS = (PLAN, SETPOINT, EVENT)
+    INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
+              "agpf/{vid}/plan/global": ("global", "on_global")}
+    OUTPUTS = (TRACKS, PLAN, SETPOINT, EVENT)
 
     def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None):
         self.settings = list(settings or [])
         pairs = parse_settings(self.settings)
         self.rate_hz = float(pairs.pop("plan_rate_hz", 10.0))
         self.planner_kind = pairs.pop("planner", "agpf")
+        seen = {k[len("perception."):]: pairs.pop(k) for k in [k for k in pairs if k.startswith("perception.")]}
+        perception_params = replace_from_strings(PerceptionParams(), seen, "perception.")
         self.params = dataclasses.replace(replace_from_strings(LocalParams(), pairs), plan_period_s=1.0 / self.rate_hz)
         self.world = world
         self.known = known or KnownMap.build(world)
         self.core = local_planner(self.planner_kind, self.known.grid, world.bounds_min, world.bounds_max,
                                   world.altitude_m, self.params)
+        self.perception = Perception(self.core.known, perception_params, self.params.known_margin_m)
+        self.perceived: PerceptionResult | None = None  # of the newest scan perception has taken
+        self._perceived_msg: dict | None = None
+        self.perception_ms: list[float] = []  # the cost of each scan's perception (wall ms)
+        self._perceived_now: list[dict] = []  # the scans perception took in this cycle (plan/local's inputs)
         self.period = 1.0 / self.rate_hz
         wished, allowed = self.core.requested.cruise_mps, self.core.params.cruise_mps
         self._limited = None  # a cruise speed the envelope does not allow: said once, in an event and the log
@@ -73,9 +91,8 @@ class LocalNode:
                              "reason": f"stopping within the {self.core.params.lidar_range_m:g} m LiDAR range"}
             log.warning("cruise_mps=%g is more than the vehicle can stop within its %g m LiDAR range: flying at "
                         "most %.2f m/s", wished, self.core.params.lidar_range_m, allowed)
-        self.scan = self.tracks = self.state = self.global_msg = None  # what the last cycle used
+        self.scan = self.state = self.global_msg = None  # what the last cycle used
         self._scans: deque = deque(maxlen=HISTORY + 1)  # (message, decoded), sorted by stamp
-        self._tracks: deque = deque(maxlen=HISTORY + 1)
         self._states: deque = deque(maxlen=HISTORY + 1)
         self.timeline = Timeline()
         self._path_id = None
@@ -89,20 +106,18 @@ class LocalNode:
     def on_scan(self, msg: dict) -> str | None:
         return self._keep(self._scans, msg, m.scan_from_payload)
 
-    def on_tracks(self, msg: dict) -> str | None:
-        return self._keep(self._tracks, msg, m.tracks_from_payload)
-
     def on_state(self, msg: dict) -> str | None:
         if not self.timeline.accept(msg["stamp"]):
             return f"stamp {msg['stamp']:.3f} is not on the vehicle's timeline (latest {self.timeline.latest:.3f})"
         if self.timeline.latest == msg["stamp"] and self._states and msg["stamp"] < self._states[-1][0]["stamp"]:
             self._states.clear()  # the clock restarted: what came before is another timeline
             self._next = 0.0
+            self.perception = Perception(self.core.known, self.perception.params, self.params.known_margin_m)
+            self.perceived = self._perceived_msg = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S
-        for history in (self._scans, self._tracks):  # what came in before a clock to judge it by
-            while history and history[-1][0]["stamp"] > horizon:
-                history.pop()
+        while self._scans and self._scans[-1][0]["stamp"] > horizon:  # what came before a clock to judge it by
+            self._scans.pop()
         return why
 
     def _keep(self, history: deque, msg: dict, decode) -> str | None:
@@ -132,8 +147,8 @@ class LocalNode:
         return True
 
     def inputs_ref(self) -> dict:
-        return {"scan": ref(self.scan), "tracks": ref(self.tracks), "state": ref(self.state),
-                "global": ref(self.global_msg)}
+        return {"scan": ref(self.scan), "state": ref(self.state), "global": ref(self.global_msg),
+                "perceived": list(self._perceived_now)}
 
     @staticmethod
     def _newest(history: deque, t: float, strict: bool):
@@ -172,19 +187,38 @@ class LocalNode:
         here[:2] = np.clip(here[:2], lo, hi)
         return m.setpoint_payload(t, 0, Setpoint(here, np.zeros(3)), "HOLD")
 
+    def _perceive(self, t: float, velocity) -> list[tuple[str, dict]]:
+        """Perception on every scan stamped < t it has not taken, in stamp order: a perception/tracks each.
+        `velocity`: the vehicle's, from the cycle's state (the same in replay, which feeds `perceived`)."""
+        out = []
+        self._perceived_now = []
+        for msg, scan in list(self._scans):
+            stamp = msg["stamp"]
+            if stamp >= t - 1e-9 or (self._perceived_msg is not None and stamp <= self._perceived_msg["stamp"]):
+                continue
+            c0 = time.perf_counter()
+            self.perceived = self.perception.update(scan, velocity)
+            self._perceived_msg = msg
+            self._perceived_now.append(ref(msg))
+            self.perception_ms.append((time.perf_counter() - c0) * 1e3)
+            out.append((TRACKS, m.tracks_payload(stamp, 0, self.perceived.tracks, ref(msg))))
+        return out
+
     def cycle(self, t: float) -> list[tuple[str, dict]]:
         """One planning cycle on the latest inputs: plan/local, then any MODE / GOAL_REACHED event."""
         self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
         self.state, vs = self._newest(self._states, t, strict=False)
         self.scan, scan = self._newest(self._scans, t, strict=True)
-        self.tracks, tracks = self._newest(self._tracks, t, strict=True)
+        out = self._perceive(t, vs["velocity"])
+        seen = self.perceived if self.scan is not None and self._perceived_msg is self.scan else None
         inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
-                               float(vs["stamp"]), scan, tracks or ())
+                               float(vs["stamp"]), scan, seen.moving() if seen else (),
+                               seen.static_mask if seen else None, seen.free if seen else None)
         c0 = time.perf_counter()
         plan = self.core.step(inputs)
         cycle_ms = (time.perf_counter() - c0) * 1e3
         self.plan = plan
-        out = [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
+        out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
         if self._limited is not None:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",

@@ -27,7 +27,9 @@ class PlannerInputs:
     velocity: np.ndarray  # (3,) vehicle, ENU
     state_stamp_s: float
     scan: Scan | None
-    tracks: tuple[Track, ...] = ()
+    tracks: tuple[Track, ...] = ()  # moving obstacles (perception's)
+    static_hits: np.ndarray | None = None  # per finite return of the scan: a static obstacle's (None: not known)
+    free_space: object | None = None  # perception's FreeSpace: the memory forgets cells a beam has passed through
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Sensor service: LiDAR scans and tracks at 10 Hz of simulated time, every obstacle's truth (DESIGN.md 4).
+"""Sensor service: LiDAR scans at 10 Hz of simulated time, every obstacle's truth (DESIGN.md 4).
 
 A thin shell around `SensorNode` (node.py): it subscribes to what the node declares, feeds each message to
 its handler (a refused one is counted), and publishes what the node's tick returns.
@@ -17,7 +17,7 @@ from shared.planning.params import parse_settings, replace_from_strings
 
 def main(ctx) -> int:
     params = replace_from_strings(LidarParams(), parse_settings(ctx.settings), "lidar.")
-    node = SensorNode(ctx.world, params)
+    node = SensorNode(ctx.world, params)  # the noise's seed: lidar.seed
 
     def after(name, msg):
         """A clock tick the node took may be due for a scan."""

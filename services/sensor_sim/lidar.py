@@ -1,4 +1,4 @@
-"""LiDAR and track simulation core (AGPF.md section 3.1, paper Table 3): pure, clock-free.
+"""LiDAR simulation core (AGPF.md section 3.1, paper Table 3): pure, clock-free.
 
 A 2-D scanning LiDAR at the vehicle's pose casts horizontal rays at its
 altitude. Every shape of the world is a vertical extrusion or a sphere, so a
@@ -18,7 +18,6 @@ import numpy as np
 
 from shared.errors import ParameterError
 from shared.world.geometry import fcl_object
-from shared.types import Track
 from shared.world.model import World
 
 
@@ -34,7 +33,7 @@ class LidarParams:
     rate_hz: float = 10.0  # scans per second
     noise_std_m: float = 0.0  # Gaussian range noise (off by default, as in the paper)
     dropout: float = 0.0  # probability that a beam returns nothing (off by default)
-    track_noise_std_m: float = 0.0  # noise on track positions (m) and velocities (m/s)
+    seed: int = 0  # of the range noise and dropout
 
     def validate(self) -> "LidarParams":
         for name in ("range_m", "angle_increment_deg", "range_resolution_m", "rate_hz"):
@@ -42,9 +41,8 @@ class LidarParams:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         if self.n_beams < 1:
             raise ParameterError("n_beams", f"must be >= 1, got {self.n_beams}")
-        for name in ("noise_std_m", "track_noise_std_m"):
-            if not getattr(self, name) >= 0:
-                raise ParameterError(name, f"must be >= 0, got {getattr(self, name)}")
+        if not self.noise_std_m >= 0:
+            raise ParameterError("noise_std_m", f"must be >= 0, got {self.noise_std_m}")
         if not 0 <= self.dropout < 1:
             raise ParameterError("dropout", f"must be in [0, 1), got {self.dropout}")
         return self
@@ -90,7 +88,7 @@ def ray_box(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, cx: float, cy:
 
 
 class LidarSim:
-    """Scans and tracks of one world at any time t (moving obstacles at their pose at t)."""
+    """Scans of one world at any time t (moving obstacles at their pose at t)."""
 
     def __init__(self, world: World, params: LidarParams | None = None):
         self.world = world
@@ -169,21 +167,3 @@ class LidarSim:
         ranges[finite] = np.maximum(np.round(ranges[finite] / P.range_resolution_m) * P.range_resolution_m, 0.0)
         ranges[ranges > P.range_m] = np.inf
         return ranges
-
-    def tracks(self, t_s: float, position, rng: np.random.Generator | None = None) -> list[Track]:
-        """Moving obstacles whose cross-section comes within R_L of the vehicle: position and velocity."""
-        P = self.params
-        xy = np.asarray(position, dtype=float)[:2]
-        out = []
-        for i in self._moving:
-            o = self._obstacles[i]
-            c = o.center_at(t_s)[:2]
-            v = o.velocity_at(t_s)[:2]
-            radius = o.section_radius_bound()
-            if np.hypot(*(c - xy)) - radius > P.range_m:
-                continue
-            if rng is not None and P.track_noise_std_m > 0:
-                c = c + rng.normal(0.0, P.track_noise_std_m, 2)
-                v = v + rng.normal(0.0, P.track_noise_std_m, 2)
-            out.append(Track(o.id, c, v, radius))
-        return out

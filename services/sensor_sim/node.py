@@ -1,12 +1,19 @@
-"""sensor_sim without the bus: vehicle states and clock ticks in, scans, tracks and truth out (pure, clock-free).
+"""sensor_sim without the bus: the vehicle's truth and estimate and clock ticks in, scans and truth out (pure,
+clock-free).
 
 The node scans at the LiDAR's rate (`rate_hz`, 10 Hz) of sim time: a tick at or
-after the next due time gives a scan from the latest vehicle state. A clock that
-starts again (vehicle_sim restarted) restarts the schedule. The world's time
-(obstacle motion, `start_s`) counts from the mission start that the vehicle
-state names (`mission_start_s`): the vehicle at its altitude, as in `agpf sim`,
-so take-off time does not shift the scenario, and a restarted sensor_sim keeps
-the world's time.
+after the next due time gives a scan. The rays leave from the vehicle's true
+pose (agpf/sim/truth/<vid>, vehicle_sim's); the scan carries the pose the
+vehicle's estimator gave at that time (vehicle/state), as a LiDAR driver stamps
+its scans with the navigation solution: a planner sees the ranges and the
+estimate, never the truth. A clock that starts again (vehicle_sim restarted)
+restarts the schedule. The world's time (obstacle motion, `start_s`) counts
+from the mission start that the vehicle state names (`mission_start_s`): the
+vehicle at its altitude, as in `agpf sim`, so take-off time does not shift the
+scenario, and a restarted sensor_sim keeps the world's time.
+
+There are no tracks here: moving obstacles are what planner_local's perception
+makes of the scans (services/planner_local/perception.py).
 """
 
 from __future__ import annotations
@@ -19,27 +26,37 @@ from services.sensor_sim.lidar import LidarParams, LidarSim
 from shared import messages as m
 from shared.timeline import Timeline, world_time
 
-SCAN, TRACKS, TRUTH = "agpf/{vid}/sensor/scan", "agpf/{vid}/sensor/tracks", "agpf/sim/truth"
+SCAN, TRUTH = "agpf/{vid}/sensor/scan", "agpf/sim/truth"
+TRUTH_AGE_S = 0.1  # the vehicle's truth is used within this of the tick (vehicle_sim sends it with the tick)
 
 
 class SensorNode:
     # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
-    INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state")}
-    OUTPUTS = (SCAN, TRACKS, TRUTH)
+    INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
+              "agpf/sim/truth/{vid}": ("vehicle_truth", "on_vehicle_truth")}
+    OUTPUTS = (SCAN, TRUTH)
 
-    def __init__(self, world, params: LidarParams | None = None, seed: int = 0):
+    def __init__(self, world, params: LidarParams | None = None, seed: int | None = None):
         self.world = world
         self.params = params or LidarParams()
         self.lidar = LidarSim(world, self.params)
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(self.params.seed if seed is None else seed)
         self.period = 1.0 / self.params.rate_hz
         self.timeline = Timeline()
-        self.state: dict | None = None
+        self.state: dict | None = None  # the estimate: what the scan is stamped with
+        self.truth: dict | None = None  # where the rays leave from
         self._next = 0.0
         self._due: float | None = None  # the tick accepted by on_clock, for tick()
 
     def on_state(self, msg: dict) -> str | None:
         self.state = msg
+        return None
+
+    def on_vehicle_truth(self, msg: dict) -> str | None:
+        latest = self.timeline.latest
+        if latest is not None and not latest - TRUTH_AGE_S <= msg["stamp"] <= latest + TRUTH_AGE_S:
+            return f"stamp {msg['stamp']:.3f} is not near the clock's {latest:.3f}"
+        self.truth = msg
         return None
 
     def on_clock(self, msg: dict) -> str | None:
@@ -53,20 +70,20 @@ class SensorNode:
         return None
 
     def tick(self, t: float) -> list[tuple[str, dict]]:
-        """The messages of tick t (key template, payload without seq): a scan, tracks and truth when one is due."""
+        """The messages of tick t (key template, payload without seq): a scan and truth when one is due."""
         if self.state is None or self._due != t or t + 1e-9 < self._next:
             return []
+        fresh = self.truth is not None and abs(self.truth["stamp"] - t) <= TRUTH_AGE_S
+        true = self.truth if fresh else self.state  # a vehicle_sim without truth: its state
         self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
-        vs = self.state
-        world_t = world_time(t, vs.get("mission_start_s"))
-        pos = np.array(vs["position"], dtype=float)
+        world_t = world_time(t, true.get("mission_start_s"))
         p = self.params
-        ranges = self.lidar.scan(world_t, pos, vs["yaw_rad"], self.rng)
+        ranges = self.lidar.scan(world_t, np.array(true["position"], dtype=float), true["yaw_rad"], self.rng)
         angles = p.beam_angles_rad()
+        est = np.array(self.state["position"], dtype=float)
         return [
-            (SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), pos,
-                                  vs["yaw_rad"], p.range_m)),
-            (TRACKS, m.tracks_payload(t, 0, self.lidar.tracks(world_t, pos, self.rng))),
+            (SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
+                                  self.state["yaw_rad"], p.range_m)),
             (TRUTH, {"stamp": t, "obstacles": [
                 {"id": o.id, "position": o.center_at(world_t).tolist(), "velocity": o.velocity_at(world_t).tolist()}
                 for o in self.world.obstacles]}),

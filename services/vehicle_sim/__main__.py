@@ -4,8 +4,9 @@ A thin shell around `VehicleNode` (node.py: take-off when the planners are
 ready, guard, braking hold, the landing, PHASE/LANDED/FAILSAFE events, the
 mission start): it owns the link to the autopilot and the simulated clock, and
 on every 20 ms of the autopilot's boot time (LOCAL_POSITION_NED) runs the
-node's tick and publishes what it returns (vehicle/state before agpf/sim/clock,
-then any events). `--autopilot udp:HOST:PORT` binds that port and talks to PX4
+node's tick and publishes what it returns (the vehicle's truth, vehicle/state,
+agpf/sim/clock, then any events). `--set NAME=VALUE` takes the state noise
+(estimate.py's StateNoise: position_std_m, velocity_std_mps, bias_std_m, ...). `--autopilot udp:HOST:PORT` binds that port and talks to PX4
 SITL instead (PX4's offboard port is 14540).
 """
 
@@ -19,14 +20,17 @@ import numpy as np
 
 from runtime.service import run_service
 from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.estimate import StateEstimate, StateNoise
 from services.vehicle_sim.node import VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
+from shared.planning.params import parse_settings, replace_from_strings
 
 SETPOINT_PERIOD_S = 0.02
 
 
 def main(ctx) -> int:
     world = ctx.world
+    noise = replace_from_strings(StateNoise(), parse_settings(ctx.settings), "state.")  # bad input: before any link
     origin = np.array([world.start[0], world.start[1], 0.0])
     spec = ctx.args.autopilot
     autopilot = None
@@ -39,7 +43,7 @@ def main(ctx) -> int:
     else:
         _, host, port = spec.split(":")
         client = OffboardClient(local_port=int(port), origin_enu=origin)
-    node = VehicleNode(world, client, ctx.rate)
+    node = VehicleNode(world, client, ctx.rate, StateEstimate(noise))
     lock = threading.Lock()
     pubs = ctx.serve_node(node, lock)
     next_tick = 0.0

@@ -18,6 +18,9 @@ the service, anything that answers the same in a test.
   autopilot leaves OFFBOARD on its own.
 - Each state names the mission start (`mission_start_s`, world time 0: the
   vehicle at its altitude), so a restarted service knows it too.
+- vehicle/state is the estimate (estimate.py: the truth plus the `state.*`
+  noise of the profile); the truth goes on agpf/sim/truth/<vid>, first, for
+  sensor_sim's ray-cast and the mission's evaluation only.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from typing import Protocol
 
 import numpy as np
 
+from services.vehicle_sim.estimate import StateEstimate
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.offboard import MissionSequencer
@@ -36,6 +40,7 @@ from shared.types import Setpoint, VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
 STATE, CLOCK, EVENT = "agpf/{vid}/vehicle/state", "agpf/sim/clock", "agpf/{vid}/event"
+TRUTH = "agpf/sim/truth/{vid}"  # the vehicle's true state: the simulator's, never a planner input
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
 FAILSAFE_MODES = ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL")  # the autopilot took over
@@ -67,11 +72,12 @@ def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
 class VehicleNode:
     # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
     INPUTS = {"agpf/{vid}/cmd/setpoint": ("setpoint", "on_setpoint")}
-    OUTPUTS = (STATE, CLOCK, EVENT)
+    OUTPUTS = (TRUTH, STATE, CLOCK, EVENT)
 
-    def __init__(self, world, link: AutopilotLink, rate: float = 1.0):
+    def __init__(self, world, link: AutopilotLink, rate: float = 1.0, estimator: StateEstimate | None = None):
         self.world = world
         self.link = link
+        self.estimator = estimator or StateEstimate()
         self.rate = rate
         self.seq = MissionSequencer(altitude_m=world.altitude_m, ready=False)
         self.t = 0.0  # the latest tick: the guard judges setpoint stamps by it
@@ -106,8 +112,12 @@ class VehicleNode:
         """Tick t of the autopilot's clock: the state and the clock tick, the setpoint sent, any events."""
         link, seq = self.link, self.seq
         self.t = t
-        state = VehicleState(link.position, link.velocity, *link.attitude, landed=link.landed_state == 1)
-        out = [(STATE, m.vehicle_state_payload(t, 0, state, link.armed, link.mode or "UNKNOWN", self.mission_start)),
+        truth = VehicleState(link.position, link.velocity, *link.attitude, landed=link.landed_state == 1)
+        position, velocity = self.estimator.estimate(t, link.position, link.velocity)
+        state = VehicleState(position, velocity, *link.attitude, landed=truth.landed)
+        mode = link.mode or "UNKNOWN"
+        out = [(TRUTH, m.vehicle_state_payload(t, 0, truth, link.armed, mode, self.mission_start)),
+               (STATE, m.vehicle_state_payload(t, 0, state, link.armed, mode, self.mission_start)),
                (CLOCK, {"stamp": t, "rate": self.rate})]
         planner_sp = self.setpoint if is_fresh(self.setpoint_stamp, t, STALE_S) else None
         if seq.phase == "FLY" and not seq.land_requested and planner_sp is not None \

@@ -47,6 +47,79 @@ def _surface_gap(a: dict, b: dict) -> float:
     return float(np.hypot(a["center"][0] - b["center"][0], a["center"][1] - b["center"][1])) - radius(a) - radius(b)
 
 
+def _known_layout(rng, size_m: float, n_known: int, min_gap_m: float, start, goal, tries: int | None = None):
+    """`n_known` known boxes and cylinders (half size 0.3-1.2 m, 6 m tall) with `min_gap_m` between any two,
+    clear of start and goal; at most `tries` draws (None: until there are n_known)."""
+    known: list[dict] = []
+    drawn = 0
+    while len(known) < n_known and (tries is None or drawn < tries):
+        drawn += 1
+        c = rng.uniform(2.0, size_m - 2.0, 2)
+        half = float(rng.uniform(0.3, 1.2))
+        if min(np.hypot(*(c - start)), np.hypot(*(c - goal))) < 2.5 + half * 1.5:
+            continue
+        centre = [round(float(c[0]), 2), round(float(c[1]), 2), 3.0]
+        if rng.random() < 0.5:
+            o = {"id": f"k{len(known)}", "shape": "box", "center": centre,
+                 "size": [round(2 * half, 2), round(float(rng.uniform(0.6, 2.4)), 2), 6.0],
+                 "yaw_deg": round(float(rng.uniform(0, 180)), 1), "known": True}
+        else:
+            o = {"id": f"k{len(known)}", "shape": "cylinder", "center": centre, "radius": round(half, 2),
+                 "height": 6.0, "known": True}
+        if all(_surface_gap(o, k) >= min_gap_m for k in known):
+            known.append(o)
+    return known
+
+
+def _plannable_layout(rng, name: str, size_m: float, n_known: int, min_gap_m: float, start, goal,
+                      altitude_m: float, tries: int | None = None):
+    """A known layout AGPF plans through (up to 50 draws): the document, the known obstacles, the global route
+    resampled at 0.1 m and the arc length along it."""
+    from shared.planning.planners import plan
+    from shared.world.geometry import resample_polyline
+
+    for _attempt in range(50):
+        known = _known_layout(rng, size_m, n_known, min_gap_m, start, goal, tries)
+        doc = {"name": name, "bounds": {"min": [0, 0], "max": [size_m, size_m]}, "altitude": altitude_m,
+               "start": [*start, altitude_m], "goal": [*goal, altitude_m], "obstacles": known}
+        result = plan("agpf", parse_world(doc))
+        if result.success:
+            break
+    else:  # pragma: no cover - 50 failed layouts in a row
+        raise RuntimeError(f"no plannable layout for {name}")
+    route = resample_polyline(result.path, 0.1)
+    return doc, known, route, np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+
+
+def _fits(o: dict, c, obstacles, start, goal, size_m: float, min_gap_m: float) -> bool:
+    """An unknown obstacle at c: 3 m from start and goal, 1 m inside the map, min_gap_m from the others."""
+    if min(np.hypot(*(c - start)), np.hypot(*(c - goal))) < 3.0:
+        return False
+    if not (1.0 <= c[0] <= size_m - 1.0 and 1.0 <= c[1] <= size_m - 1.0):
+        return False
+    return all(_surface_gap(o, k) >= min_gap_m for k in obstacles)
+
+
+def _free_run(p, u, limit_m: float, clearance_m: float, obstacles, step_m: float = 0.1) -> float:
+    """How far (m, at most limit_m) from p along u a disc keeps clearance_m from every obstacle."""
+    d = np.arange(0.0, limit_m + 1e-9, step_m)
+    pts = np.asarray(p, dtype=float) + d[:, None] * u
+    free = np.ones(len(d), dtype=bool)
+    for o in obstacles:
+        rel = pts - np.asarray(o["center"][:2])
+        if o["shape"] != "box":
+            gap = np.hypot(*rel.T) - float(o["radius"])
+        else:
+            a = np.radians(o.get("yaw_deg", 0.0))
+            x = np.abs(np.cos(a) * rel[:, 0] + np.sin(a) * rel[:, 1]) - o["size"][0] / 2
+            y = np.abs(-np.sin(a) * rel[:, 0] + np.cos(a) * rel[:, 1]) - o["size"][1] / 2
+            gap = np.where((x < 0) & (y < 0), np.maximum(x, y), np.hypot(np.maximum(x, 0.0), np.maximum(y, 0.0)))
+        free &= gap >= clearance_m
+    if free.all():
+        return float(d[-1])
+    return float(d[int(np.argmin(free))] - step_m) if free[0] else 0.0
+
+
 def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unknown: int = 3,
                         moving: bool | None = None, cruise_mps: float = 1.0, altitude_m: float = 3.0,
                         min_gap_m: float = 1.6) -> dict:
@@ -56,38 +129,11 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
     Every obstacle keeps `min_gap_m` of free space to every other (a way round always exists) and
     2.5 m to start and goal. Deterministic in `seed`.
     """
-    from shared.world.geometry import resample_polyline
-    from shared.planning.planners import plan
-
     rng = np.random.default_rng(seed)
     start = [1.5, 1.5]
     goal = [size_m - 1.5, size_m - 1.5]
-    for _attempt in range(50):
-        known = []
-        while len(known) < n_known:
-            c = rng.uniform(2.0, size_m - 2.0, 2)
-            half = float(rng.uniform(0.3, 1.2))
-            if min(np.hypot(*(c - start)), np.hypot(*(c - goal))) < 2.5 + half * 1.5:
-                continue
-            h = 6.0
-            if rng.random() < 0.5:
-                o = {"id": f"k{len(known)}", "shape": "box", "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0],
-                     "size": [round(2 * half, 2), round(float(rng.uniform(0.6, 2.4)), 2), h],
-                     "yaw_deg": round(float(rng.uniform(0, 180)), 1), "known": True}
-            else:
-                o = {"id": f"k{len(known)}", "shape": "cylinder", "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0],
-                     "radius": round(half, 2), "height": h, "known": True}
-            if all(_surface_gap(o, k) >= min_gap_m for k in known):
-                known.append(o)
-        doc = {"name": f"scenario{seed}", "bounds": {"min": [0, 0], "max": [size_m, size_m]}, "altitude": altitude_m,
-               "start": [*start, altitude_m], "goal": [*goal, altitude_m], "obstacles": known}
-        result = plan("agpf", parse_world(doc))
-        if result.success:
-            break
-    else:  # pragma: no cover - 50 failed layouts in a row
-        raise RuntimeError(f"no plannable layout for seed {seed}")
-    route = resample_polyline(result.path, 0.1)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    doc, known, route, s = _plannable_layout(rng, f"scenario{seed}", size_m, n_known, min_gap_m, start, goal,
+                                             altitude_m)
     length = float(s[-1])
     obstacles = list(known)
     placed = 0
@@ -102,11 +148,7 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
         c = route[i] + offset * normal
         o = {"id": f"u{placed}", "shape": "cylinder", "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0],
              "radius": round(float(rng.uniform(0.2, 0.5)), 2), "height": 6.0, "known": False}
-        if min(np.hypot(*(c - start)), np.hypot(*(c - goal))) < 3.0:
-            continue
-        if not (1.0 <= c[0] <= size_m - 1.0 and 1.0 <= c[1] <= size_m - 1.0):
-            continue
-        if all(_surface_gap(o, k) >= min_gap_m for k in obstacles):
+        if _fits(o, c, obstacles, start, goal, size_m, min_gap_m):
             obstacles.append(o)
             placed += 1
     if moving is None:
@@ -133,3 +175,94 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
     doc["description"] = (f"random closed-loop scenario {seed}: {n_known} known, {placed} unknown"
                           + (", 1 moving" if moving else ""))
     return doc
+
+
+def wide_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.0) -> dict:
+    """The widened closed-loop suite (`--suite wide`): harder than `random_scenario_doc` on every axis.
+
+    - A square of 12 to 20 m, known obstacles at one per 30 m^2 (5 to 13), 1.2 m kept between any two.
+    - up to 3 to 6 unknown obstacles (as many as fit the route): cylinders (r 0.2-0.5 m) and short walls (boxes 0.6-1.8 m x 0.2-0.5 m at any
+      yaw), most on the AGPF global route, some beside it.
+    - 0, 1 or 2 moving spheres (r 0.25-0.5 m, 0.5-1.5 m/s), each crossing the route at any angle (head-on,
+      from the side, from behind) timed to meet the vehicle there within +-1.5 s, at any height that cuts
+      the scan plane. None flies through a static obstacle: each comes from up to 7 m back along a free line
+      (0.3 m kept), stops where its way is next blocked, and never waits where the vehicle takes off or lands.
+    Deterministic in `seed`; a way round always exists (the gaps, and 2.5 m kept free at start and goal).
+    """
+    rng = np.random.default_rng([seed, 14])
+    size_m = float(round(rng.uniform(12.0, 20.0), 1))
+    n_known = int(round(size_m * size_m / 30.0))
+    min_gap_m = 1.2
+    start = [1.5, 1.5]
+    goal = [size_m - 1.5, size_m - 1.5]
+    doc, known, route, s = _plannable_layout(rng, f"wide{seed}", size_m, n_known, min_gap_m, start, goal,
+                                             altitude_m, tries=2000)
+    length = float(s[-1])
+    obstacles = list(known)
+
+    def on_route(at: float):
+        i = int(np.searchsorted(s, at))
+        tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
+        return route[i], tangent / max(np.hypot(*tangent), 1e-9)
+
+    n_unknown = int(rng.integers(3, 7))
+    placed = 0
+    for _try in range(300):
+        if placed >= n_unknown:
+            break
+        p, tangent = on_route(float(rng.uniform(3.5, length - 3.5)))
+        normal = np.array([-tangent[1], tangent[0]])
+        offset = 0.0 if rng.random() < 0.7 else float(rng.choice([-1, 1]) * rng.uniform(0.6, 1.5))
+        c = p + offset * normal
+        centre = [round(float(c[0]), 2), round(float(c[1]), 2), 3.0]
+        if rng.random() < 0.35:
+            o = {"id": f"u{placed}", "shape": "box", "center": centre, "known": False,
+                 "size": [round(float(rng.uniform(0.6, 1.8)), 2), round(float(rng.uniform(0.2, 0.5)), 2), 6.0],
+                 "yaw_deg": round(float(rng.uniform(0, 180)), 1)}
+        else:
+            o = {"id": f"u{placed}", "shape": "cylinder", "center": centre, "known": False,
+                 "radius": round(float(rng.uniform(0.2, 0.5)), 2), "height": 6.0}
+        if _fits(o, c, obstacles, start, goal, size_m, min_gap_m):
+            obstacles.append(o)
+            placed += 1
+    n_moving = int(rng.choice([0, 1, 2], p=[0.2, 0.5, 0.3]))
+    statics = list(obstacles)
+    moving = 0
+    for _try in range(150 * n_moving):
+        if moving >= n_moving:
+            break
+        at = float(rng.uniform(4.0, max(length - 4.0, 4.5)))
+        p, tangent = on_route(at)
+        heading = float(np.arctan2(tangent[1], tangent[0]))
+        come_from = heading + float(rng.uniform(-np.pi, np.pi))  # any angle
+        speed = float(rng.uniform(0.5, 1.5))
+        radius = float(rng.uniform(0.25, 0.5))
+        u = np.array([np.cos(come_from), np.sin(come_from)])
+        # it flies through nothing: it comes from as far as 7 m back along its line is free (0.3 m from every
+        # static obstacle, 3 m at least) and stops where its way ahead is next blocked (or leaves the map)
+        back = _free_run(p, u, 7.0, radius + 0.3, statics)
+        ahead = _free_run(p, -u, 3 * size_m, radius + 0.3, statics)
+        if back < 3.0 or ahead < 2.0:
+            continue
+        lead = back
+        p0, p1 = p + lead * u, p - ahead * u
+        if min(np.hypot(*(p0 - start)), np.hypot(*(p0 - goal))) < 3.0 + radius:
+            continue  # it waits at p0 until it starts: not where the vehicle takes off or lands
+        arrive_s = at / cruise_mps + 1.0 + float(rng.uniform(-1.5, 1.5))  # the vehicle starts from hover
+        z = altitude_m + float(rng.uniform(-0.6, 0.6)) * radius  # cuts the scan plane
+        j = moving
+        moving += 1
+        obstacles.append({"id": f"d{j}", "shape": "sphere", "center": [round(float(p0[0]), 2),
+                                                                       round(float(p0[1]), 2), round(z, 2)],
+                          "radius": round(radius, 2), "known": False,
+                          "motion": {"waypoints": [[round(float(p0[0]), 2), round(float(p0[1]), 2)],
+                                                   [round(float(p1[0]), 2), round(float(p1[1]), 2)]],
+                                     "speed": round(speed, 2), "start_s": round(max(arrive_s - lead / speed, 0.0), 2),
+                                     "loop": False}})
+    doc["obstacles"] = obstacles
+    doc["description"] = (f"widened closed-loop scenario {seed}: {size_m:g} m, {len(known)} known, {placed} unknown, "
+                          f"{moving} moving")
+    return doc
+
+
+SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc}

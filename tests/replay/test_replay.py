@@ -187,4 +187,5 @@ def test_a_corrupt_message_in_a_recording_is_left_out_and_named(tmp_path):
     assert code == 1 and "Traceback" not in err
     assert "fail their schema" in err
     first = summary["first_divergence"]
-    assert first["field"] == "inputs" and first["replayed"] == "missing" and first["stamp"] > broken
+    # first: perception's tracks of the broken scan (stamped with it), or the cycle that would have used it
+    assert first["field"] == "inputs" and first["replayed"] == "missing" and first["stamp"] >= broken

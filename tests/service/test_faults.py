@@ -317,12 +317,12 @@ def _bad_payloads(rng, key: str, t: float):
         for change in ({"position": [1e4, 0.0, 3.0]}, {"velocity": [50.0, 0.0, 0.0]}, {"stamp": t + 1e6}):
             yield json.dumps({"stamp": t, "seq": 10**9, "position": [5.0, 5.0, 3.0], "velocity": None,
                               "acceleration": None, "yaw_rad": None, "mode": "HOLD", **change}).encode()
-    if key.endswith(("vehicle/state", "sim/clock")):
+    if key.endswith(("vehicle/state", "sim/clock", "sim/truth/uav0")):
         yield json.dumps({"stamp": t + 1e6, "seq": 10**9, "rate": 1.0, "position": [0, 0, 3],
                           "velocity": [0, 0, 0], "armed": True, "mode": "OFFBOARD"}).encode()
 
 
-SUBSCRIBED = ["agpf/sim/clock", "agpf/uav0/vehicle/state", "agpf/uav0/sensor/scan", "agpf/uav0/sensor/tracks",
+SUBSCRIBED = ["agpf/sim/clock", "agpf/uav0/vehicle/state", "agpf/uav0/sensor/scan", "agpf/sim/truth/uav0",
               "agpf/uav0/plan/global", "agpf/uav0/mission/goal", "agpf/uav0/cmd/setpoint", "agpf/uav0/event"]
 
 

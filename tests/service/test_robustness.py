@@ -144,7 +144,7 @@ def test_a_state_off_the_timeline_is_refused(node_factory):
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
-@given(junk=st.lists(st.tuples(st.sampled_from(["state", "scan", "tracks"]),
+@given(junk=st.lists(st.tuples(st.sampled_from(["state", "scan", "scatter"]),
                                st.sampled_from(["stale", "future", "nan_free_weird", "ok_shifted"]),
                                st.floats(0.0, 1.0)), max_size=40))
 def test_the_planner_keeps_planning_and_never_emits_an_unsafe_setpoint(node_factory, junk):
@@ -165,10 +165,11 @@ def test_the_planner_keeps_planning_and_never_emits_an_unsafe_setpoint(node_fact
                 node.on_state({**_state(stamp, (rng.uniform(-50, 50), rng.uniform(-50, 50))), "seq": 10**6 + j})
             elif key == "scan":
                 node.on_scan({**_scan(stamp, xy, r=float(rng.uniform(0.0, 5.0))), "seq": 10**6 + j})
-            else:
-                node.on_tracks({"stamp": stamp, "seq": 10**6 + j, "tracks": [
-                    {"id": "x", "position": [float(rng.uniform(-1e4, 1e4)), 0.0], "velocity": [1e3, -1e3],
-                     "radius_m": float(rng.uniform(0, 1e3))}]})
+            else:  # a scan of returns scattered anywhere: perception's clusters and tracks from junk
+                junk_scan = _scan(stamp, xy)
+                junk_scan["ranges"] = [float(rng.uniform(0.0, 5.0)) if rng.random() < 0.5 else None
+                                       for _ in junk_scan["ranges"]]
+                node.on_scan({**junk_scan, "seq": 10**6 + j})
             j += 1
         node.on_state(_state(t, xy))
         if k % 5 == 0:

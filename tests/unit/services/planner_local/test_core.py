@@ -7,9 +7,10 @@ import pytest
 
 from agpf.simulate import Settings
 from services.planner_local.core import LocalParams, LocalPlanner, PlannerInputs, Scan, u_do
-from services.sensor_sim.lidar import LidarSim, Track
+from services.sensor_sim.lidar import LidarSim
 from shared.errors import ParameterError
 from shared.planning.planners import KnownMap, plan
+from shared.types import Track
 from shared.world.model import load_world, parse_world
 
 
@@ -33,7 +34,17 @@ def _inputs(world, t, xy, v=(0.0, 0.0)):
     lidar = LidarSim(world)
     pos = np.array([xy[0], xy[1], world.altitude_m])
     scan = Scan(t, lidar.scan(t, pos), lidar.params.beam_angles_rad(), pos)
-    return PlannerInputs(t, pos, np.array([v[0], v[1], 0.0]), t, scan, tuple(lidar.tracks(t, pos)))
+    return PlannerInputs(t, pos, np.array([v[0], v[1], 0.0]), t, scan, _true_tracks(world, t, pos))
+
+
+def _true_tracks(world, t, pos):
+    """The moving obstacles within range as exact tracks (the core's input, here without perception)."""
+    out = []
+    for o in world.obstacles:
+        c, r = o.center_at(t)[:2], o.section_radius_bound()
+        if o.is_moving and np.hypot(*(c - pos[:2])) - r <= 5.0:
+            out.append(Track(o.id, c, o.velocity_at(t)[:2], r))
+    return tuple(out)
 
 
 def test_an_obstacle_on_the_path_gives_a_target_behind_it_and_a_clear_local_path():

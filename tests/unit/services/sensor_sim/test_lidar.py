@@ -75,17 +75,14 @@ def test_scan_quantises_and_limits_range():
     assert np.all(np.abs(scan[finite] - exact[finite]) <= 0.05 + 1e-9)
 
 
-def test_moving_obstacle_is_scanned_and_tracked_at_its_pose():
+def test_moving_obstacle_is_scanned_at_its_pose():
     doc = {"name": "m", "bounds": {"min": [-10, -10], "max": [10, 10]}, "altitude": 3.0, "start": [0, 0, 3],
            "goal": [5, 0, 3], "obstacles": [{"id": "d", "shape": "sphere", "center": [9, 0, 3], "radius": 0.5,
                                              "known": False, "motion": {"waypoints": [[9, 0], [0, 0]], "speed": 1.0}}]}
     lidar = LidarSim(parse_world(doc))
     assert not np.isfinite(lidar.scan(0.0, (0, 0, 3))).any()  # 8.5 m away: out of range
-    assert lidar.tracks(0.0, (0, 0, 3)) == []
     ranges = lidar.true_ranges(6.0, (0, 0, 3))  # centre at x = 3
     assert ranges[180] == pytest.approx(2.5)  # beam at 0 deg
-    (track,) = lidar.tracks(6.0, (0, 0, 3))
-    assert np.allclose(track.position, [3, 0]) and np.allclose(track.velocity, [-1, 0])
 
 
 def test_points_from_a_scan_lie_on_the_obstacle():

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from services.vehicle_sim.node import CLOCK, EVENT, STATE, VehicleNode
+from services.vehicle_sim.node import CLOCK, EVENT, STATE, TRUTH, VehicleNode
 from shared.world.model import load_world
 
 
@@ -53,7 +53,7 @@ def test_a_whole_mission_waits_for_the_planner_flies_its_setpoints_and_lands_at_
     def tick():
         nonlocal t
         out = node.tick(t)
-        assert [k for k, _ in out[:2]] == [STATE, CLOCK]  # the state of t before the tick of t
+        assert [k for k, _ in out[:3]] == [TRUTH, STATE, CLOCK]  # the state of t before the tick of t
         kinds.extend(p["detail"].get("phase") for k, p in out if k == EVENT and p["kind"] == "PHASE")
         t = round(t + 0.02, 6)
         return out
@@ -114,3 +114,30 @@ def test_the_planners_setpoints_reach_the_autopilot_as_they_come_once_it_flies_t
     assert len(link.sent) == sent + 1  # the tick does not repeat it
     node.tick(round(t + 0.02, 6))  # a tick without a new setpoint streams the latest again (PX4 wants a stream)
     assert len(link.sent) == sent + 2
+
+
+def test_the_state_is_an_estimate_and_the_truth_goes_apart():
+    """With the realistic profile's state noise vehicle/state is off the truth by about its sigma, seeded; the
+    truth goes on its own key, first; ideal noise gives the truth itself."""
+    from services.vehicle_sim.estimate import StateEstimate, StateNoise
+
+    world = load_world("map3")
+
+    def errors(noise):
+        link = FakeLink()
+        link.position = np.array([1.0, 2.0, 3.0])
+        node = VehicleNode(world, link, estimator=StateEstimate(noise))
+        out = []
+        for k in range(500):
+            msgs = dict(node.tick(0.02 * k))
+            truth, state = msgs[TRUTH], msgs[STATE]
+            assert truth["position"] == [1.0, 2.0, 3.0]
+            out.append(np.subtract(state["position"][:2], truth["position"][:2]))
+        return np.array(out)
+
+    assert not errors(StateNoise()).any()
+    noisy = errors(StateNoise(position_std_m=0.05, velocity_std_mps=0.05, bias_std_m=0.05, seed=3))
+    assert np.array_equal(noisy, errors(StateNoise(position_std_m=0.05, velocity_std_mps=0.05, bias_std_m=0.05,
+                                                   seed=3)))
+    assert 0.04 < np.std(np.diff(noisy, axis=0)) / np.sqrt(2) < 0.06  # the white part, from one state to the next
+    assert np.abs(noisy).max() < 0.5
