@@ -3,7 +3,8 @@
 Listens to perception/tracks (stamped with their scan's stamp), the scans, the obstacles' truth
 (agpf/sim/truth) and the vehicle's (agpf/sim/truth/<vid>), all of one tick paired by stamp. At each tracks
 message the confirmed moving tracks are matched to the moving obstacles that cut the scan plane
-(`scipy.optimize.linear_sum_assignment` on the distance, gated at `match_m`):
+(CLEAR MOT: last message's matches stand while within `match_m`, the rest by
+`scipy.optimize.linear_sum_assignment` on the distance, gated at `match_m`):
 
 - position and velocity errors of the matched pairs (RMSE over a run: `position_rmse_m`, `velocity_rmse_mps`);
 - an ID switch each time an obstacle's matched track id differs from the one it had before;
@@ -77,8 +78,20 @@ class PerceptionScore:
         if not tracks or not obstacles:
             return
         d = np.array([[math.hypot(*(np.array(tr["position"]) - c[:2])) for _, c, _, _ in obstacles] for tr in tracks])
-        rows, cols = linear_sum_assignment(np.where(d <= self.match_m, d, 1e6))
-        for i, j in zip(rows, cols):
+        # CLEAR MOT's rule: a match of the last message stands while it stays within match_m; the rest are
+        # assigned (Hungarian) among themselves
+        pairs = []
+        for j, (oid, *_rest) in enumerate(obstacles):
+            i = next((i for i, tr in enumerate(tracks) if tr["id"] == self._last_id.get(oid)), None)
+            if i is not None and d[i, j] <= self.match_m:
+                pairs.append((i, j))
+        free_i = [i for i in range(len(tracks)) if i not in {p[0] for p in pairs}]
+        free_j = [j for j in range(len(obstacles)) if j not in {p[1] for p in pairs}]
+        if free_i and free_j:
+            sub = d[np.ix_(free_i, free_j)]
+            rows, cols = linear_sum_assignment(np.where(sub <= self.match_m, sub, 1e6))
+            pairs += [(free_i[r], free_j[c]) for r, c in zip(rows, cols)]
+        for i, j in pairs:
             if d[i, j] > self.match_m:
                 continue
             tr, (oid, _, v, _) = tracks[i], obstacles[j]

@@ -116,3 +116,55 @@ def test_the_tests_mirror_the_layout():
             assert (ROOT / folder.relative_to(tests / "unit")).is_dir(), folder
     for path in tests.rglob("test_*.py"):  # `agpf up` runs only through the harness (up, Mission)
         assert '"agpf.cli", "up"' not in path.read_text() or path.name == "test_layout.py", path
+
+
+PLANNERS = ("services/planner_local", "services/planner_global")
+
+
+def test_no_planner_reads_truth():
+    """Issue 14: what plans sees the scans and the vehicle's estimated state, never the simulator's truth.
+    Statically: no planner subscribes to a truth key, names one, or imports a module that does; in a run:
+    scrambling every obstacle's truth changes nothing any planner publishes."""
+    import subprocess
+    import sys
+
+    from services.planner_global.node import GlobalNode
+    from services.planner_local.node import LocalNode
+
+    for node in (LocalNode, GlobalNode):
+        assert not [k for k in node.INPUTS if "truth" in k], node.INPUTS
+    for package in PLANNERS:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            assert "truth" not in path.read_text(), path
+    loaded = subprocess.run([sys.executable, "-c", "import sys, services.planner_local.__main__, "
+                             "services.planner_global.__main__; print(' '.join(sys.modules))"],
+                            cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    assert not [m for m in loaded if m.startswith(("services.sensor_sim", "services.vehicle_sim", "agpf."))]
+
+
+def test_scrambled_truth_changes_no_plan(monkeypatch):
+    from agpf.simulate import InProcessSystem, Settings
+    from services.sensor_sim.node import TRUTH, SensorNode
+    from shared.world.model import load_world
+
+    def fly(scramble: bool) -> list[dict]:
+        system = InProcessSystem(load_world("dyn1"), "agpf", Settings.from_list(["sim.time_limit_s=12"]))
+        plans = []
+        system.bus.subscribe("agpf/uav0/plan/local", lambda k, msg: plans.append(
+            {k: v for k, v in msg.items() if k != "cycle_ms"}))
+        system.bus.subscribe("agpf/uav0/perception/tracks", lambda k, msg: plans.append(msg))
+        if scramble:
+            tick = system.sensor.tick
+
+            def scrambled(t):
+                out = tick(t)
+                return [(key, {**p, "obstacles": [{**o, "position": [1e3, -1e3, 0.0], "velocity": [9.0, 9.0, 0.0]}
+                                                  for o in p["obstacles"]]}) if key == TRUTH else (key, p)
+                        for key, p in out]
+            monkeypatch.setattr(system.sensor, "tick", scrambled)
+        system.run(lambda length_m: 12.0)
+        return plans
+
+    assert SensorNode.OUTPUTS[-1] == TRUTH
+    plain, scrambled = fly(False), fly(True)
+    assert len(plain) > 100 and plain == scrambled

@@ -14,7 +14,8 @@ Each scan, in the world frame of the vehicle's estimated pose:
    `occluded_std_factor` on its noise; so is one that reaches the range's fringe (`edge_m`), centred.
 3. Tracks are constant-velocity Kalman filters on (x, y, vx, vy) with white-acceleration process noise.
    Measurements are assigned to the tracks' predictions by `scipy.optimize.linear_sum_assignment` on the
-   squared Mahalanobis distance, gated at `gate_chi2` and `gate_m`. A measurement in the gate of two
+   squared Mahalanobis distance, gated at `gate_chi2` and `gate_m` (plus `coast_gate_mps` per second a
+   track has coasted, for a cluster that entered free space). A measurement in the gate of two
    confirmed tracks (two obstacles seen as one as they cross) updates neither: both coast on their
    prediction.
 4. A track is born tentative from a measurement no track takes, confirmed after `confirm_m` hits in its
@@ -70,6 +71,7 @@ class PerceptionParams:
     birth_radius_m: float = 0.3  # the radius assumed of a cluster with an edge hidden, until its track knows
     gate_chi2: float = 13.8  # squared Mahalanobis gate (99.9 % for 2 degrees of freedom) ...
     gate_m: float = 0.6  # ... within this of the prediction (a coasting track's gate must not reach a neighbour)
+    coast_gate_mps: float = 0.5  # ... widened by this per second coasted, for what entered free space
     confirm_m: int = 3  # confirmed after M hits ...
     confirm_n: int = 4  # ... in the last N scans
     tentative_misses: int = 2  # a tentative track dies after this many misses in a row
@@ -89,7 +91,7 @@ class PerceptionParams:
 
     def validate(self) -> "PerceptionParams":
         for name in ("gap_m", "max_extent_m", "meas_std_m", "occluded_std_factor", "accel_std_mps2",
-                     "birth_speed_std_mps", "gate_chi2", "gate_m", "coast_s", "moving_mps", "radius_alpha",
+                     "birth_speed_std_mps", "gate_chi2", "gate_m", "coast_gate_mps", "coast_s", "moving_mps", "radius_alpha",
                      "free_window_s", "dynamic_fraction", "slide_mps", "slide_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -182,6 +184,7 @@ class Perception:
         self._t: float | None = None
         self._next_id = 1
         self._sensor_v = self._sensor_xy = np.zeros(2)
+        self._period = 0.1  # between scans
 
     # ------------------------------------------------------------------ one scan
     def update(self, scan: Scan, sensor_velocity=None) -> PerceptionResult:
@@ -196,6 +199,7 @@ class Perception:
             else:
                 raise ValueError("a scan of the same stamp twice")
         dt = 0.0 if self._t is None else t - self._t
+        self._period = dt if dt > 0 else self._period
         self._t = t
         finite = np.isfinite(scan.ranges)
         beams = np.flatnonzero(finite)
@@ -305,12 +309,22 @@ class Perception:
         if not measured:
             return taken
         R = np.array([c.std_m ** 2 for c in measured])
+        Z = np.stack([c.z for c in measured])
+        hidden = [k for k, c in enumerate(measured) if any(c.hidden)]
+        dynamic = np.array([c.dynamic for c in measured], dtype=bool)
         d2 = np.full((len(self.tracks), len(measured)), np.inf)
         for i, tr in enumerate(self.tracks):
-            S = tr.P[:2, :2][None, :, :] + R[:, None, None] * np.eye(2)
-            innov = np.stack([self._seen_as(c, tr) for c in measured]) - tr.x[:2]
-            d2[i] = np.einsum("ki,kij,kj->k", innov, np.linalg.inv(S), innov)
-            d2[i, np.hypot(*innov.T) > P.gate_m] = np.inf
+            innov = Z - tr.x[:2]
+            for k in hidden:  # measured with this track's radius, where it may be this track's
+                if abs(innov[k, 0]) < P.gate_m + 1.0 and abs(innov[k, 1]) < P.gate_m + 1.0:
+                    innov[k] = measured[k].centre(tr.radius_m) - tr.x[:2]
+            a, b, c = tr.P[0, 0] + R, tr.P[0, 1], tr.P[1, 1] + R  # S = [[a, b], [b, c]], inverted in closed form
+            d2[i] = (c * innov[:, 0] ** 2 - 2 * b * innov[:, 0] * innov[:, 1] + a * innov[:, 1] ** 2) / (a * c - b * b)
+            # a track that has coasted (hidden, or seen as one with another) may be found farther from its
+            # prediction, by what entered free space only: a static neighbour is not taken for it
+            far = np.hypot(*innov.T) > P.gate_m
+            reach = P.gate_m + P.coast_gate_mps * (t - tr.last_hit_s - self._period)
+            d2[i, far & ~(dynamic & (np.hypot(*innov.T) <= reach))] = np.inf
         gated = d2 <= P.gate_chi2
         confirmed = np.array([tr.confirmed for tr in self.tracks], dtype=bool)
         shared = (gated & confirmed[:, None]).sum(axis=0) >= 2  # seen as one: update none of them
@@ -360,7 +374,8 @@ class Perception:
         P = self.params
         v = tr.x[2:]
         speed = math.hypot(*v)
-        sigma_v = math.sqrt(max(float(np.linalg.eigvalsh(tr.P[2:, 2:])[-1]), 0.0))
+        a, b, c = tr.P[2, 2], tr.P[2, 3], tr.P[3, 3]  # the velocity's largest variance, in closed form
+        sigma_v = math.sqrt(max(0.5 * (a + c) + math.sqrt(0.25 * (a - c) ** 2 + b * b), 0.0))
         if not tr.moving and tr.confirmed and speed > P.moving_mps:
             # free space entered, or (measured long enough, 2 sigma) a motion no shift of a static outline
             # gives: an outline shifts only while the viewpoint moves, never head-on against the vehicle's
