@@ -46,6 +46,7 @@ bench: setup
 	$(BIN)/agpf bench local
 	$(BIN)/agpf bench scenarios --n 50
 	$(BIN)/agpf bench speed --n 50
+	$(BIN)/agpf bench perception --n 20
 	$(BIN)/agpf bench pipeline
 
 # Refresh the golden recordings of tests/replay/test_replay.py ON PURPOSE, after a change that is meant to alter the

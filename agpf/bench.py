@@ -157,10 +157,11 @@ def _stats(values, *pcts) -> dict:
     return {f"p{p}": float(np.percentile(a, p)) for p in pcts}
 
 
-def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -> dict:
-    """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios."""
+def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, suite: str = "wide") -> dict:
+    """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios of a suite
+    (shared.world.generate.SUITES: `wide`, the widened one, or `classic`, issue 3's)."""
     from agpf.simulate import Settings, run_sim
-    from shared.world.generate import random_scenario_doc
+    from shared.world.generate import SUITES
     from shared.world.model import parse_world
 
     from agpf.simulate import warm_up as warm_up_loop
@@ -169,7 +170,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
     warm_up_loop()
     rows = {"agpf": [], "apf": []}
     for i in range(n):
-        doc = random_scenario_doc(seed + i)
+        doc = SUITES[suite](seed + i)
         world = parse_world(doc)
         for planner in rows:
             run = run_sim(world, planner, settings)
@@ -186,7 +187,8 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None) -
                      sum(r["reached"] and not r["collided"] for r in done), sum(r["collided"] for r in done),
                      sum(r["reached"] and not r["collided"] for r in rows["apf"]),
                      sum(r["collided"] for r in rows["apf"]))
-    out = {"bench": "scenarios", "n": n, "seed": seed, "with_moving_obstacle": sum(r["moving"] for r in rows["agpf"]),
+    out = {"bench": "scenarios", "suite": suite, "n": n, "seed": seed,
+           "with_moving_obstacle": sum(r["moving"] for r in rows["agpf"]),
            "settings": settings_list or []}
     for planner, rs in rows.items():
         cycles = np.concatenate([r["cycles_s"] for r in rs]) * 1e3
@@ -210,8 +212,9 @@ def _fmt(v, fmt="{:.2f}") -> str:
 
 def _print_scenarios(out: dict) -> None:
     f = _fmt
-    lines = [f"{out['n']} random scenarios from seed {out['seed']} ({out['with_moving_obstacle']} with a moving "
-             "obstacle)", f"{'':28s}{'AGPF':>12s}{'APF':>12s}"]
+    lines = [f"{out['n']} random scenarios of the {out['suite']} suite from seed {out['seed']} "
+             f"({out['with_moving_obstacle']} with a moving obstacle){' ' if out['settings'] else ''}"
+             f"{' '.join(out['settings'])}", f"{'':28s}{'AGPF':>12s}{'APF':>12s}"]
     a, b = out["agpf"], out["apf"]
     for label, va, vb in [
         ("success (goal, no collision)", f(100 * a["success_rate"], "{:.1f} %"), f(100 * b["success_rate"], "{:.1f} %")),

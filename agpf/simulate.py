@@ -35,6 +35,7 @@ from runtime.service import serve_node
 from services.planner_global.node import GlobalNode
 from services.planner_local.core import LocalParams
 from services.planner_local.node import LocalNode
+from services.planner_local.perception import PerceptionParams
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
 from services.vehicle_sim.autopilot import InternalAutopilot
@@ -95,7 +96,7 @@ class Settings:
     @classmethod
     def from_list(cls, items: list[str] | None) -> "Settings":
         groups: dict[str, dict[str, str]] = {"local": {}, "sim": {}, "quad": {}, "lidar": {}, "state": {},
-                                             "global": {}}
+                                             "perception": {}, "global": {}}
         for name, value in parse_settings(expand_noise(items)).items():
             prefix, _, rest = name.partition(".")
             if rest and prefix in groups:
@@ -105,6 +106,7 @@ class Settings:
         out = cls()
         out.local = out.local.with_settings(groups["local"])
         out.global_ = out.global_.with_settings(groups["global"])
+        replace_from_strings(PerceptionParams(), groups["perception"], "perception.")  # bad input: said here
         for key in ("sim", "quad", "lidar", "state"):
             current = getattr(out, key)
             setattr(out, key, replace_from_strings(current, groups[key], f"{key}."))
@@ -133,7 +135,8 @@ class InProcessSystem:
         self.autopilot = InternalAutopilot(home_enu=origin, quad_params=S.quad, link=autopilot_end)
         self.client = OffboardClient(origin_enu=origin, link=companion_end)
         doc = world.document if world.document is not None else {}
-        local_items = S.items.get("local", []) + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
+        local_items = S.items.get("local", []) + [f"perception.{item}" for item in S.items.get("perception", [])] \
+            + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
         self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(S.state))
         self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
         self.sensor = SensorNode(world, S.lidar)

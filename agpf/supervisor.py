@@ -148,7 +148,7 @@ class GoalRegistry:
 
 def service_settings(name: str, settings: list[str] | None) -> list[str]:
     """The `--set` items of one service: `NAME.x=v` as `x=v`; the noise profile's (and `lidar.*`, `state.*`)
-    to sensor_sim and vehicle_sim; `sim.seed` seeds both."""
+    to sensor_sim and vehicle_sim, `sim.seed` seeding both; `perception.*` to planner_local."""
     items = expand_noise(settings)
     own = with_prefix(items, name)
     seed = with_prefix(items, "sim")
@@ -157,6 +157,8 @@ def service_settings(name: str, settings: list[str] | None) -> list[str]:
         return seed + with_prefix(items, "lidar") + own
     if name == "vehicle_sim":
         return seed + with_prefix(items, "state") + own
+    if name == "planner_local":
+        return [f"perception.{item}" for item in with_prefix(items, "perception")] + own
     return own
 
 

@@ -31,7 +31,7 @@ def cmd_bench(args) -> int:
     else:
         if args.n < 1:
             raise InputError("--n", f"must be >= 1, got {args.n}")
-        emit(bench_scenarios(args.n, args.seed, args.set))
+        emit(bench_scenarios(args.n, args.seed, args.set, args.suite))
     return EXIT_OK
 
 
@@ -49,6 +49,8 @@ def register(sub) -> None:
     p.add_argument("--n", type=int, default=50, help="scenarios, speed, perception: how many random worlds")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="scenarios, speed, perception: settings as for `agpf sim`")
+    p.add_argument("--suite", choices=["wide", "classic"], default="wide",
+                   help="scenarios: the widened random suite (default) or issue 3's classic one")
     p.add_argument("--speeds", metavar="V,V,...", help="speed: the cruise speeds (m/s; default 1,2,3,5)")
     p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
     p.set_defaults(func=cmd_bench)

@@ -135,8 +135,7 @@ class Cluster:
             c_lat = lo + r
         else:
             c_lat = 0.5 * (lo + hi)
-        c_depth = float(np.median(depth + np.sqrt(np.maximum(r * r - (lat - c_lat) ** 2, 0.0))))
-        return sensor + c_depth * u + c_lat * n
+        return sensor + _arc_depth(lat, depth, c_lat, r) * u + c_lat * n
 
 
 @dataclass
@@ -310,21 +309,25 @@ class Perception:
             return taken
         R = np.array([c.std_m ** 2 for c in measured])
         Z = np.stack([c.z for c in measured])
-        hidden = [k for k, c in enumerate(measured) if any(c.hidden)]
-        dynamic = np.array([c.dynamic for c in measured], dtype=bool)
         d2 = np.full((len(self.tracks), len(measured)), np.inf)
-        for i, tr in enumerate(self.tracks):
-            innov = Z - tr.x[:2]
-            for k in hidden:  # measured with this track's radius, where it may be this track's
-                if abs(innov[k, 0]) < P.gate_m + 1.0 and abs(innov[k, 1]) < P.gate_m + 1.0:
-                    innov[k] = measured[k].centre(tr.radius_m) - tr.x[:2]
-            a, b, c = tr.P[0, 0] + R, tr.P[0, 1], tr.P[1, 1] + R  # S = [[a, b], [b, c]], inverted in closed form
-            d2[i] = (c * innov[:, 0] ** 2 - 2 * b * innov[:, 0] * innov[:, 1] + a * innov[:, 1] ** 2) / (a * c - b * b)
+        if self.tracks:
+            X = np.stack([tr.x[:2] for tr in self.tracks])
+            innov = Z[None, :, :] - X[:, None, :]  # (tracks, measurements, 2)
+            for k, c in enumerate(measured):  # measured with each track's radius, where it may be that track's
+                if any(c.hidden):
+                    for i in np.flatnonzero(np.max(np.abs(innov[:, k]), axis=1) < P.gate_m + 1.0):
+                        innov[i, k] = c.centre(self.tracks[i].radius_m) - X[i]
+            Ps = np.stack([tr.P[:2, :2] for tr in self.tracks])
+            a, b, cc = Ps[:, 0, 0, None] + R, Ps[:, 0, 1, None], Ps[:, 1, 1, None] + R  # S = [[a, b], [b, cc]]
+            ix, iy = innov[..., 0], innov[..., 1]
+            d2 = (cc * ix * ix - 2 * b * ix * iy + a * iy * iy) / (a * cc - b * b)
             # a track that has coasted (hidden, or seen as one with another) may be found farther from its
             # prediction, by what entered free space only: a static neighbour is not taken for it
-            far = np.hypot(*innov.T) > P.gate_m
-            reach = P.gate_m + P.coast_gate_mps * (t - tr.last_hit_s - self._period)
-            d2[i, far & ~(dynamic & (np.hypot(*innov.T) <= reach))] = np.inf
+            dist = np.hypot(ix, iy)
+            coasted = np.array([t - tr.last_hit_s - self._period for tr in self.tracks])
+            reach = P.gate_m + P.coast_gate_mps * coasted[:, None]
+            dynamic = np.array([c.dynamic for c in measured], dtype=bool)[None, :]
+            d2[(dist > P.gate_m) & ~(dynamic & (dist <= reach))] = np.inf
         gated = d2 <= P.gate_chi2
         confirmed = np.array([tr.confirmed for tr in self.tracks], dtype=bool)
         shared = (gated & confirmed[:, None]).sum(axis=0) >= 2  # seen as one: update none of them
@@ -455,7 +458,7 @@ class FreeSpace:
         along the beam is 4 cm off a face met at 10 deg), and the pose's noise moves that inside."""
         r_max = scan_range_max(scan)
         r = np.where(np.isfinite(scan.ranges), scan.ranges, r_max)
-        reach = np.minimum(np.minimum(r, np.roll(r, 1)), np.roll(r, -1)) - self.margin_m
+        reach = np.minimum(r, np.minimum(np.r_[r[-1], r[:-1]], np.r_[r[1:], r[0]])) - self.margin_m
         a = scan.angles_rad + scan.yaw_rad
         ok = np.isfinite(scan.ranges)
         x0, y0 = float(scan.position[0]), float(scan.position[1])
@@ -470,10 +473,10 @@ class FreeSpace:
 
 @njit(cache=True)
 def _mark_free(seen, near, hits, reach, ox, oy, cell, x0, y0, cosa, sina, reach_m, t):
-    """FreeSpace.mark's loop: the cells near the returns blocked, each beam stepped at half a cell."""
+    """FreeSpace.mark's loop: the cells near the returns blocked, each beam stepped a cell at a time."""
     ny, nx = seen.shape
     _set_near(near, hits, reach, True)
-    step = 0.5 * cell
+    step = cell
     for b in range(cosa.shape[0]):
         d = step
         while d <= reach_m[b]:
@@ -483,6 +486,15 @@ def _mark_free(seen, near, hits, reach, ox, oy, cell, x0, y0, cosa, sina, reach_
                 seen[iy, ix] = t
             d += step
     _set_near(near, hits, reach, False)
+
+
+@njit(cache=True)
+def _arc_depth(lat, depth, c_lat, r):
+    """Cluster.centre's depth: the median over the returns of where the centre lies behind each."""
+    behind = np.empty(lat.shape[0])
+    for k in range(lat.shape[0]):
+        behind[k] = depth[k] + math.sqrt(max(r * r - (lat[k] - c_lat) ** 2, 0.0))
+    return np.median(behind)
 
 
 @njit(cache=True)

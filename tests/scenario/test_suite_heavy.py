@@ -1,4 +1,4 @@
-"""The random closed-loop suite (issue 3's acceptance): `make test-heavy`, run by CI."""
+"""The random closed-loop suites (issue 3's acceptance, issue 14's widened one): `make test-heavy`, run by CI."""
 
 import pytest
 
@@ -17,3 +17,21 @@ def test_agpf_flies_random_scenarios_with_98_percent_success_and_no_collision():
     success = sum(r["reached_goal"] and not r["collided"] for r in results) / N
     assert not collided, f"collisions in {collided}"
     assert success >= 0.98, f"success {success:.0%}"
+
+
+WIDE = range(0, 50)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("noise", ["ideal", "realistic"])
+def test_agpf_flies_the_widened_suite_with_perception_in_the_loop(noise):
+    """Issue 14's widened suite (moving obstacles from any angle at up to 1.5 m/s, two at once, short walls,
+    worlds up to 20 m) with perception in the loop. The issue's targets (99 % ideal, 97 % realistic) are not
+    met (README, Results): this guards what is reached, >= 90 % of 50 seeded worlds, the failures named."""
+    from agpf.simulate import Settings
+    from shared.world.generate import wide_scenario_doc
+
+    results = [run_sim(parse_world(wide_scenario_doc(seed)), "agpf",
+                       Settings.from_list([f"noise={noise}", f"sim.seed={seed}"])).result for seed in WIDE]
+    failed = [(r["world"], r["reason"]) for r in results if not r["reached_goal"] or r["collided"]]
+    assert len(failed) <= 0.1 * len(WIDE), failed
