@@ -12,6 +12,8 @@ import sys
 
 import numpy as np
 
+from agpf.bench import _fmt
+
 log = logging.getLogger("agpf.bench")
 
 PROFILES = ("ideal", "realistic")
@@ -82,10 +84,6 @@ def _summary(rows: list[dict]) -> dict:
         "flights": len(rows), "reached_without_collision": sum(r["reached"] and not r["collided"] for r in rows),
         "matched_samples": matched,
     }
-
-
-def _fmt(v, fmt="{:.2f}") -> str:
-    return "—" if v is None else fmt.format(v)
 
 
 def _print(out: dict) -> None:

@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agpf.outcome import MissionOutcome, SimRun
-from shared.planning.metrics import latency_summary
 from runtime.bus import MemoryBus
 from runtime.service import serve_node
 from services.planner_global.node import GlobalNode
@@ -46,6 +45,7 @@ from services.vehicle_sim.offboard import OffboardClient
 from services.vehicle_sim.quad import QuadParams
 from shared.errors import ParameterError
 from shared.noise import expand_noise
+from shared.planning.metrics import latency_summary
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
 from shared.world.model import World, known_document
 

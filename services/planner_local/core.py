@@ -217,9 +217,9 @@ class LocalPlanner(_LocalPlannerBase):
         P = self.params
         v = np.asarray(inputs.velocity, dtype=float)
         unknown = self.memory.unknown_mask(hits)
-        static = inputs.static_hits if inputs.static_hits is not None and len(inputs.static_hits) == len(hits) \
-            else off_moving_tracks(hits, inputs.tracks, P)
-        remembered = self.memory.remember(inputs.t_s, xy, hits[unknown & static], inputs.free_space)
+        still = unknown & off_moving_tracks(hits, inputs.tracks, P)  # unknown, and no moving track's
+        keep = still if inputs.static_hits is None else still & inputs.static_hits  # nor in free space
+        remembered = self.memory.remember(inputs.t_s, xy, hits[keep], inputs.free_space)
         grid = self._grid(xy, np.vstack([hits, remembered]))
         unknown_pts = np.vstack([hits[unknown], remembered])
         cloud = cloud_from_points(np.vstack([hits, remembered]) if P.repel_known else unknown_pts, P.l_O, P.d_O)
@@ -250,8 +250,7 @@ class LocalPlanner(_LocalPlannerBase):
 
         # Scenario 2: unknown static obstacle(s) on the global path ahead (a moving one is Scenario 3's, or
         # receding: the rollout and the envelope keep clear of it without a detour latched behind it)
-        still = np.vstack([hits[unknown & off_moving_tracks(hits, inputs.tracks, P)], remembered])
-        blocking = self.static.blocking(xy, grid, still)
+        blocking = self.static.blocking(xy, grid, np.vstack([hits[still], remembered]))
         if blocking:
             target, case = self.static.target(xy, grid, blocking)
             kept = self._keep_avoidance(xy, grid, target, cloud, v_dir)

@@ -112,7 +112,7 @@ class LocalNode:
         if self.timeline.latest == msg["stamp"] and self._states and msg["stamp"] < self._states[-1][0]["stamp"]:
             self._states.clear()  # the clock restarted: what came before is another timeline
             self._next = 0.0
-            self.perception = Perception(self.core.known, self.perception.params, self.params.known_margin_m)
+            self.perception.reset()
             self.perceived = self._perceived_msg = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S

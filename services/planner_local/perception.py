@@ -52,7 +52,7 @@ from scipy.optimize import linear_sum_assignment
 
 from services.planner_local.local_grid import KnownLayers
 from shared.errors import ParameterError
-from shared.types import Scan, Track
+from shared.types import Scan, Track, scan_points
 
 H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
 
@@ -164,7 +164,8 @@ class TrackState:
 class PerceptionResult:
     stamp_s: float
     tracks: tuple[Track, ...]  # the confirmed tracks as they are after this scan
-    static_mask: np.ndarray  # (K,) per finite return: not in free space, not on a moving track (memory keeps it)
+    static_mask: np.ndarray  # (K,) per finite return: unknown and not in free space (the planner leaves out the
+    #                          moving tracks' returns too, memory.off_moving_tracks, before its memory keeps them)
     unknown_mask: np.ndarray  # (K,) per finite return: not the known map's
     free: "FreeSpace"
     clusters: list[Cluster] = field(default_factory=list)
@@ -178,8 +179,12 @@ class Perception:
         self.known = known
         self.known_margin_m = known_margin_m  # a return within this of a known obstacle is the known map's
         self.params = (params or PerceptionParams()).validate()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track and every free-space mark (a clock that starts again)."""
         self.tracks: list[TrackState] = []
-        self.free = FreeSpace(known.grid, self.params.free_margin_m)
+        self.free = FreeSpace(self.known.grid, self.params.free_margin_m)
         self._t: float | None = None
         self._next_id = 1
         self._sensor_v = self._sensor_xy = np.zeros(2)
@@ -194,18 +199,16 @@ class Perception:
         t = float(scan.stamp_s)
         if self._t is not None and t <= self._t:
             if t < self._t:  # time went back (a restarted clock): start afresh
-                self.tracks = []
+                self.reset()
             else:
                 raise ValueError("a scan of the same stamp twice")
         dt = 0.0 if self._t is None else t - self._t
         self._period = dt if dt > 0 else self._period
         self._t = t
-        finite = np.isfinite(scan.ranges)
-        beams = np.flatnonzero(finite)
-        r = scan.ranges[finite]
-        a = scan.angles_rad[finite] + scan.yaw_rad
+        beams = np.flatnonzero(np.isfinite(scan.ranges))
+        r = scan.ranges[beams]
         sensor = np.asarray(scan.position, dtype=float)[:2]
-        pts = sensor + r[:, None] * np.column_stack([np.cos(a), np.sin(a)])
+        pts = scan_points(scan.ranges, scan.angles_rad, scan.position, scan.yaw_rad)
         unknown = self.known.distance_at(pts, outside=np.inf) > self.known_margin_m
         in_free = self.free.seen_since(pts, t - P.free_window_s) & unknown
         clusters = self._segment(scan, beams, r, pts, unknown, sensor)
@@ -218,11 +221,7 @@ class Perception:
         self._misses(scan, sensor, {id(tr) for tr in taken.values()}, t)
         self.free.mark(scan, t)
         confirmed = tuple(tr.track() for tr in self.tracks if tr.confirmed)
-        static = unknown & ~in_free
-        for tr in confirmed:  # a moving track's returns (where one not judged yet left cells, beams clear them)
-            if tr.moving:
-                static &= np.hypot(*(pts - tr.position).T) > tr.radius_m + 0.3
-        return PerceptionResult(t, confirmed, static, unknown, self.free, clusters)
+        return PerceptionResult(t, confirmed, unknown & ~in_free, unknown, self.free, clusters)
 
     # ------------------------------------------------------------------ segmentation and measurement
     def _segment(self, scan: Scan, beams, r, pts, unknown, sensor) -> list[Cluster]:
@@ -460,9 +459,8 @@ class FreeSpace:
         r = np.where(np.isfinite(scan.ranges), scan.ranges, r_max)
         reach = np.minimum(r, np.minimum(np.r_[r[-1], r[:-1]], np.r_[r[1:], r[0]])) - self.margin_m
         a = scan.angles_rad + scan.yaw_rad
-        ok = np.isfinite(scan.ranges)
         x0, y0 = float(scan.position[0]), float(scan.position[1])
-        hits = self._cells(np.column_stack([x0 + scan.ranges[ok] * np.cos(a[ok]), y0 + scan.ranges[ok] * np.sin(a[ok])]))
+        hits = self._cells(scan_points(scan.ranges, scan.angles_rad, scan.position, scan.yaw_rad))
         _mark_free(self.seen, self._near, hits, int(round(self.margin_m / self.cell_m)), self.origin[0],
                    self.origin[1], self.cell_m, x0, y0, np.cos(a), np.sin(a), reach, float(t_s))
 

@@ -28,7 +28,8 @@ class PlannerInputs:
     state_stamp_s: float
     scan: Scan | None
     tracks: tuple[Track, ...] = ()  # moving obstacles (perception's)
-    static_hits: np.ndarray | None = None  # per finite return of the scan: a static obstacle's (None: not known)
+    static_hits: np.ndarray | None = None  # per finite return of the scan: not where free space was seen (None: no
+    #                                       perception; the moving tracks' returns are left out from `tracks`)
     free_space: object | None = None  # perception's FreeSpace: the memory forgets cells a beam has passed through
 
 
