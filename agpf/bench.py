@@ -159,9 +159,11 @@ def _stats(values, *pcts) -> dict:
 
 def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, suite: str = "wide") -> dict:
     """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios of a suite
-    (shared.world.generate.SUITES: `wide`, the widened one, or `classic`, issue 3's)."""
+    (shared.world.generate.SUITES: `wide`, the widened one, `classic`, issue 3's, or `blocked`, the known route
+    closed by unknown barriers). Flown lengths are against the first global path and against the hindsight-optimal
+    route (A* on the true map)."""
     from agpf.simulate import Settings, run_sim
-    from shared.world.generate import SUITES
+    from shared.world.generate import SUITES, hindsight_route_m
     from shared.world.model import parse_world
 
     from agpf.simulate import warm_up as warm_up_loop
@@ -172,6 +174,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     for i in range(n):
         doc = SUITES[suite](seed + i)
         world = parse_world(doc)
+        hindsight = hindsight_route_m(doc)
         for planner in rows:
             run = run_sim(world, planner, settings)
             res = run.result
@@ -179,7 +182,9 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
                 "seed": seed + i, "moving": any(o.is_moving for o in world.obstacles),
                 "reached": res["reached_goal"], "collided": res["collided"],
                 "min_clearance_m": res["min_clearance_m"],
-                "length_ratio": res["path_length_m"] / res["global_length_m"] if res["reached_goal"] else None,
+                "length_ratio": res["path_length_m"] / res["first_global_length_m"] if res["reached_goal"] else None,
+                "hindsight_ratio": res["path_length_m"] / hindsight if res["reached_goal"] and hindsight else None,
+                "replans": len(res["replans"]),
                 "cycles_s": [c for mode, c in run.cycles if mode != "GOAL_REACHED"], "speed_x": res["sim_clock_s"] / max(res["wall_s"], 1e-9)})
         if (i + 1) % 10 == 0 or i + 1 == n:
             done = rows["agpf"]
@@ -198,6 +203,8 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
             "min_clearance_m": {"min": min((r["min_clearance_m"] for r in rs), default=None),
                                 **_stats([r["min_clearance_m"] for r in rs], 5, 50)},
             "flown_over_global_length": _stats([r["length_ratio"] for r in rs], 50, 95),
+            "flown_over_hindsight_route": _stats([r["hindsight_ratio"] for r in rs], 50, 95),
+            "replans": _stats([r["replans"] for r in rs], 50, 95),
             "planner_cycle_ms": latency_summary(cycles),
             "sim_speed_x_real_time": _stats([r["speed_x"] for r in rs], 50),
             "failed_seeds": [r["seed"] for r in rs if not r["reached"] or r["collided"]],
@@ -223,6 +230,10 @@ def _print_scenarios(out: dict) -> None:
         ("min clearance, median (m)", f(a["min_clearance_m"]["p50"]), f(b["min_clearance_m"]["p50"])),
         ("flown / global length, p50", f(a["flown_over_global_length"]["p50"], "{:.3f}"),
          f(b["flown_over_global_length"]["p50"], "{:.3f}")),
+        ("flown / hindsight route, p50", f(a["flown_over_hindsight_route"]["p50"], "{:.3f}"),
+         f(b["flown_over_hindsight_route"]["p50"], "{:.3f}")),
+        ("replans per flight, p50/p95", f"{f(a['replans']['p50'], '{:.0f}')}/{f(a['replans']['p95'], '{:.0f}')}",
+         f"{f(b['replans']['p50'], '{:.0f}')}/{f(b['replans']['p95'], '{:.0f}')}"),
         ("planner cycle p50 (ms)", f(a["planner_cycle_ms"]["p50"]), f(b["planner_cycle_ms"]["p50"])),
         ("planner cycle p99 (ms)", f(a["planner_cycle_ms"]["p99"]), f(b["planner_cycle_ms"]["p99"])),
     ]:

@@ -94,6 +94,7 @@ class SimRun:
     distance_series: np.ndarray  # (K, 4) t, clearance to static, to moving obstacles, horizontal speed
     u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
     cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
+    replaced_paths: list = field(default_factory=list)  # global paths a replan replaced
 
 
 class MissionOutcome:
@@ -133,6 +134,10 @@ class MissionOutcome:
         self.global_path: np.ndarray | None = None
         self.astar_path: np.ndarray | None = None
         self.global_length: float | None = None
+        self.first_global_length: float | None = None
+        self.replaced_paths: list[np.ndarray] = []  # global paths a replan replaced, in order
+        self.replans: list[list] = []  # [world t, trigger, length m] of each new route planner_global replanned
+        self.no_route: list[list] = []  # [world t, reason] of each NO_ROUTE
         self.mode_changes: list[list] = []  # [world t, mode]
         self.modes: dict[str, float] = {}
         self._last_mode_t: float | None = None
@@ -221,7 +226,16 @@ class MissionOutcome:
         if not msg["success"] or len(msg["path"]) < 2:
             return
         with self.lock:
-            self.global_path = np.array(msg["path"], dtype=float)
+            path = np.array(msg["path"], dtype=float)
+            if self.global_path is not None and (len(path) != len(self.global_path)
+                                                 or not np.array_equal(path, self.global_path)):
+                self.replaced_paths.append(self.global_path)  # a new route (a republish repeats the same)
+                if msg.get("trigger"):
+                    self.replans.append([self.world_time(float(msg["stamp"])), msg["trigger"],
+                                         float(msg.get("length_m", 0.0))])
+            if self.first_global_length is None:
+                self.first_global_length = msg.get("length_m")
+            self.global_path = path
             self.astar_path = np.array(msg.get("astar") or np.zeros((0, 2)), dtype=float).reshape(-1, 2)
             self.global_length = msg.get("length_m")
 
@@ -267,6 +281,8 @@ class MissionOutcome:
                 self.goal_reached_event = True
             elif msg["kind"] == "SPEED_LIMITED":
                 self.cruise_limited = dict(msg["detail"])
+            elif msg["kind"] == "NO_ROUTE":
+                self.no_route.append([self.world_time(float(msg["stamp"])), msg["detail"].get("reason")])
 
     # ---------------------------------------------------------------- the outcome
 
@@ -307,6 +323,8 @@ class MissionOutcome:
                 "goal": [float(v) for v in goal_xy[:2]], "goal_reached_event": self.goal_reached_event,
                 "mission_start_s": self.mission_t0,
                 "global_length_m": self.global_length,
+                "first_global_length_m": self.first_global_length,
+                "replans": [list(r) for r in self.replans], "no_route": [list(r) for r in self.no_route],
                 "collision_threshold_m": self.radius_m, "collision_t_s": self.collision_t,
                 "cases": sorted(self.cases),
                 "avoidances": avoidance_episodes(traj, self.mode_changes, self.global_path, self.rejoin_tol_m),
@@ -325,7 +343,7 @@ class MissionOutcome:
                           [list(c) for c in self.mode_changes], list(self.snapshots),
                           np.array(self.distances, dtype=float).reshape(-1, 4),
                           np.array(self.u_series, dtype=float).reshape(-1, 2),
-                          [(mode, ms / 1e3) for mode, ms in self.cycles])
+                          [(mode, ms / 1e3) for mode, ms in self.cycles], list(self.replaced_paths))
 
 
 def outcome_of_recording(messages, world: World, radius_m: float = 0.3) -> MissionOutcome:

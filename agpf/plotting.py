@@ -125,7 +125,11 @@ def plot_sim(world, run, path: Path) -> None:
             ax.add_patch(_section_patch(o, alt, c, fill=False, ec="#9467bd", lw=1))
             ax.annotate(f"{t:.0f}s", c[:2], fontsize=6, color="#9467bd", ha="center", va="center")
     gp = run.global_path
-    ax.plot(gp[:, 0], gp[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7, label="global path (AGPF)")
+    for i, old in enumerate(run.replaced_paths):
+        ax.plot(old[:, 0], old[:, 1], "--", color="#1f77b4", lw=0.9, alpha=0.45,
+                label="global path, replanned away" if i == 0 else None)
+    ax.plot(gp[:, 0], gp[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7,
+            label="global path (AGPF)" + (", last" if run.replaced_paths else ""))
     for i, (t, mode, case, target, astar_wps, local_path) in enumerate(run.snapshots):
         if len(astar_wps):
             ax.plot(astar_wps[:, 0], astar_wps[:, 1], ".", color="#e45756", ms=2,

@@ -343,26 +343,42 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
                                       "(recorded before replay support): it cannot be replayed exactly")
     states = _index(messages, "vehicle/state")
     goals = _index(messages, base + "mission/goal")  # (stamp, seq) -> goal
+    observed = [r.msg for r in messages if r.key == base + "world/observed"]  # in the order they came
     settings = (paths[0].msg if paths else {}).get("settings", [])
     result = ReplayResult("planner_global", settings, overrides)
-    nodes: dict[tuple, GlobalNode] = {}
-    replayed: dict[tuple, dict] = {}  # (settings, goal ref, state ref) -> the replayed answer
+    nodes: dict[tuple, list] = {}  # settings -> [GlobalNode, observed messages fed]
+    replayed: dict[tuple, dict] = {}  # (settings, goal ref, state ref, observed ref, trigger) -> the replayed answer
     for rec in answers:
         inputs = (rec.msg.get("inputs") if rec.key == m.key(PATH, vid) else rec.msg["detail"]["inputs"]) or {}
         rec_settings = tuple(_merge(rec.msg.get("settings", settings), overrides))
-        goal_ref, state_ref = inputs.get("goal"), inputs.get("state")
-        ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref))
+        goal_ref, state_ref, observed_ref = inputs.get("goal"), inputs.get("state"), inputs.get("observed")
+        trigger = rec.msg.get("trigger")
+        ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref), _ref_key(observed_ref), trigger)
         if ident not in replayed:
             goal = goals.get(_ref_key(goal_ref)) if goal_ref else None
             state = states.get(_ref_key(state_ref)) if state_ref else None
             if goal is None or (state_ref and state is None):
                 replayed[ident] = None
             else:
-                node = nodes.get(rec_settings) or nodes.setdefault(rec_settings, GlobalNode(world, list(rec_settings)))
+                entry = nodes.get(rec_settings) or nodes.setdefault(rec_settings, [GlobalNode(world, list(rec_settings)), 0])
+                node = entry[0]
+                if observed_ref is not None:  # the observed map as it stood: its messages fed in their order
+                    while entry[1] < len(observed) \
+                            and (observed[entry[1]]["stamp"], observed[entry[1]]["seq"]) <= _ref_key(observed_ref):
+                        node.on_observed(observed[entry[1]])
+                        entry[1] += 1
+                        result.inputs_used += 1
                 node.state = state
                 # the clock when the goal came is an input like the others: the answer's stamp is not checked
                 node.t = rec.msg["stamp"]
-                replayed[ident] = node.on_goal(goal)[0][1]
+                if trigger is None:
+                    answer = node.on_goal(goal)
+                else:
+                    node.goal_msg = goal
+                    answer = node._replan(trigger)
+                answer = [payload for template, payload in answer if m.key(template, vid) == rec.key
+                          and payload.get("kind") == rec.msg.get("kind")]
+                replayed[ident] = answer[0] if answer else None
                 result.inputs_used += 1 + (state is not None)
         payload = replayed[ident]
         if payload is not None:

@@ -31,7 +31,7 @@ import numpy as np
 from agpf.outcome import MissionOutcome, SimRun
 from runtime.bus import MemoryBus
 from runtime.service import serve_node
-from services.planner_global.node import GlobalNode
+from services.planner_global.node import GlobalNode, global_params
 from services.planner_local.core import LocalParams
 from services.planner_local.node import LocalNode
 from services.planner_local.perception import PerceptionParams
@@ -105,7 +105,7 @@ class Settings:
                 groups["local"][name] = value
         out = cls()
         out.local = out.local.with_settings(groups["local"])
-        out.global_ = out.global_.with_settings(groups["global"])
+        out.global_ = global_params(groups["global"])[0]  # bad input (either kind): said here
         replace_from_strings(PerceptionParams(), groups["perception"], "perception.")  # bad input: said here
         for key in ("sim", "quad", "lidar", "state"):
             current = getattr(out, key)
@@ -157,14 +157,16 @@ class InProcessSystem:
         self._log_ns = max(int(round(self.t * 1e9)), self._log_ns + 1)
         self.recording.add(key, data, log_time_ns=self._log_ns)
 
-    def run(self, limit_of) -> str:
+    def run(self, limit_of, extend: bool = True) -> str:
         """Fly until the vehicle lands at the goal, collides, or time runs out; returns why it stopped.
 
-        `limit_of(global_length_m)` is the mission's time limit once the global path is known."""
+        `limit_of(global_length_m)` is the mission's time limit once the global path is known; with `extend`, a
+        replanned route extends it to its own time plus the limit of its length."""
         period = 1.0 / self.sim.setpoint_rate_hz
         goal = {"stamp": 0.0, "position": [float(v) for v in self.world.goal[:2]]}
         out = self.outcome
         next_tick, next_republish, goal_put = 0.0, 0.0, False
+        mission_limit_s, limit_for = 0.0, None  # the limit grows with each new route: from its time, for its length
         while True:
             self.autopilot.advance_to_next_message()
             self.client.poll(self.autopilot.time_s)
@@ -181,6 +183,8 @@ class InProcessSystem:
                 next_republish = t + REPUBLISH_S
                 for template, payload in self.global_.republish():
                     self.global_pubs[template].put(payload)
+            for template, payload in self.global_.replan_if_due():  # the service checks as often (its thread)
+                self.global_pubs[template].put(payload)
             if self.mission_wall[0] is None and out.mission_t0 is not None:
                 self.mission_wall[0] = time.perf_counter()
             if self.mission_wall[1] is None and (out.landing or out.landed):
@@ -188,11 +192,15 @@ class InProcessSystem:
             path = self.global_.latest_path
             if path is not None and not path["success"]:
                 return f"global plan failed: {path['reason']}"
-            mission_limit_s = limit_of(path["length_m"]) if path is not None else 0.0
+            if path is not None and path is not limit_for:
+                begun = max(out.world_time(t), 0.0) if path.get("trigger") and extend else 0.0
+                mission_limit_s, limit_for = max(mission_limit_s, begun + limit_of(path["length_m"])), path
             if out.landed_at_goal(self.world.goal):
                 return "landed at the goal"
             if out.collided:
                 return "collision"
+            if out.landed:
+                return "landed away from the goal"
             if out.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
                 return f"time limit {mission_limit_s:.0f} s"
 
@@ -209,7 +217,8 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
     for observer in observers:
         observer.subscribe(system.bus)
     with _services_quiet():
-        reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0)
+        reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0,
+                            extend=not S.sim.time_limit_s)
     wall = time.perf_counter() - wall0
     result = system.outcome.result(world.goal)
     began, ended = system.mission_wall

@@ -37,6 +37,7 @@ OWNERS: dict[str, tuple[str, ...]] = {
     "agpf/sim/truth/*": ("vehicle_sim",),
     "agpf/*/sensor/scan": ("sensor_sim",),
     "agpf/*/perception/tracks": ("planner_local",),
+    "agpf/*/world/observed": ("planner_local",),
     "agpf/*/world/known": ("planner_global",),
     "agpf/*/plan/global": ("planner_global",),
     "agpf/*/plan/local": ("planner_local",),

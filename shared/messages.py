@@ -31,6 +31,8 @@ HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", 
 # the input a computed output used (stamp and seq of the message): lets a recording replay the computation
 REF = {"oneOf": [{"type": "null"}, {"type": "object", "additionalProperties": False, "required": ["stamp", "seq"],
                                     "properties": HEADER}]}
+CELLS = {"type": "array", "maxItems": 1000000, "items": {"type": "array", "items": {"type": "integer", "minimum": 0},
+                                                         "minItems": 2, "maxItems": 2}}  # (ix, iy) of a grid
 SETTINGS = {"type": "array", "items": {"type": "string"}, "maxItems": 1000}
 
 
@@ -53,9 +55,17 @@ SCHEMAS: dict[str, dict] = {
     "agpf.GlobalPath": _schema("agpf.GlobalPath", "The AGPF global path and the A* waypoints it follows", {
         "goal": VEC2, "path": POLYLINE, "astar": POLYLINE, "success": {"type": "boolean"},
         "reason": {"type": "string"}, "length_m": {"type": "number", "minimum": 0},
-        "inputs": {"type": "object", "additionalProperties": False, "properties": {"goal": REF, "state": REF}},
-        "settings": SETTINGS},
+        "inputs": {"type": "object", "additionalProperties": False,
+                   "properties": {"goal": REF, "state": REF, "observed": REF}},
+        "settings": SETTINGS, "trigger": {"type": "string"},  # a replan's: why (absent for a goal's first plan)
+        "observed_cells": {"type": "integer", "minimum": 0}, "expanded": {"type": "integer", "minimum": 0}},
         ["goal", "path", "success", "reason"]),
+    "agpf.ObservedMap": _schema("agpf.ObservedMap", "Static obstacles the LiDAR found: cells of the known map's grid "
+                                                    "added and removed since the last message, or all (full)", {
+        "origin": VEC2, "cell_m": {"type": "number", "exclusiveMinimum": 0},
+        "shape": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2},
+        "version": {"type": "integer", "minimum": 0}, "full": {"type": "boolean"},
+        "added": CELLS, "removed": CELLS}, ["origin", "cell_m", "shape", "version", "full", "added", "removed"]),
     "agpf.LocalPlan": _schema("agpf.LocalPlan", "One local-planner cycle: mode, target, local A*, local path", {
         "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
@@ -110,6 +120,7 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/vehicle/state": "agpf.VehicleState",
     "agpf/{vid}/sensor/scan": "agpf.Scan",
     "agpf/{vid}/perception/tracks": "agpf.Tracks",
+    "agpf/{vid}/world/observed": "agpf.ObservedMap",
     "agpf/{vid}/event": "agpf.Event",
 }
 

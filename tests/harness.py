@@ -1,4 +1,4 @@
-"""The one harness for multi-process tests: the CLI in a subprocess, free loopback ports, `agpf up` missions.
+"""The one harness for multi-process tests and recorded flights: the CLI in a subprocess, free loopback ports, `agpf up`
 
 `run_cli` runs `agpf` and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
 mission to its end; `Mission` starts one in the background with a watcher on its router, for tests that act
@@ -19,6 +19,21 @@ from shared.world.model import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = "5"  # the real-time factor of multi-process missions in the tests
+
+
+def recorded_sim(world_name: str, path):
+    """`agpf sim` on a built-in world, every message recorded to `path` (as `--record`): (SimRun, path)."""
+    from agpf.simulate import run_sim
+    from runtime.mcap_io import Recording
+    from shared.world.model import load_world
+
+    world = load_world(world_name)
+    rec = Recording(path, foxglove=True, world=world.document)
+    try:
+        run = run_sim(world, "agpf", record=rec)
+    finally:
+        rec.finish()
+    return run, path
 
 
 def run_cli(*args, cwd=None):

@@ -27,6 +27,8 @@ SAMPLES = {
     "agpf.Tracks": {"stamp": 2.0, "seq": 20, "tracks": [{"id": "d1", "position": [3, 3], "velocity": [-1, 0],
                                                          "radius_m": 0.4}]},
     "agpf.Event": {"stamp": 9.0, "seq": 2, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}},
+    "agpf.ObservedMap": {"stamp": 2.0, "seq": 3, "origin": [-1, -1], "cell_m": 0.1, "shape": [120, 120],
+                         "version": 2, "full": False, "added": [[30, 40], [31, 40]], "removed": [[5, 6]]},
 }
 
 

@@ -16,6 +16,9 @@ def cmd_bench(args) -> int:
         emit(bench_global(runs=args.runs, seed=args.seed))
     elif args.what == "local":
         emit(bench_local(runs=args.runs, seed=args.seed))
+    elif args.what == "replan":
+        from agpf.bench_replan import bench_replan
+        emit(bench_replan(args.seed, args.n if args.n != 50 else 30))
     elif args.what == "perception":
         from agpf.bench_perception import bench_perception
         if args.n < 1:
@@ -31,26 +34,31 @@ def cmd_bench(args) -> int:
     else:
         if args.n < 1:
             raise InputError("--n", f"must be >= 1, got {args.n}")
-        emit(bench_scenarios(args.n, args.seed, args.set, args.suite))
+        emit(bench_scenarios(args.n, args.seed, args.set, args.kind or args.suite))
     return EXIT_OK
 
 
 def register(sub) -> None:
     """Add this group's commands to the `agpf` parser."""
     p = sub.add_parser("bench", help="benchmarks that print figures")
-    p.add_argument("what", choices=["global", "local", "scenarios", "speed", "perception", "pipeline"],
+    p.add_argument("what", choices=["global", "local", "scenarios", "speed", "perception", "replan", "pipeline"],
                    help="global: planning speed; local: planner cycle, scan and sim speed; "
                         "scenarios: AGPF vs APF on random closed-loop worlds; "
                         "speed: the random worlds flown at cruise 1, 2, 3 and 5 m/s; "
                         "perception: the tracker against truth, ideal and realistic noise; "
+                        "replan: D* Lite against A* from scratch on discovered obstacles; "
                         "pipeline: scan-to-setpoint latency through Zenoh and a planner_local process")
     p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
     p.add_argument("--seed", type=int, default=7, help="seed of the generated worlds")
-    p.add_argument("--n", type=int, default=50, help="scenarios, speed, perception: how many random worlds")
+    p.add_argument("--n", type=int, default=50, help="scenarios, speed, perception: how many random worlds; "
+                                                     "replan: how many replans (default 30)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="scenarios, speed, perception: settings as for `agpf sim`")
-    p.add_argument("--suite", choices=["wide", "classic"], default="wide",
-                   help="scenarios: the widened random suite (default) or issue 3's classic one")
+    p.add_argument("--suite", choices=["wide", "classic", "blocked"], default="wide",
+                   help="scenarios: the widened random suite (default), issue 3's classic one, or blocked (the known "
+                        "route closed by unknown walls and fences, another open)")
+    p.add_argument("--kind", choices=["wide", "classic", "blocked"],
+                   help="scenarios: the same as --suite (--kind blocked)")
     p.add_argument("--speeds", metavar="V,V,...", help="speed: the cruise speeds (m/s; default 1,2,3,5)")
     p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
     p.set_defaults(func=cmd_bench)

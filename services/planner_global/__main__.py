@@ -36,7 +36,10 @@ def main(ctx) -> int:
         for suffix, payload in out:
             pubs[suffix].put(payload)
             if suffix == PATH:
-                log.info("goal %s: %s, %.2f m", payload["goal"], payload["reason"], payload["length_m"])
+                log.info("goal %s: %s, %.2f m%s", payload["goal"], payload["reason"], payload["length_m"],
+                         f" (replanned: {payload['trigger']})" if payload.get("trigger") else "")
+            elif payload.get("kind") in ("NO_ROUTE", "LAND"):
+                log.warning("%s: %s", payload["kind"], payload["detail"]["reason"])
             elif payload.get("kind") == "GOAL_REJECTED":
                 log.warning("goal %s lies outside the map: ignored", payload["detail"]["goal"])
 
@@ -51,6 +54,14 @@ def main(ctx) -> int:
                 ctx.t = msg["stamp"]
             else:
                 ctx.reject(key, f"stamp {msg['stamp']:.3f} is not on the clock's timeline")
+
+    def on_observed(key, msg):
+        with lock:
+            node.on_observed(msg)
+
+    def on_event(key, msg):
+        with lock:
+            node.on_event(msg)
 
     def current_goal() -> list[tuple[str, dict]]:
         """The mission's current goal from whoever holds it (the supervisor), while this service has none."""
@@ -81,6 +92,9 @@ def main(ctx) -> int:
                         continue  # the same goal again from where the last plan started: nothing new
                     out = node.on_goal(msg)
                 publish(out)
+            with lock:
+                out = node.replan_if_due()
+            publish(out)
 
     def latest_path() -> bytes | None:
         with lock:
@@ -90,6 +104,8 @@ def main(ctx) -> int:
     ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
     ctx.bus.subscribe(keys["clock"], on_clock)
     ctx.bus.subscribe(keys["state"], on_state)
+    ctx.bus.subscribe(keys["observed"], on_observed)
+    ctx.bus.subscribe(keys["event"], on_event)
     threading.Thread(target=plan_goals, name="goals", daemon=True).start()
     while not ctx.stop.wait(1.0 / ctx.rate):  # about once a second of sim time: late joiners get both
         with lock:

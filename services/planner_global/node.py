@@ -3,35 +3,90 @@
 Each fresh `plan/global` names the goal and vehicle state it was planned from
 (`inputs`) and the node's `--set` items (`settings`); the 1 Hz republishing
 repeats it with the current stamp.
+
+Replanning (`replan_if_due`, called by the shell a few times a second and by `agpf sim` each tick): the
+observed map (`world/observed`, from planner_local) joins the known one in a `RouteMap` (route.py, D* Lite),
+and the route to the goal is planned again from where the vehicle is
+- at once when planner_local reports its way blocked (a ROUTE_BLOCKED event: HOLD for hold_replan_s);
+- when an observed obstacle's protective zone crosses the rest of the route;
+- every replan_period_s while the observed map changes otherwise, published only when it is shorter by
+  replan_gain_m and 10 % (a route as good as the one flown is not worth a change).
+A replan's `plan/global` says why (`trigger`) and on which observed map (`inputs.observed`). When there is no
+route at all: a NO_ROUTE event with the reason, the last path kept (planner_local holds still before what
+blocks it), a new try at every change of the observed map, and after no_route_land_s a LAND event: the vehicle
+lands where it holds, as PX4 lands when offboard control ends with no way to return (COM_OBL_RC_ACT = Land).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
+from services.planner_global.route import RouteMap
 from services.planner_local.node import ref
-from shared.planning.params import PlannerParams
-from shared.planning.planners import KnownMap, plan
+from shared.errors import ParameterError
+from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
+from shared.planning.planners import KnownMap, path_length, plan
 
 PATH, WORLD, EVENT = "agpf/{vid}/plan/global", "agpf/{vid}/world/known", "agpf/{vid}/event"
+
+
+@dataclass(frozen=True)
+class ReplanParams:
+    """When planner_global replans (`--set global.NAME=VALUE` in agpf sim and up)."""
+
+    replan_period_s: float = 5.0  # the low-rate replan while the observed map changes off the route
+    replan_gain_m: float = 1.0  # ... is taken only when shorter by this and 10 % of the rest of the route
+    no_route_land_s: float = 30.0  # no route this long: LAND (PX4 lands on offboard loss with nowhere to go)
+    retry_s: float = 0.5  # at most this often on changes of the observed map
+    replan_engine: str = "dstar"  # dstar (D* Lite, incremental) or astar (from scratch each time)
+
+    def validate(self) -> "ReplanParams":
+        for f in ("replan_period_s", "replan_gain_m", "no_route_land_s", "retry_s"):
+            v = getattr(self, f)
+            if not (math.isfinite(v) and v >= 0):
+                raise ParameterError(f"global.{f}", f"must be a finite number >= 0, got {v}")
+        if self.replan_engine not in ("dstar", "astar"):
+            raise ParameterError("global.replan_engine", f"must be dstar or astar, got {self.replan_engine!r}")
+        return self
+
+
+def global_params(settings: list[str] | dict) -> tuple[PlannerParams, ReplanParams]:
+    """planner_global's `--set` items: the planner's coefficients and its replanning settings."""
+    pairs = parse_settings(settings) if isinstance(settings, list) else dict(settings)
+    names = {f.name for f in dataclasses.fields(ReplanParams)}
+    replan = {k: pairs.pop(k) for k in [k for k in pairs if k in names]}
+    return PlannerParams().with_settings(pairs), replace_from_strings(ReplanParams(), replan, "global.")
 
 
 class GlobalNode:
     # what the node reads (key template -> its name in plan/global's `inputs`, its handler) and writes; the shell
     # subscribes from this (goals through a bounded ring, planned at the planner's pace), `agpf replay` too
     INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
-              "agpf/{vid}/mission/goal": ("goal", "on_goal")}
+              "agpf/{vid}/mission/goal": ("goal", "on_goal"), "agpf/{vid}/world/observed": ("observed", "on_observed"),
+              "agpf/{vid}/event": ("event", "on_event")}
     OUTPUTS = (PATH, WORLD, EVENT)
 
     def __init__(self, world, settings: list[str] | None = None, world_doc: dict | None = None):
         self.settings = list(settings or [])
-        self.params = PlannerParams().with_settings(self.settings)
+        self.params, self.replan = global_params(self.settings)
         self.world = world
         self.world_doc = world_doc
         self.known = KnownMap.build(world, self.params)
+        self.route = RouteMap(self.known, self.replan.replan_engine)
         self.t = 0.0
         self.state = None
         self.latest_path = None
+        self.goal_msg = None
+        self._observed = None  # the last world/observed message applied
+        self._changed = False  # the observed map changed since the last (re)plan
+        self._blocked = None  # planner_local's ROUTE_BLOCKED detail, not yet answered
+        self._tried_t = self._planned_t = -1e9
+        self._no_route_since = None  # sim time the route was found closed (None: there is one)
+        self._landing_asked = False
 
     def on_clock(self, msg: dict) -> None:
         self.t = msg["stamp"]
@@ -47,6 +102,19 @@ class GlobalNode:
         here = self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
         return float(np.hypot(*(here - np.array(last["path"][0])))) <= moved_m
 
+    def on_observed(self, msg: dict) -> None:
+        """Apply planner_local's observed cells (a change, or the whole map when `full`)."""
+        if self.route.apply(msg.get("added", []), msg.get("removed", []), bool(msg.get("full"))):
+            self._changed = True
+        self._observed = msg
+
+    def on_event(self, msg: dict) -> None:
+        if msg.get("kind") == "ROUTE_BLOCKED" and msg.get("source") == "planner_local":
+            self._blocked = msg.get("detail") or {}
+
+    def _here(self) -> np.ndarray:
+        return self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
+
     def on_goal(self, msg: dict) -> list[tuple[str, dict]]:
         """Plan from the vehicle's latest position (the world's start before any state) to the goal."""
         goal = np.array(msg["position"][:2], dtype=float)
@@ -54,12 +122,79 @@ class GlobalNode:
         if not self.world.contains_xy(goal):
             return [(EVENT, {"stamp": self.t, "source": "planner_global", "kind": "GOAL_REJECTED",
                              "detail": {"goal": goal.tolist(), "why": "outside the map", "inputs": inputs}})]
-        start = self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
-        result = plan("agpf", self.known, start, goal, self.params)
-        self.latest_path = {"stamp": self.t, "goal": goal.tolist(), "path": result.path.tolist(),
-                            "astar": [] if result.astar_path is None else result.astar_path.tolist(),
-                            "success": bool(result.success), "reason": result.reason,
-                            "length_m": result.length_m, "inputs": inputs, "settings": self.settings}
+        self.goal_msg = msg
+        self._no_route_since, self._landing_asked, self._blocked = None, False, None
+        if self.route.count:  # what the vehicle found counts for a new goal too
+            return self._replan("new goal")
+        result = plan("agpf", self.known, self._here(), goal, self.params)
+        self._planned_t = self.t
+        self._changed = False
+        self.latest_path = self._payload(result, goal, inputs)
+        return [(PATH, self.latest_path)]
+
+    def _payload(self, result, goal, inputs: dict, trigger: str | None = None) -> dict:
+        out = {"stamp": self.t, "goal": goal.tolist(), "path": result.path.tolist(),
+               "astar": [] if result.astar_path is None else result.astar_path.tolist(),
+               "success": bool(result.success), "reason": result.reason,
+               "length_m": result.length_m, "inputs": inputs, "settings": self.settings}
+        if trigger is not None:
+            out.update(trigger=trigger, observed_cells=self.route.count, expanded=int(self.route.expanded))
+        return out
+
+    def replan_if_due(self) -> list[tuple[str, dict]]:
+        """A new route when one is due (the module's docstring), with its events."""
+        last, R = self.latest_path, dataclasses.asdict(self.replan)
+        if self.goal_msg is None or last is None or self.state is None:
+            return []
+        out = []
+        if self._no_route_since is not None and not self._landing_asked \
+                and self.t - self._no_route_since >= R["no_route_land_s"]:
+            self._landing_asked = True
+            out.append((EVENT, {"stamp": self.t, "source": "planner_global", "kind": "LAND", "detail": {
+                "reason": f"no route to the goal for {R['no_route_land_s']:g} s"}}))
+        why = None
+        if self._blocked is not None:
+            why = f"route blocked: {self._blocked.get('reason', '')}"
+        elif self._changed and self.t - self._tried_t >= R["retry_s"]:
+            here = self._here()
+            if self._no_route_since is not None:
+                why = "observed map changed"
+            elif last["success"] and self.route.crosses(np.asarray(last["path"]), here,
+                                                        skip_m=self.known.params.inflate_m + 0.2):
+                why = "observed obstacle on the route"
+            elif self.t - self._planned_t >= R["replan_period_s"]:
+                why = "periodic"
+        if why is None:
+            return out
+        return out + self._replan(why)
+
+    def _replan(self, why: str) -> list[tuple[str, dict]]:
+        self._blocked, self._changed, self._tried_t = None, False, self.t
+        goal = np.array(self.goal_msg["position"][:2], dtype=float)
+        here = self._here()
+        result = self.route.plan(here, goal)
+        inputs = {"goal": ref(self.goal_msg), "state": ref(self.state), "observed": ref(self._observed)}
+        if not result.success:
+            out = []
+            if self._no_route_since is None:
+                self._no_route_since = self.t
+                out.append((EVENT, {"stamp": self.t, "source": "planner_global", "kind": "NO_ROUTE", "detail": {
+                    "reason": f"no route from ({here[0]:.2f}, {here[1]:.2f}) to the goal on the known and observed "
+                              f"map ({result.reason})", "trigger": why, "observed_cells": self.route.count,
+                    "inputs": inputs}}))
+            if self.latest_path is None or why == "new goal":
+                self.latest_path = self._payload(result, goal, inputs, why)
+                out.append((PATH, self.latest_path))
+            return out
+        self._no_route_since, self._landing_asked = None, False
+        if why == "periodic":
+            old = np.asarray(self.latest_path["path"], dtype=float)
+            k = int(np.argmin(np.hypot(*(old - here).T)))
+            rest = path_length(old[k:]) + float(np.hypot(*(old[k] - here)))
+            if result.length_m > rest - max(self.replan.replan_gain_m, 0.1 * rest):
+                return []  # not worth a change of route
+        self._planned_t = self.t
+        self.latest_path = self._payload(result, goal, inputs, why)
         return [(PATH, self.latest_path)]
 
     def republish(self) -> list[tuple[str, dict]]:

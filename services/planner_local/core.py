@@ -31,6 +31,7 @@ from services.planner_local.envelope import SpeedEnvelope, speed_scaled
 from services.planner_local.hold import Hold
 from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
 from services.planner_local.memory import ObstacleMemory, off_moving_tracks
+from services.planner_local.observed import ObservedMap
 from services.planner_local.params import MODES, PLANNERS, Case, LocalParams, Mode, Scenario
 from services.planner_local.paths import PathMaker
 from services.planner_local.plan import Decision, LocalPlan, PlannerInputs, path_profile
@@ -85,7 +86,6 @@ class _LocalPlannerBase:
         if scan is None or inputs.t_s - scan.stamp_s > P.stale_s or inputs.t_s - inputs.state_stamp_s > P.stale_s:
             why = "stale scan" if scan is None or inputs.t_s - scan.stamp_s > P.stale_s else "stale vehicle state"
             return self._finish(inputs, self.hold.decide(inputs, why, self.last_plan))
-        self.hold.release()
         xy = np.asarray(inputs.position, dtype=float)[:2]
         self.path.advance(xy)
         if self.mode == Mode.GOAL_REACHED or self.path.at_goal(xy):
@@ -131,6 +131,8 @@ class _LocalPlannerBase:
         """The cycle's plan from its decision, with the speed profile within the safety envelope; the one place
         the mode is set."""
         P = self.params
+        if d.mode != Mode.HOLD:
+            self.hold.release()
         if d.mode in (Mode.HOLD, Mode.GOAL_REACHED):
             u_here = None
         limits: list = []  # the envelope's verdict on the path flown
@@ -209,6 +211,7 @@ class LocalPlanner(_LocalPlannerBase):
                  params: LocalParams | None = None):
         super().__init__(known_grid, bounds_min, bounds_max, altitude_m, params)
         self.memory = ObstacleMemory(self.known, self.params)
+        self.observed = ObservedMap(self.known.grid, self.params.observed_confirm_scans)
         self.static = StaticAvoidance(self.params, self.path)
         self.dynamic = DynamicAvoidance(self.params)
         self.paths = PathMaker(self.params)
@@ -220,6 +223,8 @@ class LocalPlanner(_LocalPlannerBase):
         still = unknown & off_moving_tracks(hits, inputs.tracks, P)  # unknown, and no moving track's
         keep = still if inputs.static_hits is None else still & inputs.static_hits  # nor in free space
         remembered = self.memory.remember(inputs.t_s, xy, hits[keep], inputs.free_space)
+        self.observed.update(inputs.t_s, hits[keep], inputs.free_space, np.asarray(inputs.scan.position)[:2],
+                             P.lidar_range_m)
         grid = self._grid(xy, np.vstack([hits, remembered]))
         unknown_pts = np.vstack([hits[unknown], remembered])
         cloud = cloud_from_points(np.vstack([hits, remembered]) if P.repel_known else unknown_pts, P.l_O, P.d_O)
@@ -274,6 +279,10 @@ class LocalPlanner(_LocalPlannerBase):
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, Case.BEHIND) if target is not None else None
             return d or self.hold.decide(inputs, "global path blocked", self.last_plan), u_here
         return Decision(Mode.FOLLOW_GLOBAL, path, scenario, reason=why), u_here
+
+    def set_global_path(self, path_xy: np.ndarray) -> None:
+        super().set_global_path(path_xy)
+        self.static.reset()  # its latch indexes the old path's waypoints
 
     def _keep_avoidance(self, xy, grid: LocalGrid, target, cloud, v_dir) -> Decision | None:
         """The rollout along the last AVOID_STATIC plan's A* waypoints, while they stay free and lead to the same

@@ -45,6 +45,9 @@ log = logging.getLogger("agpf.planner_local")
 
 PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agpf/{vid}/event"
 TRACKS = "agpf/{vid}/perception/tracks"
+OBSERVED = "agpf/{vid}/world/observed"
+OBSERVED_FULL_S = 2.0  # the whole observed map this often (sim s), for late joiners; changes as they happen
+BLOCKED_REASONS = ("no way past the obstacle on the path", "no way back to the global path", "global path blocked")
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
 
@@ -64,7 +67,7 @@ class LocalNode:
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
     INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
               "agpf/{vid}/plan/global": ("global", "on_global")}
-    OUTPUTS = (TRACKS, PLAN, SETPOINT, EVENT)
+    OUTPUTS = (TRACKS, PLAN, OBSERVED, SETPOINT, EVENT)
 
     def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None):
         self.settings = list(settings or [])
@@ -101,6 +104,9 @@ class LocalNode:
         self.mode = None
         self._goal_sent = False
         self.unsafe_setpoints = 0  # setpoints replaced by a hold (none expected: a guard, not a path)
+        self._observed_full_at = 0.0  # when the whole observed map goes out next
+        self._held_since = None  # a blocked-way HOLD began (sim s)
+        self._blocked_asked = None  # when ROUTE_BLOCKED last went out in this HOLD
 
     # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
     def on_scan(self, msg: dict) -> str | None:
@@ -144,6 +150,7 @@ class LocalNode:
         self.global_msg = msg
         self.core.set_global_path(np.array(msg["path"], dtype=float))
         self._goal_sent = False
+        self._held_since = self._blocked_asked = None  # a new route: the HOLD is judged afresh
         return True
 
     def inputs_ref(self) -> dict:
@@ -204,6 +211,42 @@ class LocalNode:
             out.append((TRACKS, m.tracks_payload(stamp, 0, self.perceived.tracks, ref(msg))))
         return out
 
+    def _observed_out(self, t: float) -> list[tuple[str, dict]]:
+        """world/observed: the cells added and removed this cycle, and every OBSERVED_FULL_S the whole map."""
+        observed = getattr(self.core, "observed", None)
+        if observed is None:
+            return []
+        changes = observed.take_changes()
+        g = observed.grid
+        head = {"stamp": t, "origin": [float(v) for v in g.origin], "cell_m": float(g.cell_m),
+                "shape": [int(v) for v in g.shape], "version": observed.version}
+        out = []
+        if changes is not None:
+            out.append((OBSERVED, {**head, "full": False, "added": changes[0], "removed": changes[1]}))
+        if t + 1e-9 >= self._observed_full_at:
+            self._observed_full_at = t + OBSERVED_FULL_S
+            out.append((OBSERVED, {**head, "full": True, "added": observed.cells(), "removed": []}))
+        return out
+
+    def _route_blocked(self, t: float, plan, vs: dict) -> list[tuple[str, dict]]:
+        """ROUTE_BLOCKED for planner_global after hold_replan_s of HOLD with the way blocked, and again every
+        hold_replan_s while it lasts (planner_global answers with a new route, or NO_ROUTE)."""
+        if plan.mode != "HOLD" or plan.reason not in BLOCKED_REASONS:
+            self._held_since = self._blocked_asked = None
+            return []
+        if self._held_since is None:
+            self._held_since = t
+        wait = self.core.params.hold_replan_s
+        if t - self._held_since + 1e-9 < wait or (self._blocked_asked is not None
+                                                  and t - self._blocked_asked + 1e-9 < wait):
+            return []
+        self._blocked_asked = t
+        observed = getattr(self.core, "observed", None)
+        return [(EVENT, {"stamp": t, "source": "planner_local", "kind": "ROUTE_BLOCKED", "detail": {
+            "reason": plan.reason, "held_s": round(t - self._held_since, 3),
+            "position": [float(v) for v in vs["position"][:2]],
+            "observed_version": observed.version if observed is not None else 0}})]
+
     def cycle(self, t: float) -> list[tuple[str, dict]]:
         """One planning cycle on the latest inputs: plan/local, then any MODE / GOAL_REACHED event."""
         self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
@@ -220,6 +263,8 @@ class LocalNode:
         self.plan = plan
         out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
+        out += self._observed_out(t)
+        out += self._route_blocked(t, plan, vs)
         if self._limited is not None:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",
                                 "detail": self._limited}))

@@ -96,6 +96,8 @@ class LocalParams:
     repel_known: bool = True  # [decision] repel from every return, known obstacles too (the paper: unknown ones)
     memory_s: float = 10.0  # unknown static returns are remembered this long (0 = the latest scan only)
     track_exclusion_m: float = 0.3  # returns within a track's radius + this are the moving obstacle, not remembered
+    observed_confirm_scans: int = 3  # a cell of the observed map comes on after static returns in this many scans
+    hold_replan_s: float = 2.0  # a HOLD (way blocked) this long asks planner_global for a new route (ROUTE_BLOCKED)
 
     def validate(self) -> "LocalParams":
         for f in dataclasses.fields(self):

@@ -31,6 +31,9 @@ class StaticAvoidance:
         self.path = path
         self._latched = -1  # global-waypoint index of the target, kept while the avoidance lasts
 
+    def reset(self) -> None:
+        self._latched = -1
+
     def blocking(self, xy, grid: LocalGrid, pts: np.ndarray) -> list[Blocking]:
         """The unknown obstacles on the path ahead; none ends the latch."""
         out = self._blocking(xy, grid, pts)

@@ -71,7 +71,7 @@ def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
 
 class VehicleNode:
     # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
-    INPUTS = {"agpf/{vid}/cmd/setpoint": ("setpoint", "on_setpoint")}
+    INPUTS = {"agpf/{vid}/cmd/setpoint": ("setpoint", "on_setpoint"), "agpf/{vid}/event": ("event", "on_event")}
     OUTPUTS = (TRUTH, STATE, CLOCK, EVENT)
 
     def __init__(self, world, link: AutopilotLink, rate: float = 1.0, estimator: StateEstimate | None = None):
@@ -103,6 +103,13 @@ class VehicleNode:
             self.link.send_setpoint(self.setpoint, int(self.setpoint_stamp * 1000))
             self._forwarded = True
         return None
+
+    def on_event(self, msg: dict) -> None:
+        """planner_global's LAND (no route to the goal for its timeout): land where the vehicle is (AUTO.LAND)."""
+        if msg.get("kind") == "LAND" and msg.get("source") == "planner_global" and self.seq.phase == "FLY" \
+                and not self.seq.land_requested:
+            self.seq.land_requested = True
+            log.warning("t=%.2f planner_global: %s; landing here", self.t, (msg.get("detail") or {}).get("reason"))
 
     def _flying_planner(self) -> bool:
         """Whether the autopilot flies planner_local's setpoints now (OFFBOARD, in the FLY phase, no landing)."""

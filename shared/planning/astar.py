@@ -71,36 +71,33 @@ def _sift_down(keys, nodes, size):
 
 
 @njit(cache=True)
-def astar_cells(blocked, sx, sy, gx, gy, octile):
-    """Optimal 8-connected path from (sx, sy) to (gx, gy) over `blocked[iy, ix] == False`.
+def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen, keys, nodes):
+    """A* over `blocked[iy, ix] == False` in the caller's workspace (all flat, with a one-cell border):
+    `state` (1 open, 0 blocked; the border stays 0), `g` and `parent` valid where `seen == gen`, closed where
+    `closed == gen`, the heap's `keys` and `nodes`. Returns (cells (N, 2) of (ix, iy), cost in cells, expanded,
+    the heap arrays, grown if they had to be); an empty path when the goal cannot be reached.
 
-    Returns (cells (N, 2) int64 of (ix, iy) from start to goal, cost in cells,
-    expanded node count); an empty path when the goal cannot be reached.
-    The grid is copied into a flat array with a blocked border, so neighbours
-    need no bounds test; state 0 = blocked, 1 = open, 2 = closed.
-    """
+    [decision] The workspace outlives the call, and a generation stamp says what this search wrote: filling g
+    and parent for 1000 x 1000 cells took 6 ms of every search (pyastar2d's whole search takes 9)."""
     ny, nx = blocked.shape
     width = nx + 2
-    state = np.zeros(width * (ny + 2), np.uint8)
     for y in range(ny):
         row = (y + 1) * width + 1
         for x in range(nx):
-            if not blocked[y, x]:
-                state[row + x] = 1
-    g = np.full(state.size, np.inf)
-    parent = np.full(state.size, -1, np.int64)
-    cap = 1 << 14
-    keys = np.empty(cap)
-    nodes = np.empty(cap, np.int64)
+            state[row + x] = 0 if blocked[y, x] else 1
+    cap = keys.shape[0]
     start = (sy + 1) * width + sx + 1
     goal = (gy + 1) * width + gx + 1
     g[start] = 0.0
+    seen[start] = gen
+    parent[start] = -1
     keys[0] = 0.0
     nodes[0] = start
     size = 1
     expanded = 0
     offsets = np.array([1, -1, width, -width, width + 1, -width + 1, width - 1, -width - 1])
     x_part = np.array([0, 0, 0, 0, 1, 1, -1, -1])  # the x step of each diagonal move
+    gxb, gyb = gx + 1, gy + 1
     while size > 0:
         node = nodes[0]
         size -= 1
@@ -108,16 +105,16 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
             keys[0] = keys[size]
             nodes[0] = nodes[size]
             _sift_down(keys, nodes, size)
-        if state[node] == 2:
+        if closed[node] == gen:
             continue
-        state[node] = 2
+        closed[node] = gen
         expanded += 1
         if node == goal:
             break
         g_node = g[node]
         for k in range(8):
             nb = node + offsets[k]
-            if state[nb] != 1:
+            if state[nb] == 0 or closed[nb] == gen:
                 continue
             if k >= 4:  # diagonal: both orthogonal neighbours must be free (no corner cutting)
                 if state[node + x_part[k]] == 0 or state[nb - x_part[k]] == 0:
@@ -125,15 +122,16 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
                 cand = g_node + SQRT2
             else:
                 cand = g_node + 1.0
-            if cand < g[nb]:
+            if seen[nb] != gen or cand < g[nb]:
                 g[nb] = cand
+                seen[nb] = gen
                 parent[nb] = node
                 y = nb // width
-                h = _h(nb - y * width, y, gx + 1, gy + 1, octile)
+                h = _h(nb - y * width, y, gxb, gyb, octile)
                 if size == cap:
                     cap *= 2
                     keys2 = np.empty(cap)
-                    nodes2 = np.empty(cap, np.int64)
+                    nodes2 = np.empty(cap, nodes.dtype)
                     keys2[:size] = keys[:size]
                     nodes2[:size] = nodes[:size]
                     keys = keys2
@@ -142,8 +140,8 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
                 nodes[size] = nb
                 _sift_up(keys, nodes, size)
                 size += 1
-    if state[goal] != 2:
-        return np.empty((0, 2), np.int64), np.inf, expanded
+    if closed[goal] != gen:
+        return np.empty((0, 2), np.int64), np.inf, expanded, keys, nodes
     count = 1
     node = goal
     while node != start:
@@ -156,7 +154,54 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
         cells[i, 0] = node - y * width - 1
         cells[i, 1] = y - 1
         node = parent[node]
-    return cells, g[goal], expanded
+    return cells, g[goal], expanded, keys, nodes
+
+
+class _Workspace:
+    """The search arrays of one grid shape and their generation counter; one search uses one at a time."""
+
+    def __init__(self):
+        self.shape: tuple = ()
+        self.gen = 0
+
+    def get(self, shape: tuple[int, int]) -> "_Workspace":
+        if self.shape != shape or self.gen >= 2**31 - 2:
+            n = (shape[0] + 2) * (shape[1] + 2)
+            self.shape = shape
+            self.state = np.zeros(n, np.uint8)
+            self.g = np.empty(n)
+            self.parent = np.empty(n, np.int32)
+            self.seen = np.zeros(n, np.int32)
+            self.closed = np.zeros(n, np.int32)
+            self.keys, self.nodes = np.empty(1 << 14), np.empty(1 << 14, np.int32)
+            self.gen = 0
+        self.gen += 1
+        return self
+
+
+_FREE: dict[tuple, list[_Workspace]] = {}  # idle workspaces by grid shape: a search takes one (or makes one) and
+#                                            gives it back; dict.setdefault, list.pop and append are atomic, so
+#                                            searches in two threads never share one
+
+
+def astar_cells(blocked, sx, sy, gx, gy, octile):
+    """Optimal 8-connected path from (sx, sy) to (gx, gy) over `blocked[iy, ix] == False`.
+
+    Returns (cells (N, 2) int64 of (ix, iy) from start to goal, cost in cells, expanded node count); an empty
+    path when the goal cannot be reached.
+    """
+    free = _FREE.setdefault(blocked.shape, [])
+    try:
+        w = free.pop()
+    except IndexError:
+        w = _Workspace()
+    try:
+        w.get(blocked.shape)
+        cells, cost, expanded, w.keys, w.nodes = _search(blocked, sx, sy, gx, gy, octile, w.state, w.g, w.parent,
+                                                         w.seen, w.closed, w.gen, w.keys, w.nodes)
+    finally:
+        free.append(w)
+    return cells, cost, expanded
 
 
 def astar(blocked: np.ndarray, start_cell: tuple[int, int], goal_cell: tuple[int, int],

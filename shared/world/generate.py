@@ -265,4 +265,127 @@ def wide_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.
     return doc
 
 
-SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc}
+def _closing_barrier(rng, p, tangent, known, size_m: float, seed: int, index: int) -> list[dict] | None:
+    """An unknown wall or fence of posts across the route at p, from known obstacle (or the map's edge) to known
+    obstacle: it closes the gap the route passes through. None when either side runs over 8 m into free space."""
+    normal = np.array([-tangent[1], tangent[0]])
+    reach = []
+    for sign in (1.0, -1.0):
+        run = _free_run(p, sign * normal, 8.0, 0.0, known)
+        end = p + sign * (run + 0.1) * normal
+        inside = bool(np.all((end > 0.0) & (end < size_m)))
+        if run >= 8.0 - 1e-9 and inside:
+            return None
+        reach.append(min(run + 0.15, _edge_run(p, sign * normal, size_m) + 0.3))
+    a, b = p + reach[0] * normal, p - reach[1] * normal
+    length = float(np.hypot(*(a - b)))
+    centre = (a + b) / 2
+    yaw = float(np.degrees(np.arctan2(normal[1], normal[0])))
+    if rng.random() < 0.6:
+        return [{"id": f"wall{index}", "shape": "box", "known": False, "yaw_deg": round(yaw, 1),
+                 "center": [round(float(centre[0]), 2), round(float(centre[1]), 2), 3.0],
+                 "size": [round(length, 2), round(float(rng.uniform(0.2, 0.4)), 2), 6.0]}]
+    r = float(rng.uniform(0.08, 0.15))
+    spacing = 2 * r + float(rng.uniform(0.25, 0.45))  # gaps narrower than the vehicle (0.6 m)
+    n = int(np.ceil(length / spacing)) + 1
+    posts = []
+    for k in range(n):
+        c = b + (a - b) * (k / max(n - 1, 1))
+        posts.append({"id": f"fence{index}_{k}", "shape": "cylinder", "known": False, "radius": round(r, 2),
+                      "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0], "height": 6.0})
+    return posts
+
+
+def _edge_run(p, u, size_m: float) -> float:
+    """How far from p along u the map's edge is."""
+    out = np.inf
+    for axis in (0, 1):
+        if u[axis] > 1e-9:
+            out = min(out, (size_m - p[axis]) / u[axis])
+        elif u[axis] < -1e-9:
+            out = min(out, -p[axis] / u[axis])
+    return float(out)
+
+
+def blocked_scenario_doc(seed: int, altitude_m: float = 3.0) -> dict:
+    """The blocked suite (`--kind blocked`): the known map's route is closed by unknown walls or fences of posts,
+    another route stays open; the vehicle must find it (replanning on the observed map).
+
+    - A square of 14 to 24 m, known obstacles at one per 30 m^2, 1.2 m kept between any two.
+    - 1 barrier (2 with probability 0.3) across the AGPF known route, 40-75 % along it, from known obstacle to
+      known obstacle or the map's edge: a wall (box 0.2-0.4 m thick) or a fence of posts (r 0.08-0.15 m,
+      gaps 0.25-0.45 m, narrower than the vehicle). Each second barrier crosses the route replanned round the
+      first, so it closes that one too.
+    - 0 to 3 unknown cylinders (r 0.2-0.5 m) on or beside the route.
+    A way round always exists (AGPF plans through the true map, 0.5 m protective zones; `hindsight_route_m`
+    gives the hindsight-optimal route's length, A* on the true map). Deterministic in `seed`.
+    """
+    from shared.planning.planners import plan
+    from shared.world.geometry import resample_polyline
+
+    rng = np.random.default_rng([seed, 15])
+    for _attempt in range(200):
+        size_m = float(round(rng.uniform(14.0, 24.0), 1))
+        start, goal = [1.5, 1.5], [size_m - 1.5, size_m - 1.5]
+        doc, known, route, s = _plannable_layout(rng, f"blocked{seed}", size_m, int(round(size_m * size_m / 30.0)),
+                                                 1.2, start, goal, altitude_m, tries=2000)
+        obstacles = list(known)
+        n_barriers = 2 if rng.random() < 0.3 else 1
+        barriers = 0
+        for _try in range(40):
+            if barriers == n_barriers:
+                break
+            length = float(s[-1])
+            at = float(rng.uniform(0.4, 0.75)) * length
+            if at < 4.0 or length - at < 4.0:
+                continue
+            i = int(np.searchsorted(s, at))
+            tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
+            tangent = tangent / max(np.hypot(*tangent), 1e-9)
+            barrier = _closing_barrier(rng, route[i], tangent, obstacles, size_m, seed, barriers)
+            if barrier is None or any(min(np.hypot(*(np.array(o["center"][:2]) - start)),
+                                          np.hypot(*(np.array(o["center"][:2]) - goal))) < 3.0 for o in barrier):
+                continue
+            trial = {**doc, "obstacles": [*obstacles, *barrier]}
+            truth = plan("agpf", parse_world({**trial, "obstacles": [{**o, "known": True} for o in trial["obstacles"]]}))
+            if not truth.success:
+                continue  # it closes every way
+            obstacles += barrier
+            barriers += 1
+            route = resample_polyline(truth.path, 0.1)  # the next barrier closes the way round this one
+            s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+        if barriers == 0:
+            continue
+        n_unknown, placed = int(rng.integers(0, 4)), 0
+        for _try in range(100):
+            if placed >= n_unknown:
+                break
+            i = int(rng.integers(0, len(route)))
+            tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
+            normal = np.array([-tangent[1], tangent[0]]) / max(np.hypot(*tangent), 1e-9)
+            c = route[i] + (0.0 if rng.random() < 0.6 else float(rng.choice([-1, 1]) * rng.uniform(0.6, 1.5))) * normal
+            o = {"id": f"u{placed}", "shape": "cylinder", "known": False, "radius": round(float(rng.uniform(0.2, 0.5)), 2),
+                 "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0], "height": 6.0}
+            if not _fits(o, c, obstacles, start, goal, size_m, 1.2):
+                continue
+            trial = {**doc, "obstacles": [*obstacles, o]}
+            truth = plan("agpf", parse_world({**trial, "obstacles": [{**x, "known": True} for x in trial["obstacles"]]}))
+            if truth.success:
+                obstacles.append(o)
+                placed += 1
+        doc["obstacles"] = obstacles
+        doc["description"] = (f"blocked scenario {seed}: {size_m:g} m, {len(known)} known, {barriers} closing "
+                              f"barrier(s), {placed} unknown cylinders")
+        return doc
+    raise RuntimeError(f"no blocked layout for seed {seed}")  # pragma: no cover
+
+
+def hindsight_route_m(doc: dict) -> float:
+    """The hindsight-optimal route's length: A* on the true map (every static obstacle known)."""
+    from shared.planning.planners import plan
+
+    statics = [{**o, "known": True} for o in doc["obstacles"] if not o.get("motion")]
+    return float(plan("astar", parse_world({**doc, "obstacles": statics})).length_m)
+
+
+SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc}

@@ -4,21 +4,14 @@ import pytest
 
 from agpf.replay import load_recording, replay_service
 from agpf.simulate import Settings, run_sim
-from runtime.mcap_io import Recording
+from tests.harness import recorded_sim
 from shared import messages as m
 from shared.world.model import load_world
 
 
 @pytest.fixture(scope="module")
 def recorded_map3(tmp_path_factory):
-    path = tmp_path_factory.mktemp("sim") / "map3.mcap"
-    world = load_world("map3")
-    rec = Recording(path, foxglove=True, world=world.document)
-    try:
-        run = run_sim(world, "agpf", record=rec)
-    finally:
-        rec.finish()
-    return run, path
+    return recorded_sim("map3", tmp_path_factory.mktemp("sim") / "map3.mcap")
 
 
 def test_the_sim_lands_at_the_goal_through_the_autopilot(recorded_map3):

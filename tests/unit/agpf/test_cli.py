@@ -100,11 +100,14 @@ def test_sim_failure_exits_1_and_bad_setting_exits_2():
 
 
 def test_bench_scenarios_runs_agpf_and_apf_side_by_side():
-    """The random suite prints both planners' figures; AGPF flies the sampled worlds without collision."""
-    code, result, err = run_cli("bench", "scenarios", "--n", "2", "--seed", "11")
+    """A suite prints both planners' figures; AGPF flies the sampled blocked worlds (their known route closed)
+    round the closures, without collision."""
+    code, result, err = run_cli("bench", "scenarios", "--kind", "blocked", "--n", "2", "--seed", "0")
     assert code == 0, err
+    assert result["suite"] == "blocked"
     for planner in ("agpf", "apf"):
         assert {"success_rate", "collisions", "min_clearance_m", "flown_over_global_length",
-                "planner_cycle_ms"} <= set(result[planner])
+                "flown_over_hindsight_route", "replans", "planner_cycle_ms"} <= set(result[planner])
     assert result["agpf"]["collisions"] == 0 and result["agpf"]["success_rate"] == 1.0
-    assert "success (goal, no collision)" in err
+    assert result["agpf"]["replans"]["p50"] >= 1
+    assert "success (goal, no collision)" in err and "hindsight" in err

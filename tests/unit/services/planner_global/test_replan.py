@@ -1,0 +1,94 @@
+"""planner_global replans on what planner_local observed: round a closed corridor, when asked, never needlessly,
+and says so when no route is left (then lands, as PX4 does)."""
+
+import numpy as np
+
+from services.planner_global.node import EVENT, PATH, GlobalNode
+from shared.planning.grid import rasterize
+from shared.world.model import load_world, parse_world
+
+
+def observed_msg(world, ids, stamp=1.0, seq=0, full=False):
+    """The cells of the named unknown obstacles as planner_local's world/observed would carry them."""
+    obstacles = [o for o in world.obstacles if o.id in ids]
+    g = rasterize(obstacles, world.bounds_min, world.bounds_max, world.altitude_m, 0.1, 0.5)
+    iy, ix = np.nonzero(g.occupied)
+    return {"stamp": stamp, "seq": seq, "origin": list(map(float, g.origin)), "cell_m": 0.1,
+            "shape": list(g.shape), "version": seq + 1, "full": full,
+            "added": np.column_stack([ix, iy]).tolist(), "removed": []}
+
+
+def y_at_the_block(path) -> float:
+    """Where the path passes the block's middle (x = 10): y < 3 is the south corridor, y > 9 the north one."""
+    p = np.asarray(path["path"])
+    return float(p[np.argmin(np.abs(p[:, 0] - 10.0)), 1])
+
+
+def started(world, settings=None):
+    node = GlobalNode(world, settings)
+    node.on_clock({"stamp": 0.5})
+    node.on_state({"stamp": 0.5, "seq": 1, "position": list(world.start), "velocity": [0, 0, 0]})
+    (key, path), = node.on_goal({"stamp": 0.0, "seq": 0, "position": list(world.goal[:2])})
+    assert key == PATH and path["success"]
+    return node, path
+
+
+def test_a_closed_corridor_on_the_route_is_routed_round():
+    world = load_world("gate")
+    node, first = started(world)
+    assert y_at_the_block(first) < 3.0  # the known map's route: the south corridor
+    assert node.replan_if_due() == []  # nothing observed: nothing to do
+    node.on_clock({"stamp": 1.0})
+    node.on_observed(observed_msg(world, {"closed"}))
+    (key, path), = node.replan_if_due()
+    assert key == PATH and path["success"] and path["trigger"] == "observed obstacle on the route"
+    assert path["inputs"]["observed"] == {"stamp": 1.0, "seq": 0} and path["observed_cells"] > 0
+    assert y_at_the_block(path) > 9.0  # the north corridor
+    assert node.replan_if_due() == []  # answered: no replanning again without a change
+
+
+def test_route_blocked_replans_from_where_the_vehicle_holds():
+    world = load_world("gate")
+    node, _ = started(world)
+    node.on_observed(observed_msg(world, {"closed"}))
+    node.replan_if_due()
+    node.on_clock({"stamp": 6.0})
+    node.on_state({"stamp": 6.0, "seq": 9, "position": [5.0, 10.4, 3.0], "velocity": [0, 0, 0]})
+    node.on_event({"stamp": 6.0, "seq": 3, "source": "planner_local", "kind": "ROUTE_BLOCKED",
+                   "detail": {"reason": "no way past the obstacle on the path", "held_s": 2.0}})
+    (key, path), = node.replan_if_due()
+    assert path["trigger"].startswith("route blocked") and np.allclose(path["path"][0], [5.0, 10.4])
+
+
+def test_no_route_is_said_once_and_after_the_timeout_the_vehicle_lands():
+    doc = load_world("gate").document
+    doc = {**doc, "obstacles": doc["obstacles"] + [
+        {"id": "closed2", "shape": "box", "center": [10, 10.55, 3], "size": [0.3, 2.9, 6], "known": False}]}
+    world = parse_world(doc)
+    node, first = started(world, ["no_route_land_s=10"])
+    node.on_clock({"stamp": 1.0})
+    node.on_observed(observed_msg(world, {"closed", "closed2"}))
+    (key, event), = node.replan_if_due()
+    assert key == EVENT and event["kind"] == "NO_ROUTE" and "no route" in event["detail"]["reason"]
+    assert node.latest_path is first  # planner_local keeps the last path and holds before what blocks it
+    node.on_clock({"stamp": 5.0})
+    node.on_event({"stamp": 5.0, "seq": 1, "source": "planner_local", "kind": "ROUTE_BLOCKED", "detail": {}})
+    assert node.replan_if_due() == []  # tried again: still none, and said once
+    node.on_clock({"stamp": 11.5})
+    (key, land), = node.replan_if_due()
+    assert land["kind"] == "LAND" and "10 s" in land["detail"]["reason"]
+    node.on_clock({"stamp": 20.0})
+    assert node.replan_if_due() == []
+
+
+def test_a_periodic_replan_keeps_a_route_as_good():
+    """An observed obstacle away from the route: the periodic replan finds nothing shorter and publishes nothing."""
+    world = load_world("gate")
+    node, first = started(world)
+    far = dict(observed_msg(world, {"closed"}))
+    far["added"] = [[x, 110] for x in range(20, 25)]  # cells at y = 11 m, far from the south route
+    node.on_observed(far)
+    node.on_clock({"stamp": 2.0})
+    assert node.replan_if_due() == []  # not on the route, and not yet time
+    node.on_clock({"stamp": 6.0})
+    assert node.replan_if_due() == [] and node.latest_path is first
