@@ -166,7 +166,7 @@ class InProcessSystem:
         goal = {"stamp": 0.0, "position": [float(v) for v in self.world.goal[:2]]}
         out = self.outcome
         next_tick, next_republish, goal_put = 0.0, 0.0, False
-        mission_limit_s, limit_for = 0.0, None  # the limit grows with each new route: from its time, for its length
+        mission_limit_s, limit_for, first = 0.0, None, 0.0  # the limit grows with each new route: its time + limit
         while True:
             self.autopilot.advance_to_next_message()
             self.client.poll(self.autopilot.time_s)
@@ -194,7 +194,11 @@ class InProcessSystem:
                 return f"global plan failed: {path['reason']}"
             if path is not None and path is not limit_for:
                 begun = max(out.world_time(t), 0.0) if path.get("trigger") and extend else 0.0
-                mission_limit_s, limit_for = max(mission_limit_s, begun + limit_of(path["length_m"])), path
+                first = first or limit_of(path["length_m"])
+                # a new route extends the limit, never past 3 x the first (a planner that keeps changing its mind
+                # must still end)
+                mission_limit_s = min(max(mission_limit_s, begun + limit_of(path["length_m"])), 3.0 * first)
+                limit_for = path
             if out.landed_at_goal(self.world.goal):
                 return "landed at the goal"
             if out.collided:

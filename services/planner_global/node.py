@@ -43,9 +43,10 @@ class ReplanParams:
     no_route_land_s: float = 30.0  # no route this long: LAND (PX4 lands on offboard loss with nowhere to go)
     retry_s: float = 0.5  # at most this often on changes of the observed map
     replan_engine: str = "dstar"  # dstar (D* Lite, incremental) or astar (from scratch each time)
+    observed_margin_m: float = 0.3  # an observed obstacle's zone: the known map's inflate_m and this
 
     def validate(self) -> "ReplanParams":
-        for f in ("replan_period_s", "replan_gain_m", "no_route_land_s", "retry_s"):
+        for f in ("replan_period_s", "replan_gain_m", "no_route_land_s", "retry_s", "observed_margin_m"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f"global.{f}", f"must be a finite number >= 0, got {v}")
@@ -76,7 +77,7 @@ class GlobalNode:
         self.world = world
         self.world_doc = world_doc
         self.known = KnownMap.build(world, self.params)
-        self.route = RouteMap(self.known, self.replan.replan_engine)
+        self.route = RouteMap(self.known, self.replan.replan_engine, self.replan.observed_margin_m)
         self.t = 0.0
         self.state = None
         self.latest_path = None
@@ -160,7 +161,7 @@ class GlobalNode:
             if self._no_route_since is not None:
                 why = "observed map changed"
             elif last["success"] and self.route.crosses(np.asarray(last["path"]), here,
-                                                        skip_m=self.known.params.inflate_m + 0.2):
+                                                        skip_m=self.route.reach_m + 0.1):
                 why = "observed obstacle on the route"
             elif self.t - self._planned_t >= R["replan_period_s"]:
                 why = "periodic"

@@ -21,14 +21,19 @@ from shared.planning.rollout import AGPF, rollout
 
 
 class RouteMap:
-    def __init__(self, known: KnownMap, engine: str = "dstar"):
+    def __init__(self, known: KnownMap, engine: str = "dstar", margin_m: float = 0.3):
         if engine not in ("dstar", "astar"):
             raise ValueError(f"engine must be dstar or astar, got {engine!r}")
         self.known, self.engine = known, engine
         g = known.grid
         self.on = np.zeros(g.shape, dtype=bool)  # observed obstacle cells
         self._cover = np.zeros(g.shape, dtype=np.uint16)  # observed cells whose protective zone covers each cell
-        r = (g.inflate_m + g.cell_m) / g.cell_m  # a cell's centre within inflate_m of the observed cell's square
+        # a cell's centre within inflate_m + margin_m of the observed cell's square
+        # [decision] the margin: a route planned at the known zone's 0.5 m passed an observed wall just inside
+        # planner_local's own zone (speed-scaled, measured from its returns), which then found the route blocked,
+        # held, asked again and got the same route (blocked suite, seed 58, for 130 s)
+        self.reach_m = g.inflate_m + margin_m + g.cell_m  # how far an observed cell's zone reaches
+        r = self.reach_m / g.cell_m
         n = int(math.ceil(r))
         yy, xx = np.mgrid[-n:n + 1, -n:n + 1]
         self._disc = (xx * xx + yy * yy < r * r).astype(np.uint16)

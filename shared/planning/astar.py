@@ -35,50 +35,63 @@ def _h(ix, iy, gx, gy, octile):
     return math.sqrt(dx * dx + dy * dy)
 
 
-@njit(cache=True)
-def _sift_up(keys, nodes, i):
+@njit(cache=True, inline="always")
+def _sift_up(keys, nodes, pos, i):
+    """4-ary heap: move entry i up to its place, keeping pos[node] = its index."""
     k = keys[i]
     n = nodes[i]
     while i > 0:
-        parent = (i - 1) >> 1
+        parent = (i - 1) >> 2
         if keys[parent] <= k:
             break
         keys[i] = keys[parent]
         nodes[i] = nodes[parent]
+        pos[nodes[i]] = i
         i = parent
     keys[i] = k
     nodes[i] = n
+    pos[n] = i
 
 
-@njit(cache=True)
-def _sift_down(keys, nodes, size):
+@njit(cache=True, inline="always")
+def _sift_down(keys, nodes, pos, size):
+    """4-ary heap: move the root down to its place."""
     k = keys[0]
     n = nodes[0]
     i = 0
     while True:
-        child = 2 * i + 1
-        if child >= size:
+        c = 4 * i + 1
+        if c >= size:
             break
-        if child + 1 < size and keys[child + 1] < keys[child]:
-            child += 1
-        if keys[child] >= k:
+        best = c
+        bk = keys[c]
+        for j in range(c + 1, min(c + 4, size)):
+            if keys[j] < bk:
+                bk = keys[j]
+                best = j
+        if bk >= k:
             break
-        keys[i] = keys[child]
-        nodes[i] = nodes[child]
-        i = child
+        keys[i] = bk
+        nodes[i] = nodes[best]
+        pos[nodes[i]] = i
+        i = best
     keys[i] = k
     nodes[i] = n
+    pos[n] = i
 
 
 @njit(cache=True)
-def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen, keys, nodes):
+def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos, gen, keys, nodes):
     """A* over `blocked[iy, ix] == False` in the caller's workspace (all flat, with a one-cell border):
     `state` (1 open, 0 blocked; the border stays 0), `g` and `parent` valid where `seen == gen`, closed where
-    `closed == gen`, the heap's `keys` and `nodes`. Returns (cells (N, 2) of (ix, iy), cost in cells, expanded,
-    the heap arrays, grown if they had to be); an empty path when the goal cannot be reached.
+    `closed == gen`, the open list a 4-ary heap (`keys`, `nodes`) with each open node's index in `pos`.
+    Returns (cells (N, 2) of (ix, iy), cost in cells, expanded, the heap arrays, grown if they had to be); an
+    empty path when the goal cannot be reached.
 
     [decision] The workspace outlives the call, and a generation stamp says what this search wrote: filling g
-    and parent for 1000 x 1000 cells took 6 ms of every search (pyastar2d's whole search takes 9)."""
+    and parent for 1000 x 1000 cells took 6 ms of every search (pyastar2d's whole search takes 9). A node
+    found cheaper while open moves up the heap (decrease-key) instead of entering it again: half the heap's
+    work, which was most of the time; 4 children a node halve its depth. 35 ms -> 16 ms on 1000 x 1000."""
     ny, nx = blocked.shape
     width = nx + 2
     for y in range(ny):
@@ -93,6 +106,7 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen
     parent[start] = -1
     keys[0] = 0.0
     nodes[0] = start
+    pos[start] = 0
     size = 1
     expanded = 0
     offsets = np.array([1, -1, width, -width, width + 1, -width + 1, width - 1, -width - 1])
@@ -104,9 +118,7 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen
         if size > 0:
             keys[0] = keys[size]
             nodes[0] = nodes[size]
-            _sift_down(keys, nodes, size)
-        if closed[node] == gen:
-            continue
+            _sift_down(keys, nodes, pos, size)
         closed[node] = gen
         expanded += 1
         if node == goal:
@@ -122,12 +134,11 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen
                 cand = g_node + SQRT2
             else:
                 cand = g_node + 1.0
-            if seen[nb] != gen or cand < g[nb]:
+            if seen[nb] != gen:
                 g[nb] = cand
                 seen[nb] = gen
                 parent[nb] = node
                 y = nb // width
-                h = _h(nb - y * width, y, gxb, gyb, octile)
                 if size == cap:
                     cap *= 2
                     keys2 = np.empty(cap)
@@ -136,10 +147,17 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, gen
                     nodes2[:size] = nodes[:size]
                     keys = keys2
                     nodes = nodes2
-                keys[size] = cand + h * (1.0 + _TIE)
+                keys[size] = cand + _h(nb - y * width, y, gxb, gyb, octile) * (1.0 + _TIE)
                 nodes[size] = nb
-                _sift_up(keys, nodes, size)
+                _sift_up(keys, nodes, pos, size)
                 size += 1
+            elif cand < g[nb]:  # open already: up the heap from where it is
+                y = nb // width
+                g[nb] = cand
+                parent[nb] = node
+                i = pos[nb]
+                keys[i] = cand + _h(nb - y * width, y, gxb, gyb, octile) * (1.0 + _TIE)
+                _sift_up(keys, nodes, pos, i)
     if closed[goal] != gen:
         return np.empty((0, 2), np.int64), np.inf, expanded, keys, nodes
     count = 1
@@ -173,6 +191,7 @@ class _Workspace:
             self.parent = np.empty(n, np.int32)
             self.seen = np.zeros(n, np.int32)
             self.closed = np.zeros(n, np.int32)
+            self.pos = np.empty(n, np.int32)
             self.keys, self.nodes = np.empty(1 << 14), np.empty(1 << 14, np.int32)
             self.gen = 0
         self.gen += 1
@@ -198,7 +217,7 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
     try:
         w.get(blocked.shape)
         cells, cost, expanded, w.keys, w.nodes = _search(blocked, sx, sy, gx, gy, octile, w.state, w.g, w.parent,
-                                                         w.seen, w.closed, w.gen, w.keys, w.nodes)
+                                                         w.seen, w.closed, w.pos, w.gen, w.keys, w.nodes)
     finally:
         free.append(w)
     return cells, cost, expanded
