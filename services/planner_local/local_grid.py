@@ -7,7 +7,7 @@ obstacles. Known obstacles come from the global map everywhere; LiDAR returns
 mark their cells. Three masks are derived:
 `occupied` (obstacle cells), `blocked` (A*: the protective zone `inflate_m`
 around every obstacle cell, and everything outside the world's bounds) and
-`danger` (cells within `danger_m`: a rollout that enters one has collided).
+`danger` (cells within `danger_m`, and outside the bounds: a rollout that enters one has collided).
 """
 
 from __future__ import annotations
@@ -130,12 +130,16 @@ def build_local_grid(known: KnownLayers, center_xy, hits_xy: np.ndarray, size_m:
     occupied = _window(g.occupied, ix0, iy0, n, False)
     blocked = _window(g.inflated, ix0, iy0, n, False)
     danger = _window(known.danger, ix0, iy0, n, False)
-    # outside the world's bounds: A* may not go there
+    # outside the world's bounds: A* may not go there, nor a rollout
+    # [decision] a rollout that left the map made setpoints the guard (node._safe_setpoint) replaced by a hold:
+    # on a route along the map's edge the vehicle stood there, following, for 70 s (blocked suite, seed 38)
     xs = origin[0] + (np.arange(n) + 0.5) * cell
     ys = origin[1] + (np.arange(n) + 0.5) * cell
     out_x = (xs < bounds_min[0]) | (xs > bounds_max[0])
     out_y = (ys < bounds_min[1]) | (ys > bounds_max[1])
-    blocked |= out_y[:, None] | out_x[None, :]
+    outside = out_y[:, None] | out_x[None, :]
+    blocked |= outside
+    danger |= outside
     if len(hits_xy):
         cells = np.floor((hits_xy - origin) / cell).astype(np.int64)
         keep = np.all((cells >= 0) & (cells < n), axis=1)
