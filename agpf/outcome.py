@@ -94,7 +94,7 @@ class SimRun:
     distance_series: np.ndarray  # (K, 4) t, clearance to static, to moving obstacles, horizontal speed
     u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
     cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
-    replaced_paths: list = field(default_factory=list)  # global paths a replan replaced
+    replaced_paths: list = field(default_factory=list)  # (world t replaced, path) of each global path replaced
 
 
 class MissionOutcome:
@@ -135,7 +135,7 @@ class MissionOutcome:
         self.astar_path: np.ndarray | None = None
         self.global_length: float | None = None
         self.first_global_length: float | None = None
-        self.replaced_paths: list[np.ndarray] = []  # global paths a replan replaced, in order
+        self.replaced_paths: list[tuple] = []  # (world t replaced, path) of each global path replaced, in order
         self.replans: list[list] = []  # [world t, trigger, length m] of each new route planner_global replanned
         self.no_route: list[list] = []  # [world t, reason] of each NO_ROUTE
         self.mode_changes: list[list] = []  # [world t, mode]
@@ -229,7 +229,8 @@ class MissionOutcome:
             path = np.array(msg["path"], dtype=float)
             if self.global_path is not None and (len(path) != len(self.global_path)
                                                  or not np.array_equal(path, self.global_path)):
-                self.replaced_paths.append(self.global_path)  # a new route (a republish repeats the same)
+                # a new route (a republish repeats the same one)
+                self.replaced_paths.append((self.world_time(float(msg["stamp"])), self.global_path))
                 if msg.get("trigger"):
                     self.replans.append([self.world_time(float(msg["stamp"])), msg["trigger"],
                                          float(msg.get("length_m", 0.0))])

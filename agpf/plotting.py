@@ -125,7 +125,7 @@ def plot_sim(world, run, path: Path) -> None:
             ax.add_patch(_section_patch(o, alt, c, fill=False, ec="#9467bd", lw=1))
             ax.annotate(f"{t:.0f}s", c[:2], fontsize=6, color="#9467bd", ha="center", va="center")
     gp = run.global_path
-    for i, old in enumerate(run.replaced_paths):
+    for i, (_, old) in enumerate(run.replaced_paths):
         ax.plot(old[:, 0], old[:, 1], "--", color="#1f77b4", lw=0.9, alpha=0.45,
                 label="global path, replanned away" if i == 0 else None)
     ax.plot(gp[:, 0], gp[:, 1], "-", color="#1f77b4", lw=1.5, alpha=0.7,
@@ -163,7 +163,14 @@ def plot_sim(world, run, path: Path) -> None:
     else:
         from agpf.outcome import distance_to_polyline
         off = distance_to_polyline(traj[:, 1:3], gp) if len(traj) else np.zeros(0)
-        ax2.plot(traj[:, 0], off, "-", color="k", label="distance to the global path")
+        begun = -np.inf
+        for t_replaced, old in run.replaced_paths:  # each sample against the global path in force then
+            now = (traj[:, 0] >= begun) & (traj[:, 0] < t_replaced)
+            if now.any():
+                off[now] = distance_to_polyline(traj[now, 1:3], old)
+            begun = t_replaced
+        ax2.plot(traj[:, 0], off, "-", color="k", label="distance to the global path" + (
+            " in force (replanned)" if run.replaced_paths else ""))
         ax2.plot(d[:, 0], d[:, 1], "-", color="#e45756", lw=1, label="clearance to obstacles")
         ax2.axhline(thr, color="#d62728", ls="--", label=f"collision threshold ({thr:g} m)")
         ax2.set_ylabel("m")

@@ -182,9 +182,15 @@ class _LocalPlannerBase:
         return last
 
     def _continued(self, t_s: float) -> LocalPlan | None:
-        """The last plan when this cycle continues it: flying, and made at most 2.5 planning periods ago."""
-        last = self._flying()
-        return last if last is not None and t_s - last.t_s <= 2.5 * self.params.plan_period_s else None
+        """The last plan when this cycle continues it: flying or holding, made at most 2.5 planning periods ago.
+
+        [decision] A HOLD too: a cycle after it (a new global path, the way free again) planned from the measured
+        position, and the setpoint jumped back to the vehicle by its lag (0.19 m when gate's route was replanned
+        while the vehicle braked)."""
+        last = self.last_plan
+        if last is None or last.mode == Mode.GOAL_REACHED or not len(last.local_path):
+            return None
+        return last if t_s - last.t_s <= 2.5 * self.params.plan_period_s else None
 
     def _profile(self, path: np.ndarray, d: Decision, speed: float, inputs: PlannerInputs, limits: list) -> tuple:
         """plan.path_profile of `path`, within the envelope (its verdict appended to `limits`) unless a HOLD (it

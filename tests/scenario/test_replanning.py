@@ -26,6 +26,14 @@ def test_gate_reaches_the_goal_through_the_open_corridor(gate_flight):
     assert res["modes"].get("HOLD", 0.0) < 3.0  # no endless HOLD before the closed corridor
 
 
+def test_a_new_route_takes_over_without_a_jump_in_the_setpoints(gate_flight):
+    """Setpoints 20-33 ms apart at ~1 m/s step 2-5 cm; a replan (here while the vehicle brakes) must not add a
+    jump to that (before: 0.19 m, back to the vehicle)."""
+    _, path = gate_flight
+    sp = np.array([r.msg["position"][:2] for r in load_recording(path) if r.key == "agpf/uav0/cmd/setpoint"])
+    assert np.hypot(*np.diff(sp, axis=0).T).max() < 0.15
+
+
 @pytest.mark.parametrize("service", ["planner_global", "planner_local"])
 def test_a_replanned_flight_replays_exactly(gate_flight, service):
     _, path = gate_flight

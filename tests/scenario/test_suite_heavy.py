@@ -35,3 +35,29 @@ def test_agpf_flies_the_widened_suite_with_perception_in_the_loop(noise):
                        Settings.from_list([f"noise={noise}", f"sim.seed={seed}"])).result for seed in WIDE]
     failed = [(r["world"], r["reason"]) for r in results if not r["reached_goal"] or r["collided"]]
     assert len(failed) <= 0.1 * len(WIDE), failed
+
+
+BLOCKED = range(100, 140)
+
+
+@pytest.mark.slow
+def test_agpf_finds_the_way_round_closed_routes():
+    """Issue 15's blocked suite (the known map's route closed by unknown walls and fences of posts, another way
+    open), with realistic noise: >= 95 % of 40 seeded worlds reach the goal, none collides, and the median flight
+    is at most 1.3 x the hindsight-optimal route (A* on the true map)."""
+    import numpy as np
+
+    from agpf.simulate import Settings
+    from shared.world.generate import blocked_scenario_doc, hindsight_route_m
+
+    failed, ratios = [], []
+    for seed in BLOCKED:
+        doc = blocked_scenario_doc(seed)
+        r = run_sim(parse_world(doc), "agpf", Settings.from_list(["noise=realistic", f"sim.seed={seed}"])).result
+        assert not r["collided"], f"collision in {r['world']}"
+        if r["reached_goal"]:
+            ratios.append(r["path_length_m"] / hindsight_route_m(doc))
+        else:
+            failed.append((r["world"], r["reason"]))
+    assert len(failed) <= 0.05 * len(BLOCKED), failed
+    assert np.median(ratios) <= 1.3

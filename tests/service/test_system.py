@@ -108,6 +108,17 @@ def test_up_reaches_the_goal_without_collision(world, tmp_path):
         assert "AVOID_DYNAMIC" in {mode for _, mode in result["mode_changes"]}
 
 
+def test_up_replans_round_the_closed_corridor_and_the_replans_replay(tmp_path):
+    """gate over Zenoh: planner_local's observed map reaches planner_global, whose new route the vehicle flies;
+    the recording's replans recompute exactly from what it holds."""
+    code, result, err, _ = up("gate", tmp_path)
+    assert code == 0, err[-3000:]
+    assert result["reached_goal"] and not result["collided"] and result["replans"]
+    assert "agpf/uav0/world/observed" in result["keys_seen"]
+    code, replayed, err = run_cli("replay", str(tmp_path / "gate.mcap"), "--check", "--service", "planner_global")
+    assert code == 0 and replayed["identical"], err[-2000:]
+
+
 def test_compose_file_matches_what_the_supervisor_runs():
     import yaml
     from agpf.supervisor import ROOT
