@@ -81,17 +81,19 @@ def _sift_down(keys, nodes, pos, size):
 
 
 @njit(cache=True)
-def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos, gen, keys, nodes):
+def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, mark, pos, gen, keys, nodes):
     """A* over `blocked[iy, ix] == False` in the caller's workspace (all flat, with a one-cell border):
-    `state` (1 open, 0 blocked; the border stays 0), `g` and `parent` valid where `seen == gen`, closed where
-    `closed == gen`, the open list a 4-ary heap (`keys`, `nodes`) with each open node's index in `pos`.
+    `state` (1 open, 0 blocked; the border stays 0), `mark` (2 gen: `g` and `parent` valid, the node open;
+    2 gen + 1: closed; anything else: not reached in this search), the open list a 4-ary heap (`keys`,
+    `nodes`) with each open node's index in `pos`.
     Returns (cells (N, 2) of (ix, iy), cost in cells, expanded, the heap arrays, grown if they had to be); an
     empty path when the goal cannot be reached.
 
     [decision] The workspace outlives the call, and a generation stamp says what this search wrote: filling g
     and parent for 1000 x 1000 cells took 6 ms of every search (pyastar2d's whole search takes 9). A node
     found cheaper while open moves up the heap (decrease-key) instead of entering it again: half the heap's
-    work, which was most of the time; 4 children a node halve its depth. 35 ms -> 16 ms on 1000 x 1000."""
+    work, which was most of the time; 4 children a node halve its depth; one mark array for open and closed.
+    35 ms -> 14 ms on 1000 x 1000."""
     ny, nx = blocked.shape
     width = nx + 2
     for y in range(ny):
@@ -101,8 +103,9 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos
     cap = keys.shape[0]
     start = (sy + 1) * width + sx + 1
     goal = (gy + 1) * width + gx + 1
+    opened, done = 2 * gen, 2 * gen + 1
     g[start] = 0.0
-    seen[start] = gen
+    mark[start] = opened
     parent[start] = -1
     keys[0] = 0.0
     nodes[0] = start
@@ -119,14 +122,15 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos
             keys[0] = keys[size]
             nodes[0] = nodes[size]
             _sift_down(keys, nodes, pos, size)
-        closed[node] = gen
+        mark[node] = done
         expanded += 1
         if node == goal:
             break
         g_node = g[node]
         for k in range(8):
             nb = node + offsets[k]
-            if state[nb] == 0 or closed[nb] == gen:
+            m = mark[nb]
+            if state[nb] == 0 or m == done:
                 continue
             if k >= 4:  # diagonal: both orthogonal neighbours must be free (no corner cutting)
                 if state[node + x_part[k]] == 0 or state[nb - x_part[k]] == 0:
@@ -134,9 +138,9 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos
                 cand = g_node + SQRT2
             else:
                 cand = g_node + 1.0
-            if seen[nb] != gen:
+            if m != opened:
                 g[nb] = cand
-                seen[nb] = gen
+                mark[nb] = opened
                 parent[nb] = node
                 y = nb // width
                 if size == cap:
@@ -158,7 +162,7 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, seen, closed, pos
                 i = pos[nb]
                 keys[i] = cand + _h(nb - y * width, y, gxb, gyb, octile) * (1.0 + _TIE)
                 _sift_up(keys, nodes, pos, i)
-    if closed[goal] != gen:
+    if mark[goal] != done:
         return np.empty((0, 2), np.int64), np.inf, expanded, keys, nodes
     count = 1
     node = goal
@@ -183,14 +187,13 @@ class _Workspace:
         self.gen = 0
 
     def get(self, shape: tuple[int, int]) -> "_Workspace":
-        if self.shape != shape or self.gen >= 2**31 - 2:
+        if self.shape != shape or self.gen >= 2**30 - 2:
             n = (shape[0] + 2) * (shape[1] + 2)
             self.shape = shape
             self.state = np.zeros(n, np.uint8)
             self.g = np.empty(n)
             self.parent = np.empty(n, np.int32)
-            self.seen = np.zeros(n, np.int32)
-            self.closed = np.zeros(n, np.int32)
+            self.mark = np.zeros(n, np.int32)
             self.pos = np.empty(n, np.int32)
             self.keys, self.nodes = np.empty(1 << 14), np.empty(1 << 14, np.int32)
             self.gen = 0
@@ -217,7 +220,7 @@ def astar_cells(blocked, sx, sy, gx, gy, octile):
     try:
         w.get(blocked.shape)
         cells, cost, expanded, w.keys, w.nodes = _search(blocked, sx, sy, gx, gy, octile, w.state, w.g, w.parent,
-                                                         w.seen, w.closed, w.pos, w.gen, w.keys, w.nodes)
+                                                         w.mark, w.pos, w.gen, w.keys, w.nodes)
     finally:
         free.append(w)
     return cells, cost, expanded
