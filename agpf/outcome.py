@@ -138,6 +138,7 @@ class MissionOutcome:
         self.replaced_paths: list[tuple] = []  # (world t replaced, path) of each global path replaced, in order
         self.replans: list[list] = []  # [world t, trigger, length m] of each new route planner_global replanned
         self.no_route: list[list] = []  # [world t, reason] of each NO_ROUTE
+        self.land_asked = False  # planner_global asked for a landing where the vehicle is (no route)
         self.mode_changes: list[list] = []  # [world t, mode]
         self.modes: dict[str, float] = {}
         self._last_mode_t: float | None = None
@@ -284,8 +285,15 @@ class MissionOutcome:
                 self.cruise_limited = dict(msg["detail"])
             elif msg["kind"] == "NO_ROUTE":
                 self.no_route.append([self.world_time(float(msg["stamp"])), msg["detail"].get("reason")])
+            elif msg["kind"] == "LAND" and msg["source"] == "planner_global":
+                self.land_asked = True
 
     # ---------------------------------------------------------------- the outcome
+
+    def gave_up(self) -> bool:
+        """Landed where it was because planner_global found no route (a failsafe landing may resume)."""
+        with self.lock:
+            return self.landed and self.land_asked
 
     def landed_at_goal(self, goal_xy) -> bool:
         """Landed and disarmed after a flight, within the landing tolerance of the goal."""

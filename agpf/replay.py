@@ -375,7 +375,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
                     answer = node.on_goal(goal)
                 else:
                     node.goal_msg = goal
-                    answer = node._replan(trigger)
+                    answer = node.replan_now(trigger)
                 answer = [payload for template, payload in answer if m.key(template, vid) == rec.key
                           and payload.get("kind") == rec.msg.get("kind")]
                 replayed[ident] = answer[0] if answer else None

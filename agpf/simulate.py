@@ -203,7 +203,7 @@ class InProcessSystem:
                 return "landed at the goal"
             if out.collided:
                 return "collision"
-            if out.landed:
+            if out.gave_up():
                 return "landed away from the goal"
             if out.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
                 return f"time limit {mission_limit_s:.0f} s"

@@ -227,6 +227,9 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             if mission.landed_at_goal(goals.position):
                 reason = "landed at the goal"
                 break
+            if mission.gave_up():  # elsewhere: planner_global found no route and asked for a landing (LAND)
+                reason = "landed away from the goal"
+                break
             if mission.collided:
                 reason = "collision"
                 watcher.publisher(f"agpf/{vid}/event").put(

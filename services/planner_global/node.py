@@ -100,8 +100,7 @@ class GlobalNode:
         last = self.latest_path
         if last is None or not last["success"] or list(msg["position"][:2]) != last["goal"]:
             return False
-        here = self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
-        return float(np.hypot(*(here - np.array(last["path"][0])))) <= moved_m
+        return float(np.hypot(*(self._here() - np.array(last["path"][0])))) <= moved_m
 
     def on_observed(self, msg: dict) -> None:
         """Apply planner_local's observed cells (a change, or the whole map when `full`)."""
@@ -114,6 +113,7 @@ class GlobalNode:
             self._blocked = msg.get("detail") or {}
 
     def _here(self) -> np.ndarray:
+        """The vehicle's latest position (the world's start before any state)."""
         return self.world.start[:2] if self.state is None else np.array(self.state["position"][:2], dtype=float)
 
     def on_goal(self, msg: dict) -> list[tuple[str, dict]]:
@@ -126,7 +126,7 @@ class GlobalNode:
         self.goal_msg = msg
         self._no_route_since, self._landing_asked, self._blocked = None, False, None
         if self.route.count:  # what the vehicle found counts for a new goal too
-            return self._replan("new goal")
+            return self.replan_now("new goal")
         result = plan("agpf", self.known, self._here(), goal, self.params)
         self._planned_t = self.t
         self._changed = False
@@ -144,32 +144,34 @@ class GlobalNode:
 
     def replan_if_due(self) -> list[tuple[str, dict]]:
         """A new route when one is due (the module's docstring), with its events."""
-        last, R = self.latest_path, dataclasses.asdict(self.replan)
+        last, R = self.latest_path, self.replan
         if self.goal_msg is None or last is None or self.state is None:
             return []
         out = []
         if self._no_route_since is not None and not self._landing_asked \
-                and self.t - self._no_route_since >= R["no_route_land_s"]:
+                and self.t - self._no_route_since >= R.no_route_land_s:
             self._landing_asked = True
             out.append((EVENT, {"stamp": self.t, "source": "planner_global", "kind": "LAND", "detail": {
-                "reason": f"no route to the goal for {R['no_route_land_s']:g} s"}}))
+                "reason": f"no route to the goal for {R.no_route_land_s:g} s"}}))
         why = None
         if self._blocked is not None:
             why = f"route blocked: {self._blocked.get('reason', '')}"
-        elif self._changed and self.t - self._tried_t >= R["retry_s"]:
+        elif self._changed and self.t - self._tried_t >= R.retry_s:
             here = self._here()
             if self._no_route_since is not None:
                 why = "observed map changed"
             elif last["success"] and self.route.crosses(np.asarray(last["path"]), here,
                                                         skip_m=self.route.reach_m + 0.1):
                 why = "observed obstacle on the route"
-            elif self.t - self._planned_t >= R["replan_period_s"]:
+            elif self.t - self._planned_t >= R.replan_period_s:
                 why = "periodic"
         if why is None:
             return out
-        return out + self._replan(why)
+        return out + self.replan_now(why)
 
-    def _replan(self, why: str) -> list[tuple[str, dict]]:
+    def replan_now(self, why: str) -> list[tuple[str, dict]]:
+        """Plan the route again from where the vehicle is, on the known and observed map; `why` is the trigger
+        (`agpf replay` calls it with the recorded one)."""
         self._blocked, self._changed, self._tried_t = None, False, self.t
         goal = np.array(self.goal_msg["position"][:2], dtype=float)
         here = self._here()
