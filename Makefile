@@ -45,6 +45,8 @@ bench: setup
 	$(BIN)/agpf bench global
 	$(BIN)/agpf bench local
 	$(BIN)/agpf bench scenarios --n 50
+	$(BIN)/agpf bench scenarios --kind blocked --n 50
+	$(BIN)/agpf bench replan
 	$(BIN)/agpf bench speed --n 50
 	$(BIN)/agpf bench perception --n 20
 	$(BIN)/agpf bench pipeline
