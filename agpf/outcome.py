@@ -228,13 +228,12 @@ class MissionOutcome:
             return
         with self.lock:
             path = np.array(msg["path"], dtype=float)
-            if self.global_path is not None and (len(path) != len(self.global_path)
-                                                 or not np.array_equal(path, self.global_path)):
+            if self.global_path is not None and not np.array_equal(path, self.global_path):
                 # a new route (a republish repeats the same one)
-                self.replaced_paths.append((self.world_time(float(msg["stamp"])), self.global_path))
+                wt = self.world_time(float(msg["stamp"]))
+                self.replaced_paths.append((wt, self.global_path))
                 if msg.get("trigger"):
-                    self.replans.append([self.world_time(float(msg["stamp"])), msg["trigger"],
-                                         float(msg.get("length_m", 0.0))])
+                    self.replans.append([wt, msg["trigger"], float(msg.get("length_m", 0.0))])
             if self.first_global_length is None:
                 self.first_global_length = msg.get("length_m")
             self.global_path = path

@@ -16,7 +16,7 @@ import numpy as np
 from shared.errors import NoPath
 from shared.planning.astar import astar
 from shared.planning.dstar_lite import DStarLite
-from shared.planning.planners import KnownMap, Result, _search_mask, step_budget
+from shared.planning.planners import KnownMap, Result, clearing_disc, search_mask, step_budget
 from shared.planning.rollout import AGPF, rollout
 
 
@@ -95,7 +95,7 @@ class RouteMap:
 
     def blocked(self) -> np.ndarray:
         """The grid the search sees for the current goal: the known and observed protective zones, both cleared
-        round the goal as A* clears them (planners._search_mask), never an obstacle's own cells."""
+        round the goal as A* clears them (planners.search_mask), never an obstacle's own cells."""
         ny, nx = self.known.grid.shape
         return self._mask_window(0, nx, 0, ny)
 
@@ -124,20 +124,17 @@ class RouteMap:
         g = self.known.grid
         cell = g.cell_of(goal_xy)
         if self._goal is None or self._goal[0] != cell:
-            base = _search_mask(self.known, [cell])
+            base = search_mask(self.known, [cell])
             zone = np.zeros(g.shape, dtype=bool)
-            reach = int(math.ceil(g.inflate_m / g.cell_m)) + 1
             ny, nx = g.shape
-            ix, iy = min(max(cell[0], 0), nx - 1), min(max(cell[1], 0), ny - 1)
-            x0, x1, y0, y1 = max(ix - reach, 0), min(ix + reach + 1, nx), max(iy - reach, 0), min(iy + reach + 1, ny)
-            yy, xx = np.mgrid[y0:y1, x0:x1]
-            zone[y0:y1, x0:x1] = (xx - ix) ** 2 + (yy - iy) ** 2 <= reach ** 2
+            window, disc = clearing_disc(g, min(max(cell[0], 0), nx - 1), min(max(cell[1], 0), ny - 1))
+            zone[window] = disc
             self._goal = (cell, base, None, zone)
         return self._goal
 
     def _start_cell(self, blocked: np.ndarray, start_xy) -> tuple[int, int]:
         """The start's cell, or the nearest free one within the protective zone's reach when the vehicle stands
-        in a zone (as A* clears the zone round its start, planners._search_mask)."""
+        in a zone (as A* clears the zone round its start, planners.search_mask)."""
         g = self.known.grid
         ix, iy = g.cell_of(start_xy)
         ny, nx = g.shape
@@ -152,9 +149,9 @@ class RouteMap:
         k = int(np.argmin((xx + x0 - ix) ** 2 + (yy + y0 - iy) ** 2))
         return int(xx[k] + x0), int(yy[k] + y0)
 
-    def route(self, start_xy, goal_xy) -> tuple[np.ndarray, float]:
-        """Waypoints from start to goal on the known and observed map (D* Lite, or A* from scratch) and their
-        cost in cells. Raises NoPath."""
+    def route(self, start_xy, goal_xy) -> np.ndarray:
+        """Waypoints from start to goal on the known and observed map (D* Lite, or A* from scratch). Raises
+        NoPath."""
         g = self.known.grid
         start_xy, goal_xy = np.asarray(start_xy, dtype=float)[:2], np.asarray(goal_xy, dtype=float)[:2]
         goal_cell, base, search, zone = self._for_goal(goal_xy)
@@ -164,26 +161,25 @@ class RouteMap:
         blocked = self.blocked()
         s = self._start_cell(blocked, start_xy)
         if self.engine == "astar":
-            cells, cost, self.expanded = astar(blocked, s, goal_cell, self.known.params.heuristic)
+            cells, _, self.expanded = astar(blocked, s, goal_cell, self.known.params.heuristic)
         else:
             if search is None:
                 search = DStarLite(blocked, goal_cell, self.known.params.heuristic)
                 self._goal = (goal_cell, base, search, zone)
-            cells, cost, self.expanded = search.plan(s)
+            cells, _, self.expanded = search.plan(s)
         wps = g.centres(cells)
         wps[-1] = goal_xy
-        if np.hypot(*(wps[0] - start_xy)) > 1e-9:
-            wps = np.vstack([start_xy, wps[1:]]) if g.cell_of(start_xy) == tuple(cells[0]) \
-                else np.vstack([start_xy, wps])
-        if len(wps) == 1:
-            wps = np.vstack([start_xy, goal_xy])
-        return wps, float(cost)
+        if g.cell_of(start_xy) == tuple(cells[0]):
+            wps[0] = start_xy
+        else:  # the search began at the nearest free cell: the vehicle's position before it
+            wps = np.vstack([start_xy, wps])
+        return wps if len(wps) > 1 else np.vstack([start_xy, goal_xy])
 
     def plan(self, start_xy, goal_xy) -> Result:
         """AGPF along the route (paper section 3.1); success=False with reason no_path when there is none."""
         start_xy, goal_xy = np.asarray(start_xy, dtype=float)[:2], np.asarray(goal_xy, dtype=float)[:2]
         try:
-            wps, _ = self.route(start_xy, goal_xy)
+            wps = self.route(start_xy, goal_xy)
         except NoPath:
             return Result("agpf", False, "no_path", start_xy[None, :].copy())
         P, g = self.known.params, self.known.grid

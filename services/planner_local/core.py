@@ -28,7 +28,7 @@ import numpy as np
 
 from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
 from services.planner_local.envelope import SpeedEnvelope, speed_scaled
-from services.planner_local.hold import Hold
+from services.planner_local.hold import NO_WAY_BACK, NO_WAY_PAST, PATH_BLOCKED, Hold
 from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
 from services.planner_local.memory import ObstacleMemory, off_moving_tracks
 from services.planner_local.observed import ObservedMap
@@ -268,7 +268,7 @@ class LocalPlanner(_LocalPlannerBase):
             if kept is not None:
                 return kept, u_here
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, case) if target is not None else None
-            return d or self.hold.decide(inputs, "no way past the obstacle on the path", self.last_plan), u_here
+            return d or self.hold.decide(inputs, NO_WAY_PAST, self.last_plan), u_here
 
         near = len(unknown_pts) and np.min(np.hypot(*(unknown_pts - xy).T)) <= P.d_O + P.inflate_m
         scenario = Scenario.NEAR if near else Scenario.CLEAR
@@ -276,14 +276,14 @@ class LocalPlanner(_LocalPlannerBase):
         if self.path.off_path(xy):
             target = self.path.return_target(xy, grid)
             d = via_astar(target, Mode.RETURN, scenario) if target is not None else None
-            return d or self.hold.decide(inputs, "no way back to the global path", self.last_plan), u_here
+            return d or self.hold.decide(inputs, NO_WAY_BACK, self.last_plan), u_here
         # Scenario 1 / plain following: attraction to the global waypoints within d_G
         path, why = self.paths.rollout(xy, self.path.attracting(), cloud, grid, v_dir, P.d_G, self.path.goal)
         if why == "collision" or len(path) < 2:
             # the global path runs into something the rollout cannot pass: go round it with A*
             target = self.path.return_target(xy, grid, min_ahead_m=P.map_size_m / 4)
             d = via_astar(target, Mode.AVOID_STATIC, Scenario.ON_PATH, Case.BEHIND) if target is not None else None
-            return d or self.hold.decide(inputs, "global path blocked", self.last_plan), u_here
+            return d or self.hold.decide(inputs, PATH_BLOCKED, self.last_plan), u_here
         return Decision(Mode.FOLLOW_GLOBAL, path, scenario, reason=why), u_here
 
     def set_global_path(self, path_xy: np.ndarray) -> None:

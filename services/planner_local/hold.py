@@ -12,6 +12,12 @@ from services.planner_local.params import LocalParams, Mode
 from services.planner_local.plan import Decision, LocalPlan, PlannerInputs, cut_polyline
 
 STILL_MPS = 0.05  # slower than this, a braking HOLD holds still
+# why a HOLD holds when the way is blocked (not for stale input): planner_local's node asks planner_global for a
+# new route after hold_replan_s of one of these
+NO_WAY_PAST = "no way past the obstacle on the path"
+NO_WAY_BACK = "no way back to the global path"
+PATH_BLOCKED = "global path blocked"
+WAY_BLOCKED = (NO_WAY_PAST, NO_WAY_BACK, PATH_BLOCKED)
 
 
 class Hold:
@@ -34,7 +40,13 @@ class Hold:
         speed = float(np.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]))
         if self._at is None:
             # each cycle: brake from the vehicle's speed along the path the HOLD began with (its line does not move)
-            brake = self._braking_path(inputs, why, self._brake[0] if self._brake else last, xy, speed)
+            if self._brake is not None:
+                line = self._brake[0]
+            elif last is not None and len(last.local_path) >= 2 and last.mode != Mode.GOAL_REACHED:
+                line = last.local_path
+            else:
+                line = None
+            brake = None if line is None else self._braking_path(line, why, xy, speed)
             if brake is not None and speed > STILL_MPS:
                 if self._brake is None:
                     self._brake = brake
@@ -44,15 +56,9 @@ class Hold:
             self._at, self._brake = xy.copy(), None  # stopped (or nothing to brake along): held still here
         return Decision(Mode.HOLD, self._at[None, :], reason=why)
 
-    def _braking_path(self, inputs, why, last, xy, speed):
-        """The path to brake along (the rest of the last local path, or of the HOLD's first braking path: it was
-        free when planned) and the deceleration; None when there is none."""
-        if isinstance(last, np.ndarray):
-            line = last
-        elif last is None or len(last.local_path) < 2 or last.mode == Mode.GOAL_REACHED:
-            return None
-        else:
-            line = last.local_path
+    def _braking_path(self, line: np.ndarray, why: str, xy: np.ndarray, speed: float):
+        """The path to brake along, on `line` (the rest of the last local path, or of the HOLD's first braking
+        path: it was free when planned), and the deceleration; None when there is none."""
         k = int(np.argmin(np.hypot(*(line - xy).T)))
         # brake from the vehicle's speed to a stop along the path last found free, no further than the
         # braking distance, without a kink where the vehicle is a little off it; blind (stale input) at the

@@ -34,6 +34,7 @@ from collections import deque
 import numpy as np
 
 from services.planner_local.core import LocalParams, PlannerInputs, local_planner
+from services.planner_local.hold import WAY_BLOCKED
 from services.planner_local.perception import Perception, PerceptionParams, PerceptionResult
 from shared import messages as m
 from shared.planning.params import parse_settings, replace_from_strings
@@ -47,7 +48,6 @@ PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agp
 TRACKS = "agpf/{vid}/perception/tracks"
 OBSERVED = "agpf/{vid}/world/observed"
 OBSERVED_FULL_S = 2.0  # the whole observed map this often (sim s), for late joiners; changes as they happen
-BLOCKED_REASONS = ("no way past the obstacle on the path", "no way back to the global path", "global path blocked")
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
 
@@ -231,7 +231,7 @@ class LocalNode:
     def _route_blocked(self, t: float, plan, vs: dict) -> list[tuple[str, dict]]:
         """ROUTE_BLOCKED for planner_global after hold_replan_s of HOLD with the way blocked, and again every
         hold_replan_s while it lasts (planner_global answers with a new route, or NO_ROUTE)."""
-        if plan.mode != "HOLD" or plan.reason not in BLOCKED_REASONS:
+        if plan.mode != "HOLD" or plan.reason not in WAY_BLOCKED:
             self._held_since = self._blocked_asked = None
             return []
         if self._held_since is None:

@@ -66,14 +66,11 @@ class ObservedMap:
         self.on[iy, ix] = on
         if not on:
             self._count[iy, ix] = 0
-        if on:
-            if self._removed.pop(cell, 0) is None:
-                return  # off and on again since the last batch: no change
-            self._added[cell] = None
+        undone, done = (self._removed, self._added) if on else (self._added, self._removed)
+        if cell in undone:
+            del undone[cell]  # off and on again (or on and off) since the last batch: no change
         else:
-            if self._added.pop(cell, 0) is None:
-                return
-            self._removed[cell] = None
+            done[cell] = None
 
     def take_changes(self) -> tuple[list[list[int]], list[list[int]]] | None:
         """The cells (ix, iy) added and removed since the last call (None: no change); a new version."""

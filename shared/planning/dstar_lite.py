@@ -110,7 +110,6 @@ class DStarLite:
 
     def __init__(self, blocked: np.ndarray, goal_cell: tuple[int, int], heuristic: str = "euclidean"):
         ny, nx = blocked.shape
-        self.shape = (ny, nx)
         self.width = nx + 2
         flat = np.ones((ny + 2) * self.width, np.uint8)  # a blocked border: neighbours need no bounds test
         flat.reshape(ny + 2, self.width)[1:-1, 1:-1] = np.asarray(blocked, dtype=bool)
@@ -122,8 +121,7 @@ class DStarLite:
         self.rhs = np.full(n, INF)
         self.qk1 = np.full(n, np.nan)  # the key each node is queued with (nan: not queued)
         self.qk2 = np.full(n, np.nan)
-        self.state = np.zeros(3)  # k_m, last start (as float), heap size
-        self.state[1] = -1.0
+        self.state = np.zeros(3)  # k_m, last start (as float; set by the first plan), heap size
         cap = 1 << 14
         self.hk1, self.hk2, self.hn = np.empty(cap), np.empty(cap), np.empty(cap, np.int64)
         w = self.width
@@ -135,9 +133,6 @@ class DStarLite:
 
     def _index(self, cell) -> int:
         return (int(cell[1]) + 1) * self.width + int(cell[0]) + 1
-
-    def is_blocked(self, cell) -> bool:
-        return bool(self.blocked[self._index(cell)])
 
     def set_blocked(self, cells: np.ndarray, values) -> int:
         """Cells (K, 2) of (ix, iy) now blocked (True) or free (False); returns how many changed."""

@@ -88,20 +88,25 @@ def _check_query(known: KnownMap, name: str, xy: np.ndarray) -> tuple[int, int]:
     return ix, iy
 
 
-def _search_mask(known: KnownMap, cells: list[tuple[int, int]]) -> np.ndarray:
+def clearing_disc(grid: Grid, ix: int, iy: int) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The window (rows, columns) round cell (ix, iy) and the disc in it where a search clears the protective zone
+    round its start and goal: inflate_m and a cell."""
+    reach = int(math.ceil(grid.inflate_m / grid.cell_m)) + 1
+    ny, nx = grid.shape
+    x0, x1, y0, y1 = max(ix - reach, 0), min(ix + reach + 1, nx), max(iy - reach, 0), min(iy + reach + 1, ny)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    return (slice(y0, y1), slice(x0, x1)), (xx - ix) ** 2 + (yy - iy) ** 2 <= reach**2
+
+
+def search_mask(known: KnownMap, cells: list[tuple[int, int]]) -> np.ndarray:
     """The inflated grid, with the protective zone cleared around start and goal (never the obstacles)."""
     grid = known.grid
     blocked = grid.inflated.copy()
-    reach = int(math.ceil(grid.inflate_m / grid.cell_m)) + 1
-    ny, nx = grid.shape
     for ix, iy in cells:
         if not blocked[iy, ix]:
             continue
-        x0, x1, y0, y1 = max(ix - reach, 0), min(ix + reach + 1, nx), max(iy - reach, 0), min(iy + reach + 1, ny)
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        disc = (xx - ix) ** 2 + (yy - iy) ** 2 <= reach**2
-        window = blocked[y0:y1, x0:x1]
-        window[disc & ~grid.occupied[y0:y1, x0:x1]] = False
+        window, disc = clearing_disc(grid, ix, iy)
+        blocked[window][disc & ~grid.occupied[window]] = False
     return blocked
 
 
@@ -109,7 +114,7 @@ def search_problem(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, tupl
     """The grid A* searches (blocked cells) and the start and goal cells; raises the typed query errors."""
     s = _check_query(known, "start", start_xy)
     g = _check_query(known, "goal", goal_xy)
-    return _search_mask(known, [s, g]), s, g
+    return search_mask(known, [s, g]), s, g
 
 
 def astar_path(known: KnownMap, start_xy, goal_xy) -> tuple[np.ndarray, int]:

@@ -100,6 +100,17 @@ def _fits(o: dict, c, obstacles, start, goal, size_m: float, min_gap_m: float) -
     return all(_surface_gap(o, k) >= min_gap_m for k in obstacles)
 
 
+def _unit_tangent(route: np.ndarray, i: int) -> np.ndarray:
+    """The unit tangent of a resampled route at point i (central difference)."""
+    tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
+    return tangent / max(np.hypot(*tangent), 1e-9)
+
+
+def _all_known(doc: dict, obstacles) -> World:
+    """The world of `doc` with `obstacles`, every one of them known: the true map a planner is judged against."""
+    return parse_world({**doc, "obstacles": [{**o, "known": True} for o in obstacles]})
+
+
 def _free_run(p, u, limit_m: float, clearance_m: float, obstacles, step_m: float = 0.1) -> float:
     """How far (m, at most limit_m) from p along u a disc keeps clearance_m from every obstacle."""
     d = np.arange(0.0, limit_m + 1e-9, step_m)
@@ -142,8 +153,8 @@ def random_scenario_doc(seed: int, size_m: float = 20.0, n_known: int = 8, n_unk
             break
         at = float(rng.uniform(4.0, length - 4.0))
         i = int(np.searchsorted(s, at))
-        tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
-        normal = np.array([-tangent[1], tangent[0]]) / max(np.hypot(*tangent), 1e-9)
+        tangent = _unit_tangent(route, i)
+        normal = np.array([-tangent[1], tangent[0]])
         offset = 0.0 if rng.random() < 0.7 else float(rng.choice([-1, 1]) * rng.uniform(0.7, 1.5))
         c = route[i] + offset * normal
         o = {"id": f"u{placed}", "shape": "cylinder", "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0],
@@ -202,8 +213,7 @@ def wide_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.
 
     def on_route(at: float):
         i = int(np.searchsorted(s, at))
-        tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
-        return route[i], tangent / max(np.hypot(*tangent), 1e-9)
+        return route[i], _unit_tangent(route, i)
 
     n_unknown = int(rng.integers(3, 7))
     placed = 0
@@ -265,7 +275,7 @@ def wide_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.
     return doc
 
 
-def _closing_barrier(rng, p, tangent, known, size_m: float, seed: int, index: int) -> list[dict] | None:
+def _closing_barrier(rng, p, tangent, known, size_m: float, index: int) -> list[dict] | None:
     """An unknown wall or fence of posts across the route at p, from known obstacle (or the map's edge) to known
     obstacle: it closes the gap the route passes through. None when either side runs over 8 m into free space."""
     normal = np.array([-tangent[1], tangent[0]])
@@ -340,14 +350,11 @@ def blocked_scenario_doc(seed: int, altitude_m: float = 3.0) -> dict:
             if at < 4.0 or length - at < 4.0:
                 continue
             i = int(np.searchsorted(s, at))
-            tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
-            tangent = tangent / max(np.hypot(*tangent), 1e-9)
-            barrier = _closing_barrier(rng, route[i], tangent, obstacles, size_m, seed, barriers)
+            barrier = _closing_barrier(rng, route[i], _unit_tangent(route, i), obstacles, size_m, barriers)
             if barrier is None or any(min(np.hypot(*(np.array(o["center"][:2]) - start)),
                                           np.hypot(*(np.array(o["center"][:2]) - goal))) < 3.0 for o in barrier):
                 continue
-            trial = {**doc, "obstacles": [*obstacles, *barrier]}
-            truth = plan("agpf", parse_world({**trial, "obstacles": [{**o, "known": True} for o in trial["obstacles"]]}))
+            truth = plan("agpf", _all_known(doc, [*obstacles, *barrier]))
             if not truth.success:
                 continue  # it closes every way
             obstacles += barrier
@@ -361,16 +368,14 @@ def blocked_scenario_doc(seed: int, altitude_m: float = 3.0) -> dict:
             if placed >= n_unknown:
                 break
             i = int(rng.integers(0, len(route)))
-            tangent = route[min(i + 1, len(route) - 1)] - route[max(i - 1, 0)]
-            normal = np.array([-tangent[1], tangent[0]]) / max(np.hypot(*tangent), 1e-9)
+            tangent = _unit_tangent(route, i)
+            normal = np.array([-tangent[1], tangent[0]])
             c = route[i] + (0.0 if rng.random() < 0.6 else float(rng.choice([-1, 1]) * rng.uniform(0.6, 1.5))) * normal
             o = {"id": f"u{placed}", "shape": "cylinder", "known": False, "radius": round(float(rng.uniform(0.2, 0.5)), 2),
                  "center": [round(float(c[0]), 2), round(float(c[1]), 2), 3.0], "height": 6.0}
             if not _fits(o, c, obstacles, start, goal, size_m, 1.2):
                 continue
-            trial = {**doc, "obstacles": [*obstacles, o]}
-            truth = plan("agpf", parse_world({**trial, "obstacles": [{**x, "known": True} for x in trial["obstacles"]]}))
-            if truth.success:
+            if plan("agpf", _all_known(doc, [*obstacles, o])).success:
                 obstacles.append(o)
                 placed += 1
         doc["obstacles"] = obstacles
@@ -384,8 +389,7 @@ def hindsight_route_m(doc: dict) -> float:
     """The hindsight-optimal route's length: A* on the true map (every static obstacle known)."""
     from shared.planning.planners import plan
 
-    statics = [{**o, "known": True} for o in doc["obstacles"] if not o.get("motion")]
-    return float(plan("astar", parse_world({**doc, "obstacles": statics})).length_m)
+    return float(plan("astar", _all_known(doc, [o for o in doc["obstacles"] if not o.get("motion")])).length_m)
 
 
 SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc}
