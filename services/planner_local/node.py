@@ -120,6 +120,8 @@ class LocalNode:
             self._next = 0.0
             self.perception.reset()
             self.perceived = self._perceived_msg = None
+            self._observed_full_at = 0.0  # sim times of the old timeline: the whole map goes out again now
+            self._held_since = self._blocked_asked = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S
         while self._scans and self._scans[-1][0]["stamp"] > horizon:  # what came before a clock to judge it by

@@ -70,3 +70,27 @@ def test_on_and_off_within_one_batch_is_no_change():
     free.seen[10, 10] = 0.2
     obs.update(0.2, np.zeros((0, 2)), free, around=np.array([1.0, 1.0]), radius_m=2.0)
     assert obs.take_changes() is None and obs.version == 0
+
+
+def test_a_clock_restart_sends_the_whole_map_again_and_judges_a_hold_afresh():
+    """Times kept from the old timeline would hold the next whole map and ROUTE_BLOCKED back by its length."""
+    from services.planner_local.node import LocalNode
+    from shared.world.model import load_world
+
+    node = LocalNode(load_world("gate"))
+
+    def state(t, seq):
+        return {"stamp": t, "seq": seq, "position": [1.5, 4.0, 3.0], "velocity": [0, 0, 0], "armed": True,
+                "mode": "OFFBOARD"}
+
+    for k in range(5):
+        assert node.on_state(state(100.0 + 0.1 * k, k)) is None
+    node._observed_out(100.4)  # the whole map went out; the next one is due at 102.4
+    node._held_since = node._blocked_asked = 100.0
+    seq = 5
+    while node.timeline.latest > 50.0:  # the clock starts again from 0 (refused until it is consistent)
+        node.on_state(state(0.1 * seq, seq))
+        seq += 1
+    node.on_state(state(0.1 * seq, seq))
+    assert node._held_since is None and node._blocked_asked is None
+    assert [p["full"] for _, p in node._observed_out(0.1 * seq)] == [True]
