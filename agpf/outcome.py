@@ -354,6 +354,93 @@ class MissionOutcome:
                           [(mode, ms / 1e3) for mode, ms in self.cycles], list(self.replaced_paths))
 
 
+class FleetOutcome:
+    """Every vehicle's MissionOutcome, and how close any two vehicles' bodies came (their truths, tick by tick).
+
+    A world without `vehicles` has one MissionOutcome and the result of a single vehicle, unchanged. With
+    `vehicles`, the result adds `vehicles: {vid: {...}}` and `min_separation_m` (the closest approach of two
+    vehicle surfaces: centre distance - 2 radii); two bodies that touch are a collision of both."""
+
+    def __init__(self, world: World, vids: list[str], radius_m: float = 0.3, record_hz: float = 10.0,
+                 rejoin_tol_m: float = 0.3):
+        self.world = world
+        self.radius_m = radius_m
+        self.missions = {vid: MissionOutcome(world.for_vehicle(vid) if world.vehicles else world, vid, radius_m,
+                                             record_hz, rejoin_tol_m) for vid in vids}
+        self.lock = threading.Lock()
+        self._truth: dict[str, dict] = {}
+        self.min_separation = math.inf
+        self.closest: list | None = None  # [clock t, vid, vid] of the closest approach
+        self.contacts: list[list] = []  # [clock t, vid, vid, separation] of each pair's first contact
+
+    def subscribe(self, bus) -> None:
+        for mission in self.missions.values():
+            mission.subscribe(bus)
+        if len(self.missions) > 1:
+            bus.subscribe("agpf/sim/truth/*", self.on_truth)
+
+    def on_truth(self, key, msg) -> None:
+        vid = key.rsplit("/", 1)[1]
+        if vid not in self.missions:
+            return
+        p, t = np.array(msg["position"], dtype=float), float(msg["stamp"])
+        touched = []
+        with self.lock:
+            self._truth[vid] = msg
+            for other, m in self._truth.items():
+                if other == vid or abs(float(m["stamp"]) - t) > 0.05:  # the same tick (a live system: within 50 ms)
+                    continue
+                q = np.array(m["position"], dtype=float) + np.array(m["velocity"], dtype=float) * (t - m["stamp"])
+                gap = float(np.linalg.norm(p - q)) - 2 * self.radius_m
+                if gap < self.min_separation:
+                    self.min_separation, self.closest = gap, [t, *sorted((vid, other))]
+                pair = sorted((vid, other))
+                if gap < 0 and not any(c[1:3] == pair for c in self.contacts):
+                    self.contacts.append([t, *pair, gap])
+                    touched.append(pair)
+        for pair in touched:
+            for v in pair:
+                mission = self.missions[v]
+                with mission.lock:
+                    if not mission.collided:
+                        mission.collided, mission.collision_t = True, mission.world_time(t)
+
+    @property
+    def collided(self) -> bool:
+        return any(m.collided for m in self.missions.values())
+
+    def goal_of(self, vid: str):
+        return self.world.vehicle(vid).goal if self.world.vehicles else self.world.goal
+
+    def result(self, goals: dict | None = None) -> dict:
+        """A single vehicle's result; a fleet's: the whole (all reached, any collided, ...) and each vehicle's.
+        `goals`: {vid: goal xy} as the mission has them (default: the world's)."""
+        goals = goals or {}
+        per = {vid: m.result(goals.get(vid, self.goal_of(vid))) for vid, m in self.missions.items()}
+        if not self.world.vehicles:
+            return next(iter(per.values()))
+        first = next(iter(per.values()))
+        clearances = [r["min_clearance_m"] for r in per.values() if r["min_clearance_m"] is not None]
+        with self.lock:
+            separation = self.min_separation if math.isfinite(self.min_separation) else None
+            closest, contacts = self.closest, [list(c) for c in self.contacts]
+        return {
+            **first,
+            "reached_goal": all(r["reached_goal"] for r in per.values()),
+            "collided": any(r["collided"] for r in per.values()),
+            "min_clearance_m": min(clearances) if clearances else None,
+            "sim_time_s": max(r["sim_time_s"] for r in per.values()),
+            "path_length_m": sum(r["path_length_m"] for r in per.values()),
+            "min_separation_m": separation, "closest_approach": closest, "contacts": contacts,
+            "vehicles": {vid: {k: r[k] for k in FLEET_KEYS} for vid, r in per.items()},
+            "series_of": next(iter(per)),  # the keys not summed up above (modes, trajectory, ...) are its
+        }
+
+
+FLEET_KEYS = ("reached_goal", "collided", "min_clearance_m", "path_length_m", "sim_time_s", "landed_at", "goal",
+              "max_speed_mps", "collision_t_s", "replans", "modes", "planner_cycle_ms")
+
+
 def outcome_of_recording(messages, world: World, radius_m: float = 0.3) -> MissionOutcome:
     """Feed a recording's messages (replay.load_recording, in log order) to a MissionOutcome."""
     vids = {r.key.split("/")[1] for r in messages if r.key.endswith("/vehicle/state")}

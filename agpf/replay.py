@@ -12,6 +12,7 @@ Zenoh at their recorded timing, like `ros2 bag play`.
 
 from __future__ import annotations
 
+import bisect
 import json
 import logging
 import math
@@ -206,9 +207,22 @@ def replay_service(messages: list[Message], service: str = "planner_local", over
         raise InputError("--service", f"must be one of {', '.join(SERVICES)}, got {service!r}")
     vid = vid or _vid_of(messages)
     world = world_of(messages)
+    if world.vehicles and vid not in world.vids:
+        raise InputError("--vid", f"{vid!r} is not a vehicle of the recording's world ({', '.join(world.vids)})")
+    world = world.for_vehicle(vid)
     if service == "planner_local":
         return _replay_local(messages, world, vid, list(overrides or []))
     return _replay_global(messages, world, vid, list(overrides or []))
+
+
+def vids_of(messages: list[Message]) -> list[str]:
+    """The vehicles whose planner_local plans a recording holds, in the world's order (a fleet: several)."""
+    planned = {r.key.split("/")[1] for r in messages if r.key.endswith("/plan/local")}
+    try:
+        order = world_of(messages).vids
+    except InputError:
+        order = []
+    return [v for v in order if v in planned] + sorted(planned - set(order))
 
 
 def _vid_of(messages: list[Message]) -> str:
@@ -227,7 +241,7 @@ def _merge(settings: list[str], overrides: list[str]) -> list[str]:
 
 
 def _replay_local(messages, world, vid, overrides) -> ReplayResult:
-    from services.planner_local.node import EVENT, PLAN, SETPOINT, TRACKS, LocalNode
+    from services.planner_local.node import EVENT, PLAN, SETPOINT, TRACKS, LocalNode, safe_setpoint
 
     plans = [r for r in messages if r.key == m.key(PLAN, vid)]
     if not plans:
@@ -246,6 +260,15 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     tracks_segments = _segments([r for r in messages if r.key == m.key(TRACKS, vid)
                                  and (r.msg.get("inputs", {}).get("scan") or {}).get("stamp") is not None
                                  and (r.msg["inputs"]["scan"]["stamp"], r.msg["inputs"]["scan"]["seq"]) in perceived])
+    peer_index: dict[str, dict] = {}  # a fleet's: the other vehicles' states, by vid, as the cycles name them
+    own_states = sorted((r.msg for r in messages if r.key == m.key("agpf/{vid}/vehicle/state", vid)),
+                        key=lambda s: s["stamp"])
+    own_stamps = [s["stamp"] for s in own_states]
+
+    def state_at(t: float) -> dict:
+        """The vehicle's newest recorded state stamped <= t (where a hold setpoint holds it)."""
+        return own_states[max(bisect.bisect_right(own_stamps, t + 1e-9) - 1, 0)]
+
     recorded_settings = plans[0].msg.get("settings", [])
     result = ReplayResult("planner_local", recorded_settings, overrides)
     known = None
@@ -269,6 +292,16 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                     continue
                 used.add((scan_key, r["stamp"], r["seq"]))
                 node.on_scan(msg)
+            for r in refs.get("peers", []):  # the other vehicles' states the cycle used (a fleet)
+                key = m.key("agpf/{vid}/vehicle/state", r["vid"])
+                if key not in peer_index:
+                    peer_index[key] = _index([x for x in messages if x.key == key], key)
+                msg = peer_index[key].get((r["stamp"], r["seq"]))
+                if msg is None:
+                    missing = True
+                    continue
+                used.add((key, r["stamp"], r["seq"]))
+                node.on_peer_state(r["vid"], msg)
             for name, suffix, handler in feeds:
                 r = refs.get(name)
                 if r is None:
@@ -304,9 +337,8 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
             t = rec.msg["stamp"]
             i = int(np.searchsorted(stamps, t + 1e-12, side="right")) - 1
             payload = None
-            if i >= 0:
-                plan = cycles[i][1]
-                payload = m.setpoint_payload(t, 0, plan.setpoint_at(t), plan.mode)
+            if i >= 0:  # as the node makes it, the hold where the vehicle is included (its state at t)
+                payload, _ = safe_setpoint(cycles[i][1], t, world, lambda: state_at(t)["position"])
             result.comparisons.append(Comparison(_suffix(SETPOINT), t, rec.msg.get("seq"), rec.msg, payload,
                                                  rec.log_ns))
         result.segments += 1
@@ -341,7 +373,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     if "inputs" not in (paths[0].msg if paths else rejections[0].msg["detail"]):
         raise InputError("recording", "its plan/global messages do not name their inputs "
                                       "(recorded before replay support): it cannot be replayed exactly")
-    states = _index(messages, "vehicle/state")
+    states = _index(messages, base + "vehicle/state")  # this vehicle's (a fleet's share stamps and seqs)
     goals = _index(messages, base + "mission/goal")  # (stamp, seq) -> goal
     observed = [r.msg for r in messages if r.key == base + "world/observed"]  # in the order they came
     settings = (paths[0].msg if paths else {}).get("settings", [])

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agpf.outcome import MissionOutcome, SimRun
+from agpf.outcome import FleetOutcome, SimRun
 from runtime.bus import MemoryBus
 from runtime.service import serve_node
 from services.planner_global.node import GlobalNode, global_params
@@ -37,13 +37,14 @@ from services.planner_local.node import LocalNode
 from services.planner_local.perception import PerceptionParams
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
-from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.autopilot import AutopilotParams, InternalAutopilot
 from services.vehicle_sim.estimate import StateEstimate, StateNoise
 from services.vehicle_sim.mavlink_link import MemoryMavlink
-from services.vehicle_sim.node import VehicleNode
+from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
 from services.vehicle_sim.quad import QuadParams
 from shared.errors import ParameterError
+from shared.fleet import STATES, TRUTHS, Peers, vid_of
 from shared.noise import expand_noise
 from shared.planning.metrics import latency_summary
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
@@ -96,7 +97,7 @@ class Settings:
     @classmethod
     def from_list(cls, items: list[str] | None) -> "Settings":
         groups: dict[str, dict[str, str]] = {"local": {}, "sim": {}, "quad": {}, "lidar": {}, "state": {},
-                                             "perception": {}, "global": {}}
+                                             "perception": {}, "global": {}, "fleet": {}}
         for name, value in parse_settings(expand_noise(items)).items():
             prefix, _, rest = name.partition(".")
             if rest and prefix in groups:
@@ -107,6 +108,9 @@ class Settings:
         out.local = out.local.with_settings(groups["local"])
         out.global_ = global_params(groups["global"])[0]  # bad input (either kind): said here
         replace_from_strings(PerceptionParams(), groups["perception"], "perception.")  # bad input: said here
+        for name, value in groups["fleet"].items():
+            if name != "share_states" or value.strip().lower() not in ("true", "false", "1", "0"):
+                raise ParameterError(f"fleet.{name}", "the fleet's one setting is share_states=true|false")
         for key in ("sim", "quad", "lidar", "state"):
             current = getattr(out, key)
             setattr(out, key, replace_from_strings(current, groups[key], f"{key}."))
@@ -117,38 +121,70 @@ class Settings:
         return out
 
 
+class SimVehicle:
+    """One vehicle's nodes in the in-process system: its autopilot behind MAVLink and its four services' nodes."""
+
+    def __init__(self, system: "InProcessSystem", world: World, vid: str, instance: int, planner: str,
+                 settings: Settings, fleet: bool):
+        S, bus = settings, system.bus
+        self.vid, self.world = vid, world
+        origin = np.array([world.start[0], world.start[1], 0.0])
+        sysid = instance + 1  # PX4 multi-vehicle: MAV_SYS_ID = instance + 1
+        autopilot_end, companion_end = MemoryMavlink.pair((sysid, 1), (255, 190))
+        self.autopilot = InternalAutopilot(home_enu=origin, quad_params=S.quad, link=autopilot_end,
+                                           params=AutopilotParams(system_id=sysid))
+        self.client = OffboardClient(origin_enu=origin, link=companion_end, target_system=sysid)
+        doc = world.document if world.document is not None else {}
+        local_items = S.items.get("local", []) + [f"perception.{item}" for item in S.items.get("perception", [])] \
+            + [f"fleet.{item}" for item in S.items.get("fleet", [])] \
+            + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
+        # each vehicle's noise its own stream: the first keeps the seed as given (a single vehicle's as before)
+        state_noise = dataclasses.replace(S.state, seed=S.state.seed + 7919 * instance)
+        self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(state_noise))
+        self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
+        self.sensor = SensorNode(world, S.lidar, seed=S.lidar.seed + 7919 * instance if instance else None,
+                                 peers=system.truths, obstacle_truth=instance == 0, vid=vid)
+        self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None)
+        key, lock = (lambda template: template.format(vid=vid)), contextlib.nullcontext()
+        self.vehicle_pubs = serve_node(bus, self.vehicle, key, lock)
+        self.global_pubs = serve_node(bus, self.global_, key, lock)
+        serve_node(bus, self.sensor, key, lock, lambda name, msg: self.sensor.tick(msg["stamp"])
+                   if name == "clock" else [])
+        serve_node(bus, self.local, key, lock, lambda name, msg: self.local.tick(msg["stamp"])
+                   if name == "state" else [])
+        if fleet:  # the others' states: cooperative tracks (fleet.share_states)
+            bus.subscribe(STATES, lambda k, msg: self.local.on_peer_state(vid_of(k), msg)
+                          if vid_of(k) != vid else None)
+        self.goal_pub = bus.publisher(key(GOAL))
+        self.goal_put = False
+
+
 class InProcessSystem:
-    """The five services' nodes wired on one MemoryBus, with the internal autopilot behind MAVLink."""
+    """The five services' nodes wired on one MemoryBus, with the internal autopilot behind MAVLink; a fleet world
+    has every vehicle's, on one clock (their autopilots step in lockstep, as PX4 SITL instances under one
+    simulator)."""
 
     def __init__(self, world: World, planner: str, settings: Settings, vid: str = "uav0", record=None):
         S = settings
-        self.world, self.vid, self.sim = world, vid, S.sim
+        self.world, self.sim = world, S.sim
         self.bus = MemoryBus(keep_log=False)
-        self.outcome = MissionOutcome(world, vid, S.sim.vehicle_radius_m, S.sim.record_hz, S.sim.rejoin_tol_m)
-        self.outcome.subscribe(self.bus)  # first: it sees each message before any node answers it
+        vids = world.vids if world.vehicles else [vid]
+        self.fleet = FleetOutcome(world, vids, S.sim.vehicle_radius_m, S.sim.record_hz, S.sim.rejoin_tol_m)
+        self.fleet.subscribe(self.bus)  # first: it sees each message before any node answers it
         self.recording = record
         self._log_ns = -1
         if record is not None:
             self.bus.subscribe_raw("agpf/**", self._record)
-        origin = np.array([world.start[0], world.start[1], 0.0])
-        autopilot_end, companion_end = MemoryMavlink.pair((1, 1), (255, 190))
-        self.autopilot = InternalAutopilot(home_enu=origin, quad_params=S.quad, link=autopilot_end)
-        self.client = OffboardClient(origin_enu=origin, link=companion_end)
-        doc = world.document if world.document is not None else {}
-        local_items = S.items.get("local", []) + [f"perception.{item}" for item in S.items.get("perception", [])] \
-            + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
-        self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(S.state))
-        self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
-        self.sensor = SensorNode(world, S.lidar)
-        self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None)
-        key, lock = (lambda template: template.format(vid=vid)), contextlib.nullcontext()
-        self.vehicle_pubs = serve_node(self.bus, self.vehicle, key, lock)
-        self.global_pubs = serve_node(self.bus, self.global_, key, lock)
-        serve_node(self.bus, self.sensor, key, lock, lambda name, msg: self.sensor.tick(msg["stamp"])
-                   if name == "clock" else [])
-        serve_node(self.bus, self.local, key, lock, lambda name, msg: self.local.tick(msg["stamp"])
-                   if name == "state" else [])
-        self.goal_pub = self.bus.publisher(key(GOAL))
+        self.truths = Peers() if world.is_fleet else None
+        if self.truths is not None:
+            self.bus.subscribe(TRUTHS, self.truths.on_message)
+        self.vehicles = [SimVehicle(self, world.for_vehicle(v) if world.vehicles else world, v, i, planner, S,
+                                    world.is_fleet) for i, v in enumerate(vids)]
+        first = self.vehicles[0]  # a single vehicle's system, as callers know it
+        self.vid, self.outcome = first.vid, self.fleet.missions[first.vid]
+        self.autopilot, self.client, self.vehicle = first.autopilot, first.client, first.vehicle
+        self.global_, self.sensor, self.local = first.global_, first.sensor, first.local
+        self.clock_pub = self.bus.publisher(CLOCK)
         self.t = 0.0
         self.mission_wall = [None, None]  # wall clock when the mission began (at altitude) and when it ended
 
@@ -157,55 +193,95 @@ class InProcessSystem:
         self._log_ns = max(int(round(self.t * 1e9)), self._log_ns + 1)
         self.recording.add(key, data, log_time_ns=self._log_ns)
 
+    def _advance(self) -> None:
+        """Every autopilot on to the next telemetry message of any: one clock, in lockstep."""
+        if len(self.vehicles) == 1:
+            self.autopilot.advance_to_next_message()
+            return
+        steps = min(v.autopilot._steps_to_next_message() for v in self.vehicles)
+        for v in self.vehicles:
+            v.autopilot.advance(steps * v.autopilot.quad.dt_s)
+
+    def _tick(self, t: float) -> None:
+        """Each vehicle's tick. One vehicle: its messages as vehicle_sim sends them. A fleet: every vehicle's truth
+        and state, then the one clock tick, then the events (whoever acts on tick t holds every state of t)."""
+        if len(self.vehicles) == 1:
+            v = self.vehicles[0]
+            for template, payload in v.vehicle.tick(t):  # vehicle/state before agpf/sim/clock, as the service
+                v.vehicle_pubs[template].put(payload)
+            return
+        later, clock = [], None
+        for v in self.vehicles:
+            for template, payload in v.vehicle.tick(t):
+                if template == CLOCK:
+                    clock = payload
+                elif template == EVENT:
+                    later.append((v, template, payload))
+                else:
+                    v.vehicle_pubs[template].put(payload)
+        self.clock_pub.put(clock)
+        for v, template, payload in later:
+            v.vehicle_pubs[template].put(payload)
+
     def run(self, limit_of, extend: bool = True) -> str:
-        """Fly until the vehicle lands at the goal, collides, or time runs out; returns why it stopped.
+        """Fly until every vehicle lands at its goal, one collides, or time runs out; returns why it stopped.
 
         `limit_of(global_length_m)` is the mission's time limit once the global path is known; with `extend`, a
-        replanned route extends it to its own time plus the limit of its length."""
+        replanned route extends it to its own time plus the limit of its length (a fleet: the longest)."""
         period = 1.0 / self.sim.setpoint_rate_hz
-        goal = {"stamp": 0.0, "position": [float(v) for v in self.world.goal[:2]]}
-        out = self.outcome
-        next_tick, next_republish, goal_put = 0.0, 0.0, False
-        mission_limit_s, limit_for, first = 0.0, None, 0.0  # the limit grows with each new route: its time + limit
+        fleet, first = self.fleet, self.vehicles[0]
+        next_tick, next_republish = 0.0, 0.0
+        limits = {v.vid: [0.0, None, 0.0] for v in self.vehicles}  # limit, the path it is for, the first limit
         while True:
-            self.autopilot.advance_to_next_message()
-            self.client.poll(self.autopilot.time_s)
-            t = self.client.time_boot_s
-            if self.client.position is None or t + 1e-9 < next_tick:
+            self._advance()
+            for v in self.vehicles:
+                v.client.poll(v.autopilot.time_s)
+            t = first.client.time_boot_s
+            if any(v.client.position is None for v in self.vehicles) or t + 1e-9 < next_tick:
                 continue
             next_tick, self.t = t + period, t
-            for template, payload in self.vehicle.tick(t):  # vehicle/state before agpf/sim/clock, as the service
-                self.vehicle_pubs[template].put(payload)
-            if not goal_put:  # the supervisor's announce, once the vehicle reports: planned from where it is
-                self.goal_pub.put(goal)
-                goal_put = True
-            if t + 1e-9 >= next_republish:
+            self._tick(t)
+            for v in self.vehicles:
+                if not v.goal_put:  # the supervisor's announce, once the vehicle reports: planned from where it is
+                    v.goal_pub.put({"stamp": 0.0, "position": [float(c) for c in v.world.goal[:2]]})
+                    v.goal_put = True
+            republish = t + 1e-9 >= next_republish
+            if republish:
                 next_republish = t + REPUBLISH_S
-                for template, payload in self.global_.republish():
-                    self.global_pubs[template].put(payload)
-            for template, payload in self.global_.replan_if_due():  # the service checks as often (its thread)
-                self.global_pubs[template].put(payload)
-            if self.mission_wall[0] is None and out.mission_t0 is not None:
+            for v in self.vehicles:
+                if republish:
+                    for template, payload in v.global_.republish():
+                        v.global_pubs[template].put(payload)
+                for template, payload in v.global_.replan_if_due():  # the service checks as often (its thread)
+                    v.global_pubs[template].put(payload)
+            missions = fleet.missions
+            if self.mission_wall[0] is None and self.outcome.mission_t0 is not None:
                 self.mission_wall[0] = time.perf_counter()
-            if self.mission_wall[1] is None and (out.landing or out.landed):
+            if self.mission_wall[1] is None and all(o.landing or o.landed for o in missions.values()):
                 self.mission_wall[1] = time.perf_counter()
-            path = self.global_.latest_path
-            if path is not None and not path["success"]:
-                return f"global plan failed: {path['reason']}"
-            if path is not None and path is not limit_for:
-                begun = max(out.world_time(t), 0.0) if path.get("trigger") and extend else 0.0
-                first = first or limit_of(path["length_m"])
-                # a new route extends the limit, never past 3 x the first (a planner that keeps changing its mind
-                # must still end)
-                mission_limit_s = min(max(mission_limit_s, begun + limit_of(path["length_m"])), 3.0 * first)
-                limit_for = path
-            if out.landed_at_goal(self.world.goal):
+            for v in self.vehicles:
+                path, lim = v.global_.latest_path, limits[v.vid]
+                if path is not None and not path["success"]:
+                    return f"global plan failed: {path['reason']}" if len(self.vehicles) == 1 \
+                        else f"global plan failed for {v.vid}: {path['reason']}"
+                if path is not None and path is not lim[1]:
+                    out = missions[v.vid]
+                    begun = max(out.world_time(t), 0.0) if path.get("trigger") and extend else 0.0
+                    lim[2] = lim[2] or limit_of(path["length_m"])
+                    # a new route extends the limit, never past 3 x the first (a planner that keeps changing its
+                    # mind must still end)
+                    lim[0] = min(max(lim[0], begun + limit_of(path["length_m"])), 3.0 * lim[2])
+                    lim[1] = path
+            mission_limit_s = max(lim[0] for lim in limits.values())
+            ended = {vid: o.landed_at_goal(self.world.vehicle(vid).goal if self.world.vehicles else self.world.goal)
+                     for vid, o in missions.items()}
+            if all(ended.values()):
                 return "landed at the goal"
-            if out.collided:
+            if fleet.collided:
                 return "collision"
-            if out.gave_up():
+            if all(ended[vid] or o.gave_up() for vid, o in missions.items()):
                 return "landed away from the goal"
-            if out.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
+            if self.outcome.world_time(t) >= mission_limit_s or t >= mission_limit_s + TAKEOFF_AND_LANDING_S:
                 return f"time limit {mission_limit_s:.0f} s"
 
 
@@ -224,7 +300,7 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
         reason = system.run(lambda length_m: S.sim.time_limit_s or 3.0 * length_m / S.local.cruise_mps + 30.0,
                             extend=not S.sim.time_limit_s)
     wall = time.perf_counter() - wall0
-    result = system.outcome.result(world.goal)
+    result = system.fleet.result()
     began, ended = system.mission_wall
     result.update(reason=reason, wall_s=wall, planner=planner, world=world.name, plan_rate_hz=S.sim.plan_rate_hz,
                   sim_clock_s=system.t, perception_ms=latency_summary(system.local.perception_ms),

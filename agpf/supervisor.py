@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from agpf.outcome import MissionOutcome
+from agpf.outcome import FleetOutcome
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.security import write_configs
 from runtime.service import PARENT_ENV
@@ -44,6 +44,7 @@ from shared.world.model import World
 log = logging.getLogger("agpf.up")
 ROOT = Path(__file__).resolve().parents[1]
 SERVICES = ("planner_global", "planner_local", "sensor_sim", "vehicle_sim", "recorder")
+PLANNERS = ("planner_global", "planner_local")  # a vehicle's own (its companion computer's); may run elsewhere
 
 
 def compose_services(path: Path = ROOT / "compose.yaml") -> dict[str, dict]:
@@ -88,11 +89,15 @@ class Child:
     name: str
     argv: list[str]
     log_path: Path
+    service: str = ""  # the service it runs (a planner_local worker's name is planner_local-K)
     proc: subprocess.Popen | None = None
     restarts: int = 0
     next_restart: float = 0.0
     pids: list[int] = field(default_factory=list)
     part: int = 0  # the recorder: how many files it has begun
+
+    def __post_init__(self) -> None:
+        self.service = self.service or self.name
 
     def start(self) -> None:
         logf = open(self.log_path, "ab")
@@ -167,22 +172,43 @@ def service_settings(name: str, settings: list[str] | None) -> list[str]:
     if name == "vehicle_sim":
         return seed + with_prefix(items, "state") + own
     if name == "planner_local":
-        return [f"perception.{item}" for item in with_prefix(items, "perception")] + own
+        return [f"perception.{item}" for item in with_prefix(items, "perception")] \
+            + [f"fleet.{item}" for item in with_prefix(items, "fleet")] + own
     return own
+
+
+def local_workers(vids: list[str], workers: int | None) -> list[list[str]]:
+    """planner_local's vehicles per worker process: round robin over `workers` (default: one per core, at most
+    one per vehicle). [decision] A process plans its vehicles in threads under one GIL, so one worker is at most
+    one core; more workers than cores only add processes."""
+    n = workers or min(len(vids), os.cpu_count() or 1)
+    n = max(1, min(n, len(vids)))
+    return [vids[k::n] for k in range(n)]
 
 
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
            listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None,
-           secure: bool = False, view_port: int | None = None) -> dict:
+           secure: bool = False, view_port: int | None = None, workers: int | None = None,
+           observers=(), elsewhere: list[str] | None = None) -> dict:
     """Run the mission with every service as its own process; returns the result.
+
+    A fleet world flies every vehicle: one process per service serves them all (`--vid uav0,uav1,...`), but
+    planner_local, which plans each vehicle ten times a second, runs as `workers` processes (`local_workers`).
 
     `view_port`: `agpf view` runs beside the services (a tool, not a service: no health token, not awaited),
     serving the flight live to Foxglove on that port.
 
     `secure`: every session authenticates with its own fresh password and the router lets each key be put only
     by its owner (runtime/security.py); the configs live in a private temporary directory for the run.
+
+    `observers`: objects whose `subscribe(bus)` listens on the supervisor's session too (agpf bench fleet).
+
+    `elsewhere`: vehicles whose planners (planner_global, planner_local) run on another host, attached to a
+    router linked to this one; the supervisor starts none for them and waits for their health tokens as for
+    its own. The simulator (vehicle_sim, sensor_sim) and the recorder serve every vehicle here.
     """
     wall0 = time.monotonic()
+    vids = world.vids if world.vehicles else [vid]
     log_dir = Path(log_dir or ROOT / "out" / "logs")
     log_dir.mkdir(parents=True, exist_ok=True)
     secrets_dir = configs = None
@@ -193,31 +219,40 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
                  configs["tool"])
     router = ZenohBus(zenoh_config("router", listen=[listen], config_file=configs and configs["router"]))
     watcher = ZenohBus(zenoh_config("client", connect=[listen], config_file=configs and configs["supervisor"]))
-    mission = MissionOutcome(world, vid)
-    goals = GoalRegistry(watcher, vid, world.goal, world)  # before any service starts: planner_global asks it
+    mission = FleetOutcome(world, vids)
+    # before any service starts: planner_global asks them
+    goals = {v: GoalRegistry(watcher, v, mission.goal_of(v), world) for v in vids}
     keys_seen: set[str] = set()
     watcher.subscribe_raw("agpf/**", lambda key, data, encoding: keys_seen.add(key))
     mission.subscribe(watcher)
-    heard = {"state_wall": None}  # when the latest vehicle/state came (wall clock)
-    watcher.subscribe(f"agpf/{vid}/vehicle/state", lambda key, msg: heard.update(state_wall=time.monotonic()))
-    watcher.subscribe(f"agpf/{vid}/event", _log_failsafe)
+    for observer in observers:
+        observer.subscribe(watcher)
+    heard: dict[str, float] = {}  # when each vehicle's latest vehicle/state came (wall clock)
+    watcher.subscribe("agpf/*/vehicle/state", lambda key, msg: heard.__setitem__(key.split("/")[1], time.monotonic()))
+    watcher.subscribe("agpf/*/event", _log_failsafe)
     children: list[Child] = []
     for name, spec in compose_services().items():
         if name == "recorder" and not record:
             continue
-        argv = [sys.executable, "-m", spec["module"], "--world", world_arg, "--vid", vid, "--connect", listen,
-                "--rate", str(rate)]
-        if configs:
-            argv += ["--zenoh-config", str(configs[name])]
-        if name == "recorder":
-            argv += ["--out", str(Path(record).resolve())]
-        if name == "vehicle_sim":
-            argv += ["--autopilot", autopilot]
-        argv += [a for s in service_settings(name, settings) for a in ("--set", s)]
-        children.append(Child(name, argv, log_dir / f"{name}.log"))
+        mine = [v for v in vids if v not in (elsewhere or [])] if name in PLANNERS else vids
+        if not mine:
+            continue
+        groups = local_workers(mine, workers) if name == "planner_local" else [mine]
+        for k, group in enumerate(groups):
+            argv = [sys.executable, "-m", spec["module"], "--world", world_arg, "--vid", ",".join(group),
+                    "--connect", listen, "--rate", str(rate)]
+            if configs:
+                argv += ["--zenoh-config", str(configs[name])]
+            if name == "recorder":
+                argv += ["--out", str(Path(record).resolve())]
+            if name == "vehicle_sim":
+                argv += ["--autopilot", autopilot]
+            argv += [a for s in service_settings(name, settings) for a in ("--set", s)]
+            child = f"{name}-{k}" if len(groups) > 1 else name
+            children.append(Child(child, argv, log_dir / f"{child}.log", service=name))
     if view_port is not None:
         argv = [sys.executable, "-m", "agpf", "view", "--connect", listen, "--port", str(view_port),
-                "--world", world_arg, "--vid", vid]
+                "--world", world_arg] + (["--all"] if len(vids) > 1 else ["--vid", vid])
         if configs:
             argv += ["--zenoh-config", str(configs["tool"])]
         children.append(Child("view", argv, log_dir / "view.log"))
@@ -229,32 +264,38 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
         # the recorder first, so that it hears everything
         for child in sorted(children, key=lambda c: c.name != "recorder"):
             child.start()
-        expected = {f"agpf/{vid}/health/{c.name}" for c in children if c.name in SERVICES}
+        expected = {f"agpf/{v}/health/{c.service}" for c in children if c.service in SERVICES for v in vids}
+        expected |= {f"agpf/{v}/health/{name}" for v in (elsewhere or []) for name in PLANNERS}
         end = time.monotonic() + 60.0
         while not stop.is_set() and time.monotonic() < end:
-            if expected <= set(watcher.alive(f"agpf/{vid}/health/*")):
+            if expected <= set(watcher.alive("agpf/*/health/*")):
                 break
             time.sleep(0.1)
         else:
             reason = "services did not come up"
         services_up_s = time.monotonic() - wall0
         log.info("services up in %.1f s: %s", services_up_s, ", ".join(c.name for c in children))
-        goals.announce()
+        for registry in goals.values():
+            registry.announce()
         deadline = time.monotonic() + timeout_s
         while reason == "timeout" and not stop.is_set() and time.monotonic() < deadline:
-            if mission.landed_at_goal(goals.position):
+            ended = {v: mission.missions[v].landed_at_goal(goals[v].position) for v in vids}
+            if all(ended.values()):
                 reason = "landed at the goal"
                 break
-            if mission.gave_up():  # elsewhere: planner_global found no route and asked for a landing (LAND)
+            # elsewhere: planner_global found no route and asked for a landing (LAND)
+            if all(ended[v] or mission.missions[v].gave_up() for v in vids):
                 reason = "landed away from the goal"
                 break
             if mission.collided:
                 reason = "collision"
-                watcher.publisher(f"agpf/{vid}/event").put(
-                    {"stamp": mission.last_t, "source": "supervisor", "kind": "COLLISION",
-                     "detail": {"min_clearance_m": min(mission.min_static, mission.min_dynamic)}})
+                for v, m in mission.missions.items():
+                    if m.collided:
+                        watcher.publisher(f"agpf/{v}/event").put(
+                            {"stamp": m.last_t, "source": "supervisor", "kind": "COLLISION",
+                             "detail": {"min_clearance_m": min(m.min_static, m.min_dynamic)}})
                 break
-            lost = _vehicle_lost(children, heard["state_wall"], autopilot)
+            lost = _vehicle_lost(children, heard, vids, autopilot)
             if lost:
                 reason = f"vehicle lost: {lost}"
                 log.error(reason)
@@ -286,13 +327,14 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             signal.signal(sig, handler)
     recorder_parts = next((c.part + 1 for c in children if c.name == "recorder"), 0)
     return {
-        **mission.result(goals.position),
+        **mission.result({v: g.position for v, g in goals.items()}),
         "wall_s": time.monotonic() - wall0, "reason": reason, "rate": rate, "services_up_s": services_up_s,
         "keys_seen": sorted(keys_seen), "record": record,
         "record_parts": [str(_part_path(Path(record), k)) for k in range(recorder_parts)] if record else [],
         "secure": secure, "view_port": view_port,
         "services": {c.name: {"pid": c.pids[-1] if c.pids else None, "restarts": c.restarts,
-                              "cpu_s": cpu.get(c.name)} for c in children},
+                              "cpu_s": cpu.get(c.name), "vids": c.argv[c.argv.index("--vid") + 1].split(",")
+                              if "--vid" in c.argv else []} for c in children},
     }
 
 
@@ -319,14 +361,16 @@ def _stop(children: list[Child], grace_s: float = 5.0) -> None:
                 child.proc.wait()
 
 
-def _vehicle_lost(children: list[Child], last_state_wall: float | None, autopilot: str) -> str | None:
-    """Why the vehicle is gone, if it is: the simulated one dies with vehicle_sim; any falls silent."""
+def _vehicle_lost(children: list[Child], heard: dict[str, float], vids: list[str], autopilot: str) -> str | None:
+    """Why a vehicle is gone, if one is: the simulated ones die with vehicle_sim; any falls silent."""
     vehicle = next((c for c in children if c.name == "vehicle_sim"), None)
     if autopilot == "internal" and vehicle is not None and vehicle.proc.poll() is not None:
         return (f"vehicle_sim exited ({vehicle.proc.returncode}); the internal autopilot and its vehicle went "
                 "with it, so it is not restarted")
-    if last_state_wall is not None and time.monotonic() - last_state_wall > VEHICLE_SILENT_S:
-        return f"no vehicle/state for {VEHICLE_SILENT_S:.0f} s (the MAVLink link or vehicle_sim is down)"
+    for v in vids:
+        if v in heard and time.monotonic() - heard[v] > VEHICLE_SILENT_S:
+            return (f"no vehicle/state for {VEHICLE_SILENT_S:.0f} s" + (f" from {v}" if len(vids) > 1 else "")
+                    + " (the MAVLink link or vehicle_sim is down)")
     return None
 
 

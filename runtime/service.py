@@ -3,6 +3,11 @@
     python -m services.<name> --world map3 --vid uav0 --connect tcp/127.0.0.1:7447 [--rate R]
                               [--zenoh-config FILE] [--set NAME=VALUE ...]
 
+`--vid uav0,uav1,...` (a fleet world's vehicles, or `all`): one process serves each of them on one Zenoh
+session. A service's `main(ctx)` runs once per vehicle, in a thread of its own, with that vehicle's context
+(`ctx.vid`, `ctx.world` = the world as that vehicle sees it); a service that serves its vehicles together
+(vehicle_sim: one clock) says so with `fleet_main` and gets every vehicle in `ctx.vids`.
+
 A service runs until SIGTERM or SIGINT, then undeclares everything and exits
 0; it exits 2 with one line on bad input (a bad world, a bad setting). What
 it refuses on the bus (schema failures counted by the bus, and what the
@@ -14,8 +19,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import os
+import re
 import signal
 import sys
 import threading
@@ -37,12 +44,23 @@ class ServiceContext:
     bus: ZenohBus
     stop: threading.Event
     args: argparse.Namespace
+    world_all: World | None = None  # the whole world (a fleet's: every vehicle), whichever vehicle this serves
 
-    health: object = None  # the liveliness token, once declared
+    health: object = None  # the liveliness tokens, once declared
     t: float = 0.0  # the service's sim time (the latest tick it accepted): the stamp of its own events
+    vids: list[str] = None  # every vehicle this process serves (vid is the first)
 
     def key(self, template: str) -> str:
         return template.format(vid=self.vid)
+
+    def for_vehicle(self, vid: str) -> "ServiceContext":
+        """This process's context for one of its vehicles (same bus, same stop)."""
+        return dataclasses.replace(self, vid=vid, vids=[vid], world=self.world.for_vehicle(vid), health=None)
+
+    @property
+    def instance(self) -> int:
+        """The vehicle's index in its world (PX4 multi-vehicle SITL: MAV_SYS_ID = instance + 1)."""
+        return self.world.vids.index(self.vid) if self.vid in self.world.vids else 0
 
     def reject(self, key: str, why: str) -> None:
         """Count a well-formed message the service refuses (out of bounds, from the future, ...)."""
@@ -53,9 +71,10 @@ class ServiceContext:
         return serve_node(self.bus, node, self.key, lock, after, self.reject)
 
     def ready(self) -> None:
-        """Declare the health token: the supervisor starts the mission once every service has one."""
+        """Declare the health token of each vehicle served: the supervisor starts the mission once every service
+        has one for every vehicle."""
         if self.health is None:
-            self.health = self.bus.token(self.key(f"agpf/{{vid}}/health/{self.name}"))
+            self.health = [self.bus.token(f"agpf/{vid}/health/{self.name}") for vid in (self.vids or [self.vid])]
 
 
 def serve_node(bus, node, key, lock, after=None, reject=None) -> dict:
@@ -90,7 +109,8 @@ def serve_node(bus, node, key, lock, after=None, reject=None) -> dict:
 def parser(name: str, description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
     p.add_argument("--world", required=True, help="world file path or built-in name")
-    p.add_argument("--vid", default="uav0", help="vehicle id in the key expressions (default uav0)")
+    p.add_argument("--vid", default="uav0", help="vehicle id in the key expressions (default uav0); a comma-separated "
+                   "list, or all (a fleet world's vehicles), serves each from this one process")
     p.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"Zenoh router endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", help="a Zenoh JSON5 config file; replaces the loopback default")
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor of simulated time (default 1)")
@@ -99,10 +119,27 @@ def parser(name: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def run_service(name: str, argv, main, description: str = "", extra_args=None, ready_in_main: bool = False) -> int:
-    """Parse, connect, declare the health token, run `main(ctx)` until stopped, clean up.
+def parse_vids(text: str, world: World) -> list[str]:
+    """`--vid`: one id, a comma-separated list, or `all`; a fleet world's must be its vehicles. Raises InputError."""
+    vids = world.vids if text == "all" else [v.strip() for v in text.split(",")]
+    for vid in vids:
+        if not VID_RE.fullmatch(vid) or vid == "sim":
+            raise InputError("--vid", f"{vid!r} is not a vehicle id (letters, digits, _ and -, at most 32)")
+        if world.vehicles and vid not in world.vids:
+            raise InputError("--vid", f"{vid!r} is not a vehicle of world {world.name!r} ({', '.join(world.vids)})")
+    if len(set(vids)) != len(vids):
+        raise InputError("--vid", f"a vehicle is named twice in {text!r}")
+    if len(vids) > 1 and not world.vehicles:
+        raise InputError("--vid", f"world {world.name!r} has one vehicle; a world with `vehicles` has more")
+    return vids
 
-    With `ready_in_main`, main declares the token itself (`ctx.ready()`) once it listens and is warm.
+
+def run_service(name: str, argv, main, description: str = "", extra_args=None, ready_in_main: bool = False,
+                fleet_main: bool = False) -> int:
+    """Parse, connect, declare the health tokens, run `main(ctx)` until stopped, clean up.
+
+    With `ready_in_main`, main declares the tokens itself (`ctx.ready()`) once it listens and is warm. Several
+    vehicles (`--vid a,b`): main runs once per vehicle, each in a thread (module docstring), unless `fleet_main`.
     """
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format=f"%(levelname)s {name}: %(message)s")
     p = parser(name, description)
@@ -116,6 +153,7 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
         return 2
     try:
         world = load_world(args.world)
+        vids = parse_vids(args.vid, world)
     except InputError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
@@ -127,13 +165,18 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
         threading.Thread(target=_exit_with_parent, args=(stop, int(parent)), name="parent", daemon=True).start()
     conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
     bus = ZenohBus(conf)
-    ctx = ServiceContext(name, world, args.vid, args.rate, args.set, bus, stop, args)
+    ctx = ServiceContext(name, world.for_vehicle(vids[0]), vids[0], args.rate, args.set, bus, stop, args, world,
+                         vids=vids)
     reporter = threading.Thread(target=_report_rejections, args=(ctx,), name="rejections", daemon=True)
     try:
-        if not ready_in_main:
-            ctx.ready()
-        reporter.start()
-        code = main(ctx) or 0
+        if fleet_main or len(vids) == 1:
+            if not ready_in_main:
+                ctx.ready()
+            reporter.start()
+            code = main(ctx) or 0
+        else:
+            reporter.start()
+            code = _per_vehicle(ctx, vids, main, ready_in_main)
     except InputError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         code = 2
@@ -143,6 +186,34 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
     return code
 
 
+def _per_vehicle(ctx: ServiceContext, vids: list[str], main, ready_in_main: bool) -> int:
+    """main(ctx of each vehicle), each in a thread; the first to fail stops them all and gives the exit code."""
+    failure: list[BaseException] = []
+
+    def serve(vctx):
+        try:
+            if not ready_in_main:
+                vctx.ready()
+            main(vctx)
+        except BaseException as exc:  # noqa: BLE001 - said below, once every vehicle's thread has stopped
+            failure.append(exc)
+            ctx.stop.set()
+
+    threads = [threading.Thread(target=serve, args=(ctx.for_vehicle(vid),), name=f"vehicle-{vid}", daemon=True)
+               for vid in vids]
+    for th in threads:
+        th.start()
+    while not ctx.stop.wait(0.25) and all(th.is_alive() for th in threads):
+        pass
+    ctx.stop.set()
+    for th in threads:
+        th.join(timeout=5.0)
+    if failure:
+        raise failure[0]
+    return 0
+
+
+VID_RE = re.compile(r"[A-Za-z0-9_-]{1,32}")
 CLOSE_WAIT_S = 2.0
 PARENT_ENV = "AGPF_PARENT_PID"  # set by the supervisor: the service ends when that process is gone
 PARENT_GONE_GRACE_S = 3.0

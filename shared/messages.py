@@ -31,6 +31,9 @@ HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", 
 # the input a computed output used (stamp and seq of the message): lets a recording replay the computation
 REF = {"oneOf": [{"type": "null"}, {"type": "object", "additionalProperties": False, "required": ["stamp", "seq"],
                                     "properties": HEADER}]}
+# another vehicle's vehicle/state a fleet's plan used (its id, stamp and seq)
+PEER_REF = {"type": "object", "additionalProperties": False, "required": ["vid", "stamp", "seq"],
+            "properties": {"vid": {"type": "string", "pattern": "^[A-Za-z0-9_-]{1,32}$"}, **HEADER}}
 CELLS = {"type": "array", "maxItems": 1000000, "items": {"type": "array", "items": {"type": "integer", "minimum": 0},
                                                          "minItems": 2, "maxItems": 2}}  # (ix, iy) of a grid
 SETTINGS = {"type": "array", "items": {"type": "string"}, "maxItems": 1000}
@@ -75,7 +78,8 @@ SCHEMAS: dict[str, dict] = {
         "cycle_ms": {"type": "number", "minimum": 0},
         "inputs": {"type": "object", "additionalProperties": False,
                    "properties": {**{k: REF for k in ("scan", "tracks", "state", "global")},
-                                  "perceived": {"type": "array", "maxItems": 100, "items": REF}}},
+                                  "perceived": {"type": "array", "maxItems": 100, "items": REF},
+                                  "peers": {"type": "array", "maxItems": 64, "items": PEER_REF}}},
         "settings": SETTINGS},
         ["mode", "local_path"]),
     "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {

@@ -19,6 +19,24 @@ def cmd_bench(args) -> int:
     elif args.what == "view":
         from agpf.bench_view import bench_view
         emit(bench_view(args.world or "dyn1", args.plot))
+    elif args.what == "fleet" and args.suite_fleet:
+        from agpf.bench_fleet import bench_fleet_suite
+        if args.n < 1:
+            raise InputError("--n", f"must be >= 1, got {args.n}")
+        worlds = tuple((args.worlds or "swap4,cross8").split(","))
+        share = {"both": (True, False), "true": (True,), "false": (False,)}[args.share_states]
+        emit(bench_fleet_suite(worlds, args.n if args.n != 50 else 20, args.seed if args.seed != 7 else 0, share,
+                               args.set))
+    elif args.what == "fleet":
+        from agpf.bench_fleet import bench_fleet
+        try:
+            sizes = tuple(int(v) for v in (args.vehicles or "1,2,4,8,12").split(","))
+            rates = tuple(float(v) for v in (args.rates or "1,2").split(","))
+        except ValueError:
+            raise InputError("--vehicles/--rates", "numbers separated by commas, e.g. --vehicles 2,4,8 --rates 1")
+        if not all(1 <= n <= 64 for n in sizes) or not all(r > 0 for r in rates):
+            raise InputError("--vehicles/--rates", "fleets of 1-64 vehicles, rates > 0")
+        emit(bench_fleet(sizes, rates))
     elif args.what == "replan":
         from agpf.bench_replan import bench_replan
         emit(bench_replan(args.seed, args.n if args.n != 50 else 30))
@@ -45,14 +63,15 @@ def register(sub) -> None:
     """Add this group's commands to the `agpf` parser."""
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "local", "scenarios", "speed", "perception", "replan", "pipeline",
-                                     "view"],
+                                     "view", "fleet"],
                    help="global: planning speed; local: planner cycle, scan and sim speed; "
                         "scenarios: AGPF vs APF on random closed-loop worlds; "
                         "speed: the random worlds flown at cruise 1, 2, 3 and 5 m/s; "
                         "perception: the tracker against truth, ideal and realistic noise; "
                         "replan: D* Lite against A* from scratch on discovered obstacles; "
                         "pipeline: scan-to-setpoint latency through Zenoh and a planner_local process; "
-                        "view: agpf view's CPU and the rates it serves during a mission at rate 1")
+                        "view: agpf view's CPU and the rates it serves during a mission at rate 1; "
+                        "fleet: vehicles flown at once through agpf up against the rate (cycles on time, CPU)")
     p.add_argument("--runs", type=int, default=5, help="runs per case (median, min-max)")
     p.add_argument("--seed", type=int, default=7, help="seed of the generated worlds")
     p.add_argument("--n", type=int, default=50, help="scenarios, speed, perception: how many random worlds; "
@@ -67,5 +86,13 @@ def register(sub) -> None:
     p.add_argument("--speeds", metavar="V,V,...", help="speed: the cruise speeds (m/s; default 1,2,3,5)")
     p.add_argument("--world", help="view: the world flown (default dyn1)")
     p.add_argument("--plot", help="view: draw what the client received into this PNG")
+    p.add_argument("--vehicles", metavar="N,N,...", help="fleet: the fleet sizes (default 1,2,4,8,12)")
+    p.add_argument("--fleet-suite", dest="suite_fleet", action="store_true",
+                   help="fleet: the seeded suite instead (agpf sim: --n runs per world, default 20, seeds from "
+                        "--seed, default 0)")
+    p.add_argument("--worlds", metavar="W,W", help="fleet --fleet-suite: the fleet worlds (default swap4,cross8)")
+    p.add_argument("--share-states", choices=["both", "true", "false"], default="both",
+                   help="fleet --fleet-suite: fly with the others' states shared, LiDAR only, or both (default)")
+    p.add_argument("--rates", metavar="R,R,...", help="fleet: the rates (default 1,2)")
     p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
     p.set_defaults(func=cmd_bench)

@@ -36,6 +36,7 @@ def cmd_sim(args) -> int:
              ", COLLIDED" if res["collided"] else f" ({res['reason']})" if not res["reached_goal"] else "",
              res["sim_time_s"], res["sim_clock_s"], res["wall_s"], res["sim_clock_s"] / max(res["wall_s"], 1e-9),
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["modes"])
+    log_fleet(res)
     if args.plot:
         from agpf.plotting import plot_sim
         plot_sim(world, run, Path(args.plot))
@@ -56,6 +57,20 @@ def cmd_sim(args) -> int:
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
 
 
+def log_fleet(res: dict) -> None:
+    """A fleet's line per vehicle and its closest approach (nothing for a single vehicle)."""
+    if "vehicles" not in res:
+        return
+    for vid, v in res["vehicles"].items():
+        log.info("  %s: %s%s, %.1f m in %.1f s, min clearance %s m", vid,
+                 "at its goal" if v["reached_goal"] else "NOT at its goal", ", COLLIDED" if v["collided"] else "",
+                 v["path_length_m"], v["sim_time_s"],
+                 "n/a" if v["min_clearance_m"] is None else f"{v['min_clearance_m']:.2f}")
+    sep = res.get("min_separation_m")
+    log.info("  closest approach of two vehicles: %s", "n/a" if sep is None else
+             f"{sep:.2f} m between their surfaces ({res['closest_approach'][1]} and {res['closest_approach'][2]})")
+
+
 def cmd_up(args) -> int:
     from agpf.supervisor import run_up
     from shared.world.model import load_world
@@ -71,11 +86,20 @@ def cmd_up(args) -> int:
     if args.view is not None:
         log.info("the flight is served live to Foxglove at ws://127.0.0.1:%d (Open connection > Foxglove "
                  "WebSocket; layout: config/foxglove/agpf.json)", args.view)
+    if args.local_workers is not None and args.local_workers < 1:
+        raise InputError("--local-workers", f"must be >= 1, got {args.local_workers}")
+    elsewhere = [v.strip() for v in args.elsewhere.split(",")] if args.elsewhere else []
+    for v in elsewhere:
+        if v not in world.vids or not world.vehicles:
+            raise InputError("--elsewhere", f"{v!r} is not a vehicle of world {world.name!r} ({', '.join(world.vids)})")
     res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
-                 settings=args.set, secure=args.secure, view_port=args.view)
+                 settings=args.set, secure=args.secure, view_port=args.view, workers=args.local_workers,
+                 elsewhere=elsewhere)
     log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
-             "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
+             ("every vehicle reached its goal" if res["reached_goal"] else "NOT every vehicle reached its goal")
+             if "vehicles" in res else "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
+    log_fleet(res)
     emit(res)
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED
 
@@ -142,6 +166,12 @@ def register(sub) -> None:
                    help="serve the flight live to Foxglove (agpf view) on this port (default 8765)")
     p.add_argument("--secure", action="store_true",
                    help="every session logs in (fresh passwords for the run) and each key is put only by its owner")
+    p.add_argument("--local-workers", type=int, metavar="N",
+                   help="a fleet: planner_local processes, each planning its share of the vehicles (default: one "
+                        "per core, at most one per vehicle)")
+    p.add_argument("--elsewhere", metavar="VID,VID",
+                   help="a fleet: these vehicles' planners run on another host (its router linked to this one): "
+                        "none are started here, their health tokens are awaited")
     p.add_argument("--set", action="append", metavar="SERVICE.NAME=VALUE",
                    help="a service's parameter, e.g. planner_local.plan_rate_hz=2")
     p.set_defaults(func=cmd_up)

@@ -7,6 +7,7 @@ import math
 import time
 
 from agpf.cli.common import EXIT_FAILED, EXIT_OK, InputError, add_connect, emit, log, parse_xy, tool_bus
+from runtime.bus import DEFAULT_ENDPOINT
 
 
 def cmd_echo(args) -> int:
@@ -42,6 +43,32 @@ def cmd_echo(args) -> int:
     done.set()
     bus.close()
     emit({"messages": count["n"], "keyexpr": args.keyexpr})
+    return EXIT_OK
+
+
+def cmd_router(args) -> int:
+    """A Zenoh router, e.g. a second host's, linked to the first (--connect), until Ctrl-C or --timeout."""
+    import signal
+    import threading
+
+    from runtime.bus import ZenohBus, zenoh_config
+
+    if args.zenoh_config is None:
+        for endpoint in [args.listen, *(args.connect or [])]:
+            if not endpoint.startswith("tcp/127.0.0.1:"):
+                log.warning("%s is not loopback: use a config file with TLS between hosts (config/zenoh/)", endpoint)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    bus = ZenohBus(zenoh_config("router", listen=[args.listen], connect=args.connect or [],
+                                config_file=args.zenoh_config))
+    log.info("Zenoh router listening on %s%s", args.listen,
+             f", linked to {', '.join(args.connect)}" if args.connect else "")
+    end = time.monotonic() + args.timeout if args.timeout > 0 else math.inf
+    while not done.wait(min(0.25, max(end - time.monotonic(), 0.0))) and time.monotonic() < end:
+        pass
+    bus.close()
+    emit({"router": args.listen, "linked": args.connect or []})
     return EXIT_OK
 
 
@@ -160,6 +187,14 @@ def register(sub) -> None:
     p.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (default: never)")
     add_connect(p)
     p.set_defaults(func=cmd_echo)
+
+    p = sub.add_parser("router", help="run a Zenoh router (e.g. a second host's), linked to others with --connect")
+    p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"its endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="another router to link to, e.g. the one of `agpf up` (repeatable)")
+    p.add_argument("--zenoh-config", help="a Zenoh JSON5 router config instead (TLS between hosts: config/zenoh/)")
+    p.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (default: never)")
+    p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("goal", help="send a goal to a running system")
     p.add_argument("position", help="x,y[,z] in metres (ENU)")

@@ -53,7 +53,12 @@ def cmd_replay(args) -> int:
         return _replay_view(args, messages)
     if args.live:
         return _replay_live(args, messages)
-    result = rp.replay_service(messages, args.service, args.set or [])
+    vids = [args.vid] if args.vid else rp.vids_of(messages)
+    if len(vids) > 1:  # a fleet: every vehicle's planner, one after the other
+        if args.out:
+            raise InputError("--out", "writes one vehicle's replay: give --vid")
+        return _replay_fleet(args, messages, vids)
+    result = rp.replay_service(messages, args.service, args.set or [], vid=vids[0] if vids else None)
     summary = {"recording": args.recording, **result.summary()}
     print(rp.format_report(summary), file=sys.stderr)
     if args.out:
@@ -64,6 +69,21 @@ def cmd_replay(args) -> int:
         log.info("replayed outputs written to %s (%d messages)", args.out, summary["written"])
     emit(summary)
     return EXIT_OK if summary["identical"] or not args.check else EXIT_FAILED
+
+
+def _replay_fleet(args, messages, vids) -> int:
+    """--check of a fleet's recording: each vehicle's planner replayed against its own recorded outputs."""
+    from agpf import replay as rp
+
+    per = {}
+    for vid in vids:
+        result = rp.replay_service(messages, args.service, args.set or [], vid=vid)
+        per[vid] = result.summary()
+        print(f"{vid}: " + rp.format_report(per[vid]), file=sys.stderr)
+    identical = all(s["identical"] for s in per.values())
+    print(f"{sum(s['identical'] for s in per.values())} of {len(per)} vehicles replay identically", file=sys.stderr)
+    emit({"recording": args.recording, "service": args.service, "vehicles": per, "identical": identical})
+    return EXIT_OK if identical or not args.check else EXIT_FAILED
 
 
 def _replay_live(args, messages) -> int:
@@ -198,6 +218,8 @@ def register(sub) -> None:
                    help="exit 1 on any difference between replayed and recorded outputs (without it: a report, "
                         "exit 0)")
     p.add_argument("--service", default="planner_local", help="--check: planner_local (default) or planner_global")
+    p.add_argument("--vid", help="--check: the vehicle whose planner is replayed (default: every vehicle planned "
+                                 "in the recording, one after the other)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="--check: change a parameter and report what it changes")
     p.add_argument("--out", help="--check: write the replayed outputs with the recorded inputs to this MCAP file")

@@ -3,6 +3,8 @@
 Publishes plan/local every cycle, streams cmd/setpoint on every tick (each
 vehicle state is one tick of the sim clock; the moving setpoint of the current
 plan), and events on mode changes and at the goal. Inputs older than the core's `stale_s` make it HOLD.
+In a fleet world it hears the other vehicles' vehicle/state too (cooperative tracks, `fleet.share_states`);
+`--vid a,b` plans for each of them from this one process (a worker: one thread per vehicle).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from runtime.service import run_service
 from services.planner_local.core import PlannerInputs, local_planner
 from services.planner_local.node import LocalNode
+from shared.fleet import STATES, vid_of
 
 log = logging.getLogger("agpf.planner_local")
 RING_CAPACITY = {"scan": 8, "global": 4}  # messages kept between two cycles, per input
@@ -51,6 +54,13 @@ def main(ctx) -> int:
             tick.notify()
 
     ctx.bus.subscribe(keys["state"], on_state)
+    if ctx.world.is_fleet:  # the other vehicles' states: cooperative tracks (fleet.share_states)
+        def on_peer(key, msg):
+            vid = vid_of(key)
+            if vid != ctx.vid:
+                with lock:
+                    node.on_peer_state(vid, msg)
+        ctx.bus.subscribe(STATES, on_peer)
     ctx.ready()  # warm and listening: a global path sent from now on is not missed
     last = None
     while not ctx.stop.is_set():

@@ -37,6 +37,8 @@ from services.planner_local.core import LocalParams, PlannerInputs, local_planne
 from services.planner_local.hold import WAY_BLOCKED
 from services.planner_local.perception import Perception, PerceptionParams, PerceptionResult
 from shared import messages as m
+from shared.errors import ParameterError
+from shared.fleet import PEER_MAX_AGE_S, Peers, peer_tracks
 from shared.planning.params import parse_settings, replace_from_strings
 from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
@@ -62,6 +64,20 @@ def global_path_id(msg: dict) -> tuple:
     return tuple(msg["goal"]), len(msg["path"]), tuple(msg["path"][0]), msg.get("length_m")
 
 
+def safe_setpoint(plan, t: float, world, here) -> tuple[dict, bool]:
+    """The plan's setpoint at t, and whether it was replaced: a hold where the vehicle is (`here()`: its newest
+    state's position at t) should it ever be non-finite or off the map. `agpf replay` computes it the same."""
+    sp = plan.setpoint_at(t)
+    p = np.asarray(sp.position, dtype=float)
+    parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
+    lo, hi = world.bounds_min, world.bounds_max
+    if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]:
+        return m.setpoint_payload(t, 0, sp, plan.mode), False
+    position = np.array(here(), dtype=float)
+    position[:2] = np.clip(position[:2], lo, hi)
+    return m.setpoint_payload(t, 0, Setpoint(position, np.zeros(3)), "HOLD"), True
+
+
 class LocalNode:
     # what the node reads (key template -> its name in plan/local's `inputs`, its handler) and writes: the service
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
@@ -74,6 +90,10 @@ class LocalNode:
         pairs = parse_settings(self.settings)
         self.rate_hz = float(pairs.pop("plan_rate_hz", 10.0))
         self.planner_kind = pairs.pop("planner", "agpf")
+        share = pairs.pop("fleet.share_states", "true").strip().lower()
+        if share not in ("true", "false", "1", "0"):
+            raise ParameterError("fleet.share_states", f"must be true or false, got {share!r}")
+        self.share_states = share in ("true", "1")
         seen = {k[len("perception."):]: pairs.pop(k) for k in [k for k in pairs if k.startswith("perception.")]}
         perception_params = replace_from_strings(PerceptionParams(), seen, "perception.")
         self.params = dataclasses.replace(replace_from_strings(LocalParams(), pairs), plan_period_s=1.0 / self.rate_hz)
@@ -95,6 +115,8 @@ class LocalNode:
             log.warning("cruise_mps=%g is more than the vehicle can stop within its %g m LiDAR range: flying at "
                         "most %.2f m/s", wished, self.core.params.lidar_range_m, allowed)
         self.scan = self.state = self.global_msg = None  # what the last cycle used
+        self.peers = Peers()  # the other vehicles' states (a fleet, fleet.share_states): cooperative tracks
+        self._peers_used: dict[str, dict] = {}
         self._scans: deque = deque(maxlen=HISTORY + 1)  # (message, decoded), sorted by stamp
         self._states: deque = deque(maxlen=HISTORY + 1)
         self.timeline = Timeline()
@@ -119,6 +141,7 @@ class LocalNode:
             self._states.clear()  # the clock restarted: what came before is another timeline
             self._next = 0.0
             self.perception.reset()
+            self.peers.clear()
             self.perceived = self._perceived_msg = None
             self._observed_full_at = 0.0  # sim times of the old timeline: the whole map goes out again now
             self._held_since = self._blocked_asked = None
@@ -144,6 +167,11 @@ class LocalNode:
             history.popleft()
         return None
 
+    def on_peer_state(self, vid: str, msg: dict) -> None:
+        """Another vehicle's vehicle/state (the shell subscribes to agpf/*/vehicle/state in a fleet)."""
+        if self.share_states:
+            self.peers.add(vid, msg)
+
     def on_global(self, msg: dict) -> bool:
         """Take a new global path (True), ignore a republished or failed one (False)."""
         if not msg["success"] or len(msg["path"]) < 2 or global_path_id(msg) == self._path_id:
@@ -156,8 +184,11 @@ class LocalNode:
         return True
 
     def inputs_ref(self) -> dict:
-        return {"scan": ref(self.scan), "state": ref(self.state), "global": ref(self.global_msg),
+        refs = {"scan": ref(self.scan), "state": ref(self.state), "global": ref(self.global_msg),
                 "perceived": list(self._perceived_now)}
+        if self._peers_used:  # a fleet's cycle names the other vehicles' states it used
+            refs["peers"] = [{"vid": vid, **ref(msg)} for vid, msg in self._peers_used.items()]
+        return refs
 
     @staticmethod
     def _newest(history: deque, t: float, strict: bool):
@@ -184,17 +215,11 @@ class LocalNode:
         return out
 
     def _safe_setpoint(self, t: float) -> dict:
-        """The plan's setpoint at t; a hold where the vehicle is should it ever be non-finite or off the map."""
-        sp = self.plan.setpoint_at(t)
-        p = np.asarray(sp.position, dtype=float)
-        parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
-        lo, hi = self.world.bounds_min, self.world.bounds_max
-        if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]:
-            return m.setpoint_payload(t, 0, sp, self.plan.mode)
-        self.unsafe_setpoints += 1
-        here = np.array(self._newest(self._states, t, strict=False)[0]["position"], dtype=float)
-        here[:2] = np.clip(here[:2], lo, hi)
-        return m.setpoint_payload(t, 0, Setpoint(here, np.zeros(3)), "HOLD")
+        """The plan's setpoint at t (`safe_setpoint`); counted when it had to be replaced by a hold."""
+        payload, held = safe_setpoint(self.plan, t, self.world,
+                                      lambda: self._newest(self._states, t, strict=False)[0]["position"])
+        self.unsafe_setpoints += held
+        return payload
 
     def _perceive(self, t: float, velocity) -> list[tuple[str, dict]]:
         """Perception on every scan stamped < t it has not taken, in stamp order: a perception/tracks each.
@@ -256,8 +281,11 @@ class LocalNode:
         self.scan, scan = self._newest(self._scans, t, strict=True)
         out = self._perceive(t, vs["velocity"])
         seen = self.perceived if self.scan is not None and self._perceived_msg is self.scan else None
+        # the other vehicles' newest states stamped before t (the same in replay, which feeds `peers`)
+        self._peers_used = self.peers.newest(t, True, PEER_MAX_AGE_S) if self.share_states else {}
+        tracks = (seen.moving() if seen else ()) + peer_tracks(self._peers_used, t, self.world.altitude_m)
         inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
-                               float(vs["stamp"]), scan, seen.moving() if seen else (),
+                               float(vs["stamp"]), scan, tracks,
                                seen.static_mask if seen else None, seen.free if seen else None)
         c0 = time.perf_counter()
         plan = self.core.step(inputs)

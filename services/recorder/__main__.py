@@ -68,7 +68,7 @@ def cli(argv=None) -> int:
         p.add_argument("--queue", type=int, default=200_000,
                        help="messages that may wait for the writer (default 200000, ~0.5 GB of scans at most)")
 
-    return run_service("recorder", argv, main, __doc__, extra)
+    return run_service("recorder", argv, main, __doc__, extra, fleet_main=True)  # agpf/**: every vehicle at once
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Sensor service: LiDAR scans at 10 Hz of simulated time, every obstacle's truth (DESIGN.md 4).
 
 A thin shell around `SensorNode` (node.py): it subscribes to what the node declares, feeds each message to
-its handler (a refused one is counted), and publishes what the node's tick returns.
+its handler (a refused one is counted), and publishes what the node's tick returns. In a fleet world it also
+hears every vehicle's truth (agpf/sim/truth/*): the others' bodies are in each vehicle's scan.
 """
 
 from __future__ import annotations
@@ -12,12 +13,23 @@ import threading
 from runtime.service import run_service
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
+from shared.fleet import TRUTHS, Peers
 from shared.planning.params import parse_settings, replace_from_strings
 
 
 def main(ctx) -> int:
     params = replace_from_strings(LidarParams(), parse_settings(ctx.settings), "lidar.")
-    node = SensorNode(ctx.world, params)  # the noise's seed: lidar.seed
+    lock = threading.Lock()
+    fleet = ctx.world.is_fleet
+    peers = Peers() if fleet else None  # a fleet: the other vehicles' bodies are in the scan
+    # the noise's seed: lidar.seed (each vehicle of a fleet its own stream, the first the seed as given)
+    node = SensorNode(ctx.world, params, seed=params.seed + 7919 * ctx.instance if ctx.instance else None,
+                      peers=peers, obstacle_truth=ctx.instance == 0, vid=ctx.vid)
+    if peers is not None:
+        def on_truth(key, msg):
+            with lock:
+                peers.on_message(key, msg)
+        ctx.bus.subscribe(TRUTHS, on_truth)
 
     def after(name, msg):
         """A clock tick the node took may be due for a scan."""
@@ -26,7 +38,7 @@ def main(ctx) -> int:
             ctx.t = msg["stamp"]
         return out
 
-    ctx.serve_node(node, threading.Lock(), after)
+    ctx.serve_node(node, lock, after)
     while not ctx.stop.wait(0.25):  # with a timeout: SIGTERM may land on a Zenoh thread, and a wait without
         pass                        # one would never see the handler run (it kept an orphan alive once)
     return 0

@@ -18,7 +18,7 @@ import numpy as np
 
 from shared.errors import ParameterError
 from shared.world.geometry import fcl_object
-from shared.world.model import World
+from shared.world.model import VEHICLE_RADIUS_M, World
 
 
 @dataclass(frozen=True)
@@ -134,8 +134,10 @@ class LidarSim:
             out.update(np.flatnonzero(np.all(np.abs(self._centres - c) < 1e-9, axis=1)).tolist())
         return sorted(out)
 
-    def true_ranges(self, t_s: float, position, yaw_rad: float = 0.0) -> np.ndarray:
-        """Exact range of every beam (m) before quantisation and noise; inf = no return within R_L."""
+    def true_ranges(self, t_s: float, position, yaw_rad: float = 0.0, peers=()) -> np.ndarray:
+        """Exact range of every beam (m) before quantisation and noise; inf = no return within R_L.
+
+        `peers`: the centres (x, y, z) of the other vehicles of a fleet, each a sphere of VEHICLE_RADIUS_M."""
         x, y, z = (float(v) for v in position)
         world_angles = self._angles + yaw_rad
         dx, dy = np.cos(world_angles), np.sin(world_angles)
@@ -152,13 +154,20 @@ class LidarSim:
                 r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - (z - c[2]) ** 2, 0.0))
                 hit = ray_circle(x, y, dx, dy, c[0], c[1], r)
             np.minimum(ranges, hit, out=ranges)
+        for c in peers:
+            dz = z - float(c[2])
+            if abs(dz) >= VEHICLE_RADIUS_M or math.hypot(c[0] - x, c[1] - y) > self.params.range_m + VEHICLE_RADIUS_M:
+                continue
+            np.minimum(ranges, ray_circle(x, y, dx, dy, float(c[0]), float(c[1]),
+                                          math.sqrt(VEHICLE_RADIUS_M**2 - dz**2)), out=ranges)
         ranges[ranges > self.params.range_m] = np.inf
         return ranges
 
-    def scan(self, t_s: float, position, yaw_rad: float = 0.0, rng: np.random.Generator | None = None) -> np.ndarray:
+    def scan(self, t_s: float, position, yaw_rad: float = 0.0, rng: np.random.Generator | None = None,
+             peers=()) -> np.ndarray:
         """One scan: ranges quantised to the range resolution, with optional noise and dropout (needs rng)."""
         P = self.params
-        ranges = self.true_ranges(t_s, position, yaw_rad)
+        ranges = self.true_ranges(t_s, position, yaw_rad, peers)
         if rng is not None and P.noise_std_m > 0:
             ranges = ranges + rng.normal(0.0, P.noise_std_m, ranges.shape)
         if rng is not None and P.dropout > 0:

@@ -36,8 +36,14 @@ class SensorNode:
               "agpf/sim/truth/{vid}": ("vehicle_truth", "on_vehicle_truth")}
     OUTPUTS = (SCAN, TRUTH)
 
-    def __init__(self, world, params: LidarParams | None = None, seed: int | None = None):
+    def __init__(self, world, params: LidarParams | None = None, seed: int | None = None, peers=None,
+                 obstacle_truth: bool = True, vid: str = "uav0"):
+        """`peers`: a shared.fleet.Peers of every vehicle's truth (a fleet: the others, not `vid`, are in the scan);
+        `obstacle_truth`: this node publishes agpf/sim/truth (one node of a fleet does)."""
         self.world = world
+        self.vid = vid
+        self.peers = peers
+        self.obstacle_truth = obstacle_truth
         self.params = params or LidarParams()
         self.lidar = LidarSim(world, self.params)
         self.rng = np.random.default_rng(self.params.seed if seed is None else seed)
@@ -78,13 +84,15 @@ class SensorNode:
         self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
         world_t = world_time(t, true.get("mission_start_s"))
         p = self.params
-        ranges = self.lidar.scan(world_t, np.array(true["position"], dtype=float), true["yaw_rad"], self.rng)
+        others = [msg["position"] for msg in self.peers.newest(t, False, TRUTH_AGE_S, exclude=self.vid).values()] \
+            if self.peers is not None else ()
+        ranges = self.lidar.scan(world_t, np.array(true["position"], dtype=float), true["yaw_rad"], self.rng, others)
         angles = p.beam_angles_rad()
         est = np.array(self.state["position"], dtype=float)
-        return [
-            (SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
-                                  self.state["yaw_rad"], p.range_m)),
-            (TRUTH, {"stamp": t, "obstacles": [
+        out = [(SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
+                                     self.state["yaw_rad"], p.range_m))]
+        if self.obstacle_truth:
+            out.append((TRUTH, {"stamp": t, "obstacles": [
                 {"id": o.id, "position": o.center_at(world_t).tolist(), "velocity": o.velocity_at(world_t).tolist()}
-                for o in self.world.obstacles]}),
-        ]
+                for o in self.world.obstacles]}))
+        return out

@@ -8,10 +8,15 @@ node's tick and publishes what it returns (the vehicle's truth, vehicle/state,
 agpf/sim/clock, then any events). `--set NAME=VALUE` takes the state noise
 (estimate.py's StateNoise: position_std_m, velocity_std_mps, bias_std_m, ...). `--autopilot udp:HOST:PORT` binds that port and talks to PX4
 SITL instead (PX4's offboard port is 14540).
+
+A fleet (`--vid uav0,uav1,...`) is served by one vehicle_sim: one simulated clock for every vehicle. Vehicle i
+of the world is PX4 instance i, as in PX4's multi-vehicle SITL: MAV_SYS_ID = i + 1, and with
+`--autopilot udp:HOST:PORT` its offboard port is PORT + i (14540, 14541, ...).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
@@ -19,9 +24,9 @@ import time
 import numpy as np
 
 from runtime.service import run_service
-from services.vehicle_sim.autopilot import InternalAutopilot
+from services.vehicle_sim.autopilot import AutopilotParams, InternalAutopilot, run_together
 from services.vehicle_sim.estimate import StateEstimate, StateNoise
-from services.vehicle_sim.node import VehicleNode
+from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
 from shared.planning.params import parse_settings, replace_from_strings
 
@@ -29,52 +34,76 @@ SETPOINT_PERIOD_S = 0.02
 
 
 def main(ctx) -> int:
-    world = ctx.world
+    """Every vehicle of this process on one clock: vehicle i of the world is PX4 instance i (MAV_SYS_ID i + 1;
+    PX4 SITL's offboard port 14540 + i); the internal autopilots step together in one thread."""
     noise = replace_from_strings(StateNoise(), parse_settings(ctx.settings), "state.")  # bad input: before any link
-    origin = np.array([world.start[0], world.start[1], 0.0])
     spec = ctx.args.autopilot
-    autopilot = None
-    if spec == "internal":
-        client = OffboardClient(local_port=0, origin_enu=origin)
-        autopilot = InternalAutopilot(home_enu=origin, local_port=0, remote_port=client.link.local_port)
-        pilot_thread = threading.Thread(target=autopilot.run, kwargs={"rate": ctx.rate, "stop": ctx.stop},
+    if spec != "internal":
+        _, host, port = spec.split(":")
+    vehicles, autopilots = [], []
+    lock = threading.Lock()
+    for vid in ctx.vids:
+        vctx = ctx.for_vehicle(vid)
+        world, sysid = vctx.world, vctx.instance + 1
+        origin = np.array([world.start[0], world.start[1], 0.0])
+        if spec == "internal":
+            client = OffboardClient(local_port=0, origin_enu=origin, target_system=sysid)
+            autopilots.append(InternalAutopilot(home_enu=origin, local_port=0, remote_port=client.link.local_port,
+                                                params=AutopilotParams(system_id=sysid)))
+        else:
+            client = OffboardClient(local_port=int(port) + vctx.instance, origin_enu=origin, target_system=sysid)
+        estimate = StateEstimate(dataclasses.replace(noise, seed=noise.seed + 7919 * vctx.instance))
+        node = VehicleNode(world, client, ctx.rate, estimate)
+        vehicles.append((client, node, vctx.serve_node(node, lock)))
+    clock = ctx.bus.publisher(CLOCK)
+    if autopilots:
+        pilot_thread = threading.Thread(target=run_together, args=(autopilots, ctx.rate, ctx.stop),
                                         name="autopilot", daemon=True)
         pilot_thread.start()
-    else:
-        _, host, port = spec.split(":")
-        client = OffboardClient(local_port=int(port), origin_enu=origin)
-    node = VehicleNode(world, client, ctx.rate, StateEstimate(noise))
-    lock = threading.Lock()
-    pubs = ctx.serve_node(node, lock)
     next_tick = 0.0
     try:
         while not ctx.stop.is_set():
-            client.poll(time.monotonic())
-            t = client.time_boot_s
-            if client.position is None or t + 1e-9 < next_tick:
-                client.link.wait(0.05)  # sleeps until the autopilot's next message
+            now = time.monotonic()
+            for client, _, _ in vehicles:
+                client.poll(now)
+            if any(client.position is None for client, _, _ in vehicles):
+                vehicles[0][0].link.wait(0.05)
+                continue
+            t = min(client.time_boot_s for client, _, _ in vehicles)  # every vehicle has reported time t
+            if t + 1e-9 < next_tick:
+                vehicles[0][0].link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
             ctx.t = t
             with lock:
-                out = node.tick(t)
-            # one session delivers in order: the state of tick t goes before the tick itself, so whoever acts on
-            # tick t (planner_local, sensor_sim) holds the state of t, in the live system and in a replay
-            for template, payload in out:
-                pubs[template].put(payload)
+                outs = [(pubs, node.tick(t)) for _, node, pubs in vehicles]
+            # one session delivers in order: every vehicle's state of tick t goes before the tick itself, so
+            # whoever acts on tick t (planner_local, sensor_sim) holds the states of t, live and in a replay
+            for pubs, out in outs:
+                for template, payload in out:
+                    if template not in (CLOCK, EVENT):
+                        pubs[template].put(payload)
+            clock.put(next(payload for template, payload in outs[0][1] if template == CLOCK))
+            for pubs, out in outs:
+                for template, payload in out:
+                    if template == EVENT:
+                        pubs[template].put(payload)
     finally:
         ctx.stop.set()
-        if autopilot is not None:
+        if autopilots:
             pilot_thread.join(timeout=2.0)
-            autopilot.close()
-        client.close()
+            for autopilot in autopilots:
+                autopilot.close()
+        for client, _, _ in vehicles:
+            client.close()
     return 0
 
 
 def cli(argv=None) -> int:
     return run_service("vehicle_sim", argv, main, __doc__,
                        lambda p: p.add_argument("--autopilot", default="internal",
-                                                help="internal (default) or udp:HOST:PORT for PX4 SITL"))
+                                                help="internal (default) or udp:HOST:PORT for PX4 SITL"),
+                       fleet_main=True)
 
 
 if __name__ == "__main__":

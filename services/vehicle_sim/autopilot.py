@@ -440,3 +440,20 @@ class InternalAutopilot:
 
     def close(self) -> None:
         self.link.close()
+
+
+def run_together(autopilots: list[InternalAutopilot], rate: float = 1.0, stop: threading.Event | None = None,
+                 step_s: float = 0.004) -> None:
+    """Pace several autopilots on one simulated clock at `rate` x the wall clock (a fleet: PX4 SITL instances
+    in lockstep under one simulator)."""
+    stop = stop or threading.Event()
+    wall0 = time.monotonic()
+    sim0 = autopilots[0].time_s
+    while not stop.is_set():
+        target = sim0 + rate * (time.monotonic() - wall0)
+        steps = min(int((target - autopilots[0].time_s) / step_s + 1e-9), 250)
+        if steps > 0:
+            for autopilot in autopilots:
+                autopilot.advance(steps * step_s)
+        else:
+            time.sleep(min(step_s / rate, 0.002))

@@ -9,6 +9,7 @@ stops at the last waypoint.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -136,9 +137,24 @@ class Obstacle:
         return float(self.radius)
 
 
+VEHICLE_RADIUS_M = 0.3  # each vehicle's body: the sphere the others' LiDAR sees (DESIGN.md 3)
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle of a fleet world: its id (the `<vid>` of its keys), start and goal."""
+
+    id: str
+    start: np.ndarray  # (3,) m
+    goal: np.ndarray  # (3,) m
+
+
 @dataclass(frozen=True)
 class World:
-    """A validated world: bounds, flight altitude, start, goal and obstacles."""
+    """A validated world: bounds, flight altitude, start, goal and obstacles.
+
+    `vehicles` holds every vehicle (one, `uav0`, unless the file has `vehicles`); `start` and `goal` are the
+    first one's, and `for_vehicle(vid)` is the world as that vehicle's services see it (its start and goal)."""
 
     name: str
     bounds_min: np.ndarray  # (2,) m
@@ -149,6 +165,30 @@ class World:
     obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
     description: str = ""
     document: dict | None = field(default=None, compare=False, repr=False)  # the world file it was parsed from
+    vehicles: tuple[VehicleSpec, ...] = ()
+
+    @property
+    def vids(self) -> list[str]:
+        return [v.id for v in self.vehicles] if self.vehicles else ["uav0"]
+
+    @property
+    def is_fleet(self) -> bool:
+        return len(self.vehicles) > 1
+
+    def vehicle(self, vid: str) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        if not self.vehicles:  # a world of one vehicle: whatever its id
+            return VehicleSpec(vid, self.start, self.goal)
+        raise WorldError("--vid", f"{vid!r} is not a vehicle of world {self.name!r} ({', '.join(self.vids)})")
+
+    def for_vehicle(self, vid: str) -> "World":
+        """The world of one vehicle: its own start and goal (the obstacles and the fleet are the same)."""
+        spec = self.vehicle(vid)
+        if spec.start is self.start and spec.goal is self.goal:
+            return self
+        return dataclasses.replace(self, start=spec.start, goal=spec.goal)
 
     @property
     def known_static(self) -> tuple[Obstacle, ...]:
@@ -207,7 +247,8 @@ def parse_world(doc: Any, source: str = "world") -> World:
     for axis, name in enumerate("xy"):
         if not bmin[axis] < bmax[axis]:
             raise WorldError("world.bounds", f"min {name} ({bmin[axis]}) must be below max {name} ({bmax[axis]})")
-    numbers = [*bmin, *bmax, doc["altitude"], *doc["start"], *doc["goal"]]
+    specs = _vehicles(doc)
+    numbers = [*bmin, *bmax, doc["altitude"], *[c for v in specs for c in (*v.start, *v.goal)]]
     if not all(math.isfinite(v) for v in numbers):
         raise WorldError("world", "bounds, altitude, start and goal must be finite numbers")
 
@@ -235,13 +276,47 @@ def parse_world(doc: Any, source: str = "world") -> World:
             height=float(o.get("height", 0.0)), known=bool(o.get("known", True)), motion=motion))
 
     world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
-                  start=np.array(doc["start"], dtype=float), goal=np.array(doc["goal"], dtype=float),
-                  obstacles=tuple(obstacles), description=doc.get("description", ""), document=doc)
-    for name in ("start", "goal"):
-        if not world.contains_xy(getattr(world, name)):
-            raise WorldError(f"world.{name}", f"{list(doc[name])} lies outside the bounds "
-                                              f"{list(doc['bounds']['min'])}..{list(doc['bounds']['max'])}")
+                  start=specs[0].start, goal=specs[0].goal, obstacles=tuple(obstacles),
+                  description=doc.get("description", ""), document=doc,
+                  vehicles=tuple(specs) if "vehicles" in doc else ())
+    for i, spec in enumerate(specs):
+        for name in ("start", "goal"):
+            where = f"world.vehicles[{i}].{name}" if "vehicles" in doc else f"world.{name}"
+            if not world.contains_xy(getattr(spec, name)):
+                raise WorldError(where, f"{getattr(spec, name).tolist()} lies outside the bounds "
+                                        f"{list(doc['bounds']['min'])}..{list(doc['bounds']['max'])}")
+    for name in ("start", "goal"):  # two bodies cannot start (or end) in one place
+        for i, a in enumerate(specs):
+            for b in specs[i + 1:]:
+                gap = float(np.hypot(*(getattr(a, name)[:2] - getattr(b, name)[:2])))
+                if gap < 2 * VEHICLE_RADIUS_M + MIN_VEHICLE_GAP_M:
+                    raise WorldError("world.vehicles", f"the {name}s of {a.id!r} and {b.id!r} are {gap:.2f} m "
+                                     f"apart: at least {2 * VEHICLE_RADIUS_M + MIN_VEHICLE_GAP_M:.1f} m are needed")
     return world
+
+
+MIN_VEHICLE_GAP_M = 0.4  # between two bodies at their starts and goals (landing tolerance and take-off drift)
+
+
+def _vehicles(doc: dict) -> list[VehicleSpec]:
+    """The vehicles of a document: `vehicles`, or one `uav0` from `start` and `goal` (either, not both)."""
+    if "vehicles" in doc:
+        for name in ("start", "goal"):
+            if name in doc:
+                raise WorldError(f"world.{name}", "a world with `vehicles` gives each vehicle's start and goal "
+                                                  "there: no top-level start or goal")
+        ids = [v["id"] for v in doc["vehicles"]]
+        for i, vid in enumerate(ids):
+            if vid in ids[:i]:
+                raise WorldError(f"world.vehicles[{i}].id", f"duplicate id {vid!r}")
+            if vid == "sim":
+                raise WorldError(f"world.vehicles[{i}].id", "'sim' is taken by agpf/sim/... keys")
+        return [VehicleSpec(v["id"], np.array(v["start"], dtype=float), np.array(v["goal"], dtype=float))
+                for v in doc["vehicles"]]
+    for name in ("start", "goal"):
+        if name not in doc:
+            raise WorldError("world", f"missing required field {name!r} (or `vehicles`)")
+    return [VehicleSpec("uav0", np.array(doc["start"], dtype=float), np.array(doc["goal"], dtype=float))]
 
 
 def load_world(path_or_name: str | Path) -> World:

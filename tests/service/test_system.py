@@ -79,8 +79,10 @@ def test_agpf_sim_and_agpf_up_fly_one_mission_loop(map3_run, tmp_path):
     transient = {"HOLD", "RETURN"}
     assert {mode for _, mode in result["mode_changes"]} - transient == \
         {mode for _, mode in sim["mode_changes"]} - transient, (result["mode_changes"], sim["mode_changes"])
-    for key in ("path_length_m", "sim_time_s"):
-        assert abs(result[key] - sim[key]) / sim[key] < 0.05, (key, result[key], sim[key])
+    # the length within 5 %; the time within 10 %: at rate 5 on two cores agpf up's mission took 17.0-18.2 s
+    # against the sim's 16.9 s (base commit 3aff6a7 and after, issue 16's note): cycles late under load
+    for key, tol in (("path_length_m", 0.05), ("sim_time_s", 0.10)):
+        assert abs(result[key] - sim[key]) / sim[key] < tol, (key, result[key], sim[key])
     topics = [{t for t, *_ in read_messages(f)} for f in (result["record"], tmp_path / "sim.mcap")]
     assert topics[0] == topics[1], topics[0] ^ topics[1]
     for service in ("planner_local", "planner_global"):

@@ -1,0 +1,103 @@
+"""A fleet over Zenoh: `agpf up --world swap4` flies four vehicles with one process per service (planner_local
+as workers); the recording replays exactly per vehicle; two linked routers carry one fleet, with two
+vehicles' planners on the second router."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+
+from runtime.bus import ZenohBus, zenoh_config
+from runtime.mcap_io import read_messages
+from tests.harness import ROOT, RUNNING, free_port, run_cli
+
+
+def assert_all_landed(result):
+    assert result["reason"] == "landed at the goal", result["reason"]
+    assert result["reached_goal"] and not result["collided"]
+    assert set(result["vehicles"]) == {"uav0", "uav1", "uav2", "uav3"}
+    assert all(v["reached_goal"] and not v["collided"] for v in result["vehicles"].values()), result["vehicles"]
+    assert result["min_separation_m"] > 0
+
+
+def assert_replays_per_vehicle(record):
+    for service in ("planner_local", "planner_global"):
+        code, summary, err = run_cli("replay", record, "--check", "--service", service)
+        assert code == 0, err[-3000:]
+        assert summary["identical"] and set(summary["vehicles"]) == {"uav0", "uav1", "uav2", "uav3"}
+        assert all(s["outputs_compared"] > 0 for s in summary["vehicles"].values())
+
+
+def test_up_flies_swap4_and_every_vehicle_replays(tmp_path):
+    port = free_port()
+    record = tmp_path / "f.mcap"
+    code, result, err = run_cli("up", "--world", "swap4", "--rate", "1", "--listen", f"tcp/127.0.0.1:{port}",
+                                "--timeout", "150", "--record", record)
+    assert code == 0, err[-3000:]
+    assert_all_landed(result)
+    services = result["services"]
+    # one process per service for the fleet; planner_local as workers (one per core, here two)
+    assert services["vehicle_sim"]["vids"] == services["sensor_sim"]["vids"] == ["uav0", "uav1", "uav2", "uav3"]
+    workers = [s for name, s in services.items() if name.startswith("planner_local")]
+    assert sorted(v for w in workers for v in w["vids"]) == ["uav0", "uav1", "uav2", "uav3"]
+    assert all(s["restarts"] == 0 for s in services.values())
+    topics = {t for t, *_ in read_messages(record)}
+    for vid in ("uav0", "uav1", "uav2", "uav3"):
+        assert {f"agpf/{vid}/plan/local", f"agpf/{vid}/vehicle/state", f"agpf/sim/truth/{vid}",
+                f"foxglove/{vid}/markers"} <= topics
+    assert_replays_per_vehicle(record)
+
+
+def _wait_listening(port: int, proc, timeout_s: float = 30.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        assert proc.poll() is None, "agpf up ended before its router came up"
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise AssertionError("the first router did not come up")
+
+
+def _start(argv, log_path):
+    with open(log_path, "wb") as err:  # the child has its own copy of the descriptor
+        proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=err)
+    RUNNING.append(proc)
+    return proc
+
+
+def test_two_linked_routers_carry_one_fleet(tmp_path):
+    """Router A: `agpf up` (the simulator, the recorder, uav0's and uav1's planners). Router B, linked to A:
+    uav2's and uav3's planners, and a subscriber (as agpf echo) that hears every vehicle."""
+    a, b = free_port(), free_port()
+    record = tmp_path / "two.mcap"
+    up = _start(["-m", "agpf.cli", "up", "--world", "swap4", "--rate", "1", "--listen", f"tcp/127.0.0.1:{a}",
+                 "--elsewhere", "uav2,uav3", "--timeout", "150", "--record", str(record)], tmp_path / "up.err")
+    _wait_listening(a, up)
+    router = _start(["-m", "agpf.cli", "router", "--listen", f"tcp/127.0.0.1:{b}", "--connect",
+                     f"tcp/127.0.0.1:{a}"], tmp_path / "router.err")
+    _wait_listening(b, router)
+    planners = [_start(["-m", f"services.{name}", "--world", "swap4", "--vid", "uav2,uav3", "--connect",
+                        f"tcp/127.0.0.1:{b}", "--rate", "1"], tmp_path / f"{name}.err")
+                for name in ("planner_global", "planner_local")]
+    heard = set()
+    echo = ZenohBus(zenoh_config("client", connect=[f"tcp/127.0.0.1:{b}"]))
+    echo.subscribe("agpf/*/plan/local", lambda key, msg: heard.add(key.split("/")[1]))
+    try:
+        stdout, _ = up.communicate(timeout=240)
+    finally:
+        echo.close()
+        for proc in planners + [router]:
+            proc.terminate()
+            proc.communicate(timeout=10)
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    err = (tmp_path / "up.err").read_text()
+    assert up.returncode == 0, err[-3000:]
+    assert_all_landed(result)
+    assert not any(name.startswith("planner") and set(s["vids"]) & {"uav2", "uav3"}
+                   for name, s in result["services"].items())  # those planned on router B
+    assert heard == {"uav0", "uav1", "uav2", "uav3"}  # router B's subscriber hears router A's vehicles too
+    topics = {t for t, *_ in read_messages(record)}  # router A's recorder, router B's plans
+    assert {f"agpf/{v}/plan/local" for v in ("uav0", "uav1", "uav2", "uav3")} <= topics
+    assert_replays_per_vehicle(record)
