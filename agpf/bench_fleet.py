@@ -139,7 +139,9 @@ def fly(n: int, rate: float, timeout_s: float, workers: int | None = None) -> di
     return row
 
 
-def bench_fleet(sizes=(1, 2, 4, 8, 12), rates=(1.0, 2.0), timeout_s: float = 150.0) -> dict:
+def bench_fleet(sizes=(1, 4, 8, 12, 16), rates=(1.0,), timeout_s: float = 90.0) -> dict:
+    """Each size at each rate, each flight at most timeout_s of wall time (enough to measure; a large fleet's
+    mission takes longer: `reached` says how many were at their goals by then)."""
     rows = []
     for rate in rates:
         for n in sizes:

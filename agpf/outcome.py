@@ -95,6 +95,8 @@ class SimRun:
     u_series: np.ndarray  # (K, 2) t, U_DO at the vehicle (nan when no track)
     cycles: list = field(default_factory=list)  # (mode, wall seconds) of every planner cycle
     replaced_paths: list = field(default_factory=list)  # (world t replaced, path) of each global path replaced
+    fleet_trajectories: dict = field(default_factory=dict)  # a fleet: vid -> (K, 4) t, x, y, z of each vehicle
+    separation_series: np.ndarray | None = None  # a fleet: (K, 2) clock t, closest two bodies' gap (m)
 
 
 class MissionOutcome:
@@ -372,6 +374,7 @@ class FleetOutcome:
         self.min_separation = math.inf
         self.closest: list | None = None  # [clock t, vid, vid] of the closest approach
         self.contacts: list[list] = []  # [clock t, vid, vid, separation] of each pair's first contact
+        self.separation: dict[float, float] = {}  # clock t (ms) -> the closest two bodies' gap at that tick
 
     def subscribe(self, bus) -> None:
         for mission in self.missions.values():
@@ -392,6 +395,8 @@ class FleetOutcome:
                     continue
                 q = np.array(m["position"], dtype=float) + np.array(m["velocity"], dtype=float) * (t - m["stamp"])
                 gap = float(np.linalg.norm(p - q)) - 2 * self.radius_m
+                tick = round(t, 3)
+                self.separation[tick] = min(self.separation.get(tick, math.inf), gap)
                 if gap < self.min_separation:
                     self.min_separation, self.closest = gap, [t, *sorted((vid, other))]
                 pair = sorted((vid, other))
@@ -437,6 +442,16 @@ class FleetOutcome:
         }
 
 
+    def run(self, result: dict) -> SimRun:
+        """The first vehicle's series (SimRun), with every vehicle's trajectory and the separation over time."""
+        first = next(iter(self.missions.values())).run(result)
+        if self.world.vehicles:
+            first.fleet_trajectories = {vid: m.trajectory_array() for vid, m in self.missions.items()}
+            with self.lock:
+                first.separation_series = np.array(sorted(self.separation.items()), dtype=float).reshape(-1, 2)
+        return first
+
+
 FLEET_KEYS = ("reached_goal", "collided", "min_clearance_m", "path_length_m", "sim_time_s", "landed_at", "goal",
               "max_speed_mps", "collision_t_s", "replans", "modes", "planner_cycle_ms")
 
@@ -450,4 +465,18 @@ def outcome_of_recording(messages, world: World, radius_m: float = 0.3) -> Missi
         handler = handlers.get(r.key)
         if handler is not None:
             handler(r.key, r.msg)
+    return out
+
+
+def fleet_of_recording(messages, world: World, radius_m: float = 0.3) -> FleetOutcome:
+    """Feed a fleet's recording (in log order) to a FleetOutcome: every vehicle's outcome and their separation."""
+    out = FleetOutcome(world, world.vids, radius_m)
+    handlers = {template.format(vid=vid): getattr(mission, h) for vid, mission in out.missions.items()
+                for template, h in MissionOutcome.INPUTS.items()}
+    for r in messages:
+        handler = handlers.get(r.key)
+        if handler is not None:
+            handler(r.key, r.msg)
+        if r.key.startswith("agpf/sim/truth/"):
+            out.on_truth(r.key, r.msg)
     return out

@@ -104,6 +104,9 @@ def plot_sim(world, run, path: Path) -> None:
     the vehicle-obstacle distance against the collision threshold and U_DO at the
     vehicle; otherwise the distance to the global path over time.
     """
+    if run.fleet_trajectories:
+        plot_fleet(world, run, path)
+        return
     res = run.result
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
     alt = world.altitude_m
@@ -182,6 +185,51 @@ def plot_sim(world, run, path: Path) -> None:
     save(fig, path)
 
 
+def plot_fleet(world, run, path: Path) -> None:
+    """A fleet's flight (`agpf sim --plot` on a world with vehicles): every vehicle's trajectory with its start,
+    goal and a dot every 5 s of its flight; right, the gap between the two closest bodies over time."""
+    res = run.result
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
+    for o in world.obstacles:
+        ax.add_patch(_section_patch(o, world.altitude_m, o.center, color="0.35" if o.known else "#e45756",
+                                    alpha=1.0 if o.known else 0.85))
+    colors = plt.get_cmap("tab10")
+    for k, spec in enumerate(world.vehicles):
+        c = colors(k % 10)
+        traj = run.fleet_trajectories.get(spec.id, np.zeros((0, 4)))
+        v = res["vehicles"].get(spec.id, {})
+        ax.plot(*spec.start[:2], "o", color=c, mec="k", ms=7)
+        ax.plot(*spec.goal[:2], "X", color=c, mec="k", ms=8)
+        if len(traj):
+            ax.plot(traj[:, 1], traj[:, 2], "-", color=c, lw=1.6,
+                    label=f"{spec.id}: {'goal' if v.get('reached_goal') else 'NOT at goal'}, "
+                          f"{v.get('path_length_m', 0):.1f} m, {v.get('sim_time_s', 0):.0f} s"
+                          + (", COLLIDED" if v.get("collided") else ""))
+            marks = traj[np.searchsorted(traj[:, 0], np.arange(0.0, traj[-1, 0], 5.0))[1:].clip(0, len(traj) - 1)]
+            ax.plot(marks[:, 1], marks[:, 2], ".", color=c, ms=6)
+    if res.get("closest_approach"):
+        t, a, b = res["closest_approach"]
+        ax.set_title(f"{world.name}: {len(world.vehicles)} vehicles, closest approach {res['min_separation_m']:.2f} m "
+                     f"({a}, {b}; t = {t:.1f} s)", fontsize=10)
+    ax.set_xlim(world.bounds_min[0], world.bounds_max[0])
+    ax.set_ylim(world.bounds_min[1], world.bounds_max[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    ax.legend(fontsize=7, loc="upper right")
+    sep = run.separation_series
+    if sep is not None and len(sep):
+        ax2.plot(sep[:, 0], sep[:, 1], "-", color="#1f77b4", lw=1.2, label="closest two bodies (surface gap)")
+        ax2.axhline(0.0, color="#e45756", lw=1, ls="--", label="contact")
+        ax2.set_ylim(min(-0.2, float(sep[:, 1].min()) - 0.2), min(float(sep[:, 1].max()) + 0.5, 8.0))
+    ax2.set_xlabel("sim time (s, from boot)")
+    ax2.set_ylabel("gap between the two closest vehicles (m)")
+    ax2.set_title("dots: every 5 s of each vehicle's flight (left)", fontsize=9)
+    ax2.legend(fontsize=8)
+    ax2.grid(alpha=0.3)
+    save(fig, path)
+
+
 def plot_speed(world, run, path: Path, near_time_s: float, vehicle_radius_m: float, open_speed_mps: float,
                cruise_mps: float) -> None:
     """Speed against clearance along a flight, with the safety envelope's limits (`agpf sim --speed-plot`)."""
@@ -248,7 +296,7 @@ def _modes_at(mode_changes, times) -> list[str]:
 def plot_recording(mcap_path: Path, png: Path) -> dict:
     """Draw a recorded flight (`agpf up --record`, `agpf sim --record`) as `agpf sim --plot` draws one: the
     mission's outcome computed from the recording (agpf/outcome.py) on the recorded world."""
-    from agpf.outcome import outcome_of_recording
+    from agpf.outcome import fleet_of_recording, outcome_of_recording
     from agpf.replay import load_recording, world_of
     from runtime.mcap_io import read_world
     from shared.errors import InputError
@@ -262,12 +310,17 @@ def plot_recording(mcap_path: Path, png: Path) -> dict:
         world = parse_world(doc) if doc is not None else world_of(messages)
     except InputError as exc:
         raise ValueError(f"{mcap_path}: {exc}") from None
-    outcome = outcome_of_recording(messages, world)
-    if not len(outcome.trajectory_array()):
+    if world.vehicles:  # a fleet: every vehicle
+        outcome = fleet_of_recording(messages, world)
+        empty = not any(len(m.trajectory_array()) for m in outcome.missions.values())
+    else:
+        outcome = outcome_of_recording(messages, world)
+        empty = not len(outcome.trajectory_array())
+    if empty:
         raise ValueError(f"{mcap_path}: no vehicle/state of a flight to draw")
     plans = [r for r in messages if r.key.endswith("/plan/local")]
     planner = parse_settings(plans[0].msg.get("settings", [])).get("planner", "agpf") if plans else "agpf"
-    result = {**outcome.result(world.goal), "planner": planner}
+    result = {**(outcome.result() if world.vehicles else outcome.result(world.goal)), "planner": planner}
     plot_sim(world, outcome.run(result), png)
     return {"world": world.name, "states": int(sum(r.key.endswith("/vehicle/state") for r in messages)),
             "plans": len(plans), "mode_changes": result["mode_changes"], "reached_goal": result["reached_goal"],

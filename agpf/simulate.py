@@ -13,8 +13,13 @@ state, exactly as the services do. The mission goal is put on mission/goal
 once the vehicle reports, as the supervisor does. Nothing waits for the wall
 clock: it runs as fast as the CPU allows.
 
-The outcome is `agpf.outcome.MissionOutcome`, as for `agpf up`; `--record`
+The outcome is `agpf.outcome.FleetOutcome` (one MissionOutcome per vehicle), as for `agpf up`; `--record`
 writes every message to MCAP like the recorder (log time = sim time).
+
+A fleet world (`vehicles`) puts every vehicle's nodes on the one bus: their autopilots step in lockstep on one
+clock (each tick: every vehicle's truth and state, then one agpf/sim/clock, then the events), vehicle i's
+autopilot is MAVLink system i + 1, each sensor node sees the others' bodies (their truths), and each
+planner_local node hears the others' states (fleet.share_states).
 """
 
 from __future__ import annotations
@@ -305,7 +310,7 @@ def run_sim(world: World, planner: str = "agpf", settings: Settings | None = Non
     result.update(reason=reason, wall_s=wall, planner=planner, world=world.name, plan_rate_hz=S.sim.plan_rate_hz,
                   sim_clock_s=system.t, perception_ms=latency_summary(system.local.perception_ms),
                   mission_wall_s=(ended or time.perf_counter()) - began if began is not None else None)
-    return system.outcome.run(result)
+    return system.fleet.run(result)
 
 
 @contextlib.contextmanager

@@ -30,8 +30,8 @@ def cmd_bench(args) -> int:
     elif args.what == "fleet":
         from agpf.bench_fleet import bench_fleet
         try:
-            sizes = tuple(int(v) for v in (args.vehicles or "1,2,4,8,12").split(","))
-            rates = tuple(float(v) for v in (args.rates or "1,2").split(","))
+            sizes = tuple(int(v) for v in (args.vehicles or "1,4,8,12,16").split(","))
+            rates = tuple(float(v) for v in (args.rates or "1").split(","))
         except ValueError:
             raise InputError("--vehicles/--rates", "numbers separated by commas, e.g. --vehicles 2,4,8 --rates 1")
         if not all(1 <= n <= 64 for n in sizes) or not all(r > 0 for r in rates):
@@ -86,13 +86,13 @@ def register(sub) -> None:
     p.add_argument("--speeds", metavar="V,V,...", help="speed: the cruise speeds (m/s; default 1,2,3,5)")
     p.add_argument("--world", help="view: the world flown (default dyn1)")
     p.add_argument("--plot", help="view: draw what the client received into this PNG")
-    p.add_argument("--vehicles", metavar="N,N,...", help="fleet: the fleet sizes (default 1,2,4,8,12)")
+    p.add_argument("--vehicles", metavar="N,N,...", help="fleet: the fleet sizes (default 1,4,8,12,16)")
     p.add_argument("--fleet-suite", dest="suite_fleet", action="store_true",
                    help="fleet: the seeded suite instead (agpf sim: --n runs per world, default 20, seeds from "
                         "--seed, default 0)")
     p.add_argument("--worlds", metavar="W,W", help="fleet --fleet-suite: the fleet worlds (default swap4,cross8)")
     p.add_argument("--share-states", choices=["both", "true", "false"], default="both",
                    help="fleet --fleet-suite: fly with the others' states shared, LiDAR only, or both (default)")
-    p.add_argument("--rates", metavar="R,R,...", help="fleet: the rates (default 1,2)")
+    p.add_argument("--rates", metavar="R,R,...", help="fleet: the rates (default 1)")
     p.add_argument("--cycles", type=int, default=1000, help="pipeline: measured cycles (default 1000)")
     p.set_defaults(func=cmd_bench)

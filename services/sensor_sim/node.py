@@ -14,6 +14,9 @@ scenario, and a restarted sensor_sim keeps the world's time.
 
 There are no tracks here: moving obstacles are what planner_local's perception
 makes of the scans (services/planner_local/perception.py).
+
+In a fleet, the other vehicles' bodies are in the scan: spheres of VEHICLE_RADIUS_M at their true poses
+(`peers`: their agpf/sim/truth/<vid> within TRUTH_AGE_S of the tick), ray-cast as the obstacles are.
 """
 
 from __future__ import annotations

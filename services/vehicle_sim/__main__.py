@@ -71,7 +71,10 @@ def main(ctx) -> int:
                 continue
             t = min(client.time_boot_s for client, _, _ in vehicles)  # every vehicle has reported time t
             if t + 1e-9 < next_tick:
-                vehicles[0][0].link.wait(0.05)  # sleeps until the autopilot's next message
+                if max(client.time_boot_s for client, _, _ in vehicles) + 1e-9 >= next_tick:
+                    time.sleep(0.001)  # the others' messages of this instant are on their way (lockstep)
+                else:
+                    vehicles[0][0].link.wait(0.05)  # sleeps until the autopilot's next message
                 continue
             next_tick = t + SETPOINT_PERIOD_S
             ctx.t = t

@@ -58,3 +58,21 @@ def test_fleet_settings_are_checked():
     for bad in ("fleet.share_states=maybe", "fleet.nonsense=1"):
         with pytest.raises(ParameterError):
             Settings.from_list([bad])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("world_name, share, seeds", [("swap4", True, range(100, 105)),
+                                                      ("swap4", False, range(100, 105)),
+                                                      ("cross8", True, range(100, 102))])
+def test_seeded_fleets_with_noise_and_jittered_starts_all_land_apart(world_name, share, seeds):
+    """A few runs of `agpf bench fleet --fleet-suite` (seeds apart from the benchmark's 0-19): realistic noise,
+    every start and goal jittered by up to 0.5 m, the others' states shared or the LiDAR alone."""
+    from agpf.bench_fleet import jittered
+    from shared.world.model import parse_world, world_document
+
+    for seed in seeds:
+        world = parse_world(jittered(world_document(world_name), seed))
+        settings = Settings.from_list(["noise=realistic", f"sim.seed={seed}",
+                                       f"fleet.share_states={'true' if share else 'false'}"])
+        res = run_sim(world, "agpf", settings).result
+        assert_fleet_landed(res, world)

@@ -2,7 +2,6 @@
 as workers); the recording replays exactly per vehicle; two linked routers carry one fleet, with two
 vehicles' planners on the second router."""
 
-import json
 import socket
 import subprocess
 import sys
@@ -10,7 +9,7 @@ import time
 
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.mcap_io import read_messages
-from tests.harness import ROOT, RUNNING, free_port, run_cli
+from tests.harness import ROOT, RUNNING, Mission, free_port, run_cli
 
 
 def assert_all_landed(result):
@@ -52,12 +51,12 @@ def test_up_flies_swap4_and_every_vehicle_replays(tmp_path):
 def _wait_listening(port: int, proc, timeout_s: float = 30.0) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        assert proc.poll() is None, "agpf up ended before its router came up"
+        assert proc.poll() is None, "the router exited"
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return
         time.sleep(0.1)
-    raise AssertionError("the first router did not come up")
+    raise AssertionError("the second router did not come up")
 
 
 def _start(argv, log_path):
@@ -70,13 +69,10 @@ def _start(argv, log_path):
 def test_two_linked_routers_carry_one_fleet(tmp_path):
     """Router A: `agpf up` (the simulator, the recorder, uav0's and uav1's planners). Router B, linked to A:
     uav2's and uav3's planners, and a subscriber (as agpf echo) that hears every vehicle."""
-    a, b = free_port(), free_port()
-    record = tmp_path / "two.mcap"
-    up = _start(["-m", "agpf.cli", "up", "--world", "swap4", "--rate", "1", "--listen", f"tcp/127.0.0.1:{a}",
-                 "--elsewhere", "uav2,uav3", "--timeout", "150", "--record", str(record)], tmp_path / "up.err")
-    _wait_listening(a, up)
-    router = _start(["-m", "agpf.cli", "router", "--listen", f"tcp/127.0.0.1:{b}", "--connect",
-                     f"tcp/127.0.0.1:{a}"], tmp_path / "router.err")
+    mission = Mission(tmp_path, "swap4", rate=1.0, extra=["--elsewhere", "uav2,uav3"])  # waits for router A
+    b = free_port()
+    router = _start(["-m", "agpf.cli", "router", "--listen", f"tcp/127.0.0.1:{b}", "--connect", mission.endpoint],
+                    tmp_path / "router.err")
     _wait_listening(b, router)
     planners = [_start(["-m", f"services.{name}", "--world", "swap4", "--vid", "uav2,uav3", "--connect",
                         f"tcp/127.0.0.1:{b}", "--rate", "1"], tmp_path / f"{name}.err")
@@ -85,19 +81,17 @@ def test_two_linked_routers_carry_one_fleet(tmp_path):
     echo = ZenohBus(zenoh_config("client", connect=[f"tcp/127.0.0.1:{b}"]))
     echo.subscribe("agpf/*/plan/local", lambda key, msg: heard.add(key.split("/")[1]))
     try:
-        stdout, _ = up.communicate(timeout=240)
+        code, result = mission.result(timeout_s=240)
     finally:
         echo.close()
         for proc in planners + [router]:
             proc.terminate()
             proc.communicate(timeout=10)
-    result = json.loads(stdout.decode().strip().splitlines()[-1])
-    err = (tmp_path / "up.err").read_text()
-    assert up.returncode == 0, err[-3000:]
+    assert code == 0, mission.err_path.read_text()[-3000:]
     assert_all_landed(result)
     assert not any(name.startswith("planner") and set(s["vids"]) & {"uav2", "uav3"}
                    for name, s in result["services"].items())  # those planned on router B
     assert heard == {"uav0", "uav1", "uav2", "uav3"}  # router B's subscriber hears router A's vehicles too
-    topics = {t for t, *_ in read_messages(record)}  # router A's recorder, router B's plans
+    topics = {t for t, *_ in read_messages(mission.record)}  # router A's recorder, router B's plans
     assert {f"agpf/{v}/plan/local" for v in ("uav0", "uav1", "uav2", "uav3")} <= topics
-    assert_replays_per_vehicle(record)
+    assert_replays_per_vehicle(mission.record)

@@ -131,6 +131,9 @@ def test_compose_file_matches_what_the_supervisor_runs():
     for name, spec in services.items():
         assert doc["services"][name]["command"][:3] == ["python", "-m", spec["module"]]
         assert (ROOT / spec["module"].replace(".", "/") / "__main__.py").is_file()
+    # a fleet's second planner_local worker: the same service, only with the `fleet` profile
+    worker = doc["services"]["planner_local_2"]
+    assert worker["profiles"] == ["fleet"] and worker["command"][:3] == ["python", "-m", "services.planner_local"]
 
 
 def test_recorder_killed_with_sigkill_leaves_a_readable_file(tmp_path):

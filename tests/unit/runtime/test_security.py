@@ -101,10 +101,10 @@ def test_defaults_listen_on_loopback_only():
         assert "listen=" not in code and "--listen" not in code and '"router"' not in code, path  # clients only
     from agpf.cli import build_parser
 
-    for command in (["up", "--scenario", "map3"], ["echo", "agpf/**"], ["goal", "1,1"]):
+    for command in (["up", "--scenario", "map3"], ["echo", "agpf/**"], ["goal", "1,1"], ["router"]):
         args = build_parser().parse_args(command)
         assert getattr(args, "listen", None) in (None, "tcp/127.0.0.1:7447")
-        assert getattr(args, "connect", "tcp/127.0.0.1:7447") == "tcp/127.0.0.1:7447"
+        assert getattr(args, "connect", None) in (None, "tcp/127.0.0.1:7447")  # router: links to none by default
 
 
 def _make_certs(d: Path) -> None:
@@ -153,6 +153,40 @@ def test_the_shipped_tls_configs_carry_messages_and_refuse_a_client_without_cert
             ZenohBus(zenoh_config(config_file=bare))
     finally:
         router.close()
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl makes the test certificates")
+def test_the_shipped_linked_router_config_carries_messages_between_two_routers_over_tls(tmp_path):
+    """Two hosts' routers (tls-router.json5, tls-router-linked.json5 on two loopback ports), a client on each: a
+    message put on one router's client reaches the other's."""
+    _make_certs(tmp_path)
+    a_port, b_port = free_port(), free_port()
+
+    def config(name: str, out: str, **replace) -> Path:
+        text = (ROOT / "config" / "zenoh" / name).read_text().replace("/etc/agpf/tls", str(tmp_path))
+        for old, new in replace.items():
+            text = text.replace(old, new)
+        (tmp_path / out).write_text(text)
+        return tmp_path / out
+
+    router_a = ZenohBus(zenoh_config(config_file=config("tls-router.json5", "a.json5", **{
+        "tls/0.0.0.0:7447": f"tls/127.0.0.1:{a_port}"})))
+    router_b = ZenohBus(zenoh_config(config_file=config("tls-router-linked.json5", "b.json5", **{
+        "tls/0.0.0.0:7447": f"tls/127.0.0.1:{b_port}", "tls/host-a.example:7447": f"tls/localhost:{a_port}"})))
+    try:
+        on_a = ZenohBus(zenoh_config(config_file=config("tls-client.json5", "ca.json5", **{
+            "tls/hub.example:7447": f"tls/localhost:{a_port}"})))
+        on_b = ZenohBus(zenoh_config(config_file=config("tls-client.json5", "cb.json5", **{
+            "tls/hub.example:7447": f"tls/localhost:{b_port}"})))
+        try:
+            assert _heard(on_a, "agpf/uav2/plan/local", lambda: on_b.put_raw("agpf/uav2/plan/local", b"{}"))
+            assert _heard(on_b, "agpf/uav0/vehicle/state", lambda: on_a.put_raw("agpf/uav0/vehicle/state", b"{}"))
+        finally:
+            on_a.close()
+            on_b.close()
+    finally:
+        router_b.close()
+        router_a.close()
 
 
 def test_a_tool_cannot_put_events_so_it_cannot_forge_goal_reached(secured):
