@@ -51,6 +51,8 @@ bench: setup
 	$(BIN)/agpf bench perception --n 20
 	$(BIN)/agpf bench pipeline
 	$(BIN)/agpf bench view
+	$(BIN)/agpf bench fleet
+	$(BIN)/agpf bench fleet --fleet-suite --n 20
 
 # Refresh the golden recordings of tests/replay/test_replay.py ON PURPOSE, after a change that is meant to alter the
 # planners' outputs (then commit them with a message that says what changed and why).

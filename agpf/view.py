@@ -83,6 +83,10 @@ class FoxgloveView:
         self._last_time_ns = 0
         if vid is not None:
             self.declare_vehicle(vid)
+        elif isinstance(world, dict) and isinstance(world.get("vehicles"), list):  # a fleet: every vehicle's now
+            for spec in world["vehicles"]:
+                if isinstance(spec, dict) and isinstance(spec.get("id"), str):
+                    self.declare_vehicle(spec["id"])
 
     def declare_vehicle(self, vid: str) -> None:
         """Advertise every key of a vehicle (shared.messages.KEYS) and its Foxglove channels now.

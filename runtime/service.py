@@ -44,7 +44,6 @@ class ServiceContext:
     bus: ZenohBus
     stop: threading.Event
     args: argparse.Namespace
-    world_all: World | None = None  # the whole world (a fleet's: every vehicle), whichever vehicle this serves
 
     health: object = None  # the liveliness tokens, once declared
     t: float = 0.0  # the service's sim time (the latest tick it accepted): the stamp of its own events
@@ -165,8 +164,7 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
         threading.Thread(target=_exit_with_parent, args=(stop, int(parent)), name="parent", daemon=True).start()
     conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
     bus = ZenohBus(conf)
-    ctx = ServiceContext(name, world.for_vehicle(vids[0]), vids[0], args.rate, args.set, bus, stop, args, world,
-                         vids=vids)
+    ctx = ServiceContext(name, world.for_vehicle(vids[0]), vids[0], args.rate, args.set, bus, stop, args, vids=vids)
     reporter = threading.Thread(target=_report_rejections, args=(ctx,), name="rejections", daemon=True)
     try:
         if fleet_main or len(vids) == 1:
@@ -199,12 +197,12 @@ def _per_vehicle(ctx: ServiceContext, vids: list[str], main, ready_in_main: bool
             failure.append(exc)
             ctx.stop.set()
 
-    threads = [threading.Thread(target=serve, args=(ctx.for_vehicle(vid),), name=f"vehicle-{vid}", daemon=True)
-               for vid in vids]
+    vctxs = [ctx.for_vehicle(vid) for vid in vids]
+    threads = [threading.Thread(target=serve, args=(v,), name=f"vehicle-{v.vid}", daemon=True) for v in vctxs]
     for th in threads:
         th.start()
     while not ctx.stop.wait(0.25) and all(th.is_alive() for th in threads):
-        pass
+        ctx.t = max(v.t for v in vctxs)  # the process's sim time: the stamp of its REJECTED events
     ctx.stop.set()
     for th in threads:
         th.join(timeout=5.0)

@@ -75,10 +75,12 @@ class Peers:
         return dict(sorted(out.items()))
 
 
-def peer_tracks(states: dict[str, dict], t: float, altitude_m: float) -> tuple[Track, ...]:
+def peer_tracks(states: dict[str, dict], t: float, altitude_m: float, here_xy=None,
+                range_m: float = np.inf) -> tuple[Track, ...]:
     """The other vehicles as moving tracks: each state's position carried forward to t by its velocity.
 
-    A peer on the ground (below half the altitude) is none: it is not in the flight plane."""
+    A peer on the ground (below half the altitude) is none: it is not in the flight plane. Nor is one farther
+    than `range_m` from `here_xy`: the local planner plans within its LiDAR's range (R_L), for the others too."""
     out = []
     for vid, msg in states.items():
         p = np.array(msg["position"], dtype=float)
@@ -86,5 +88,8 @@ def peer_tracks(states: dict[str, dict], t: float, altitude_m: float) -> tuple[T
             continue
         v = np.array(msg["velocity"][:2], dtype=float)
         age = max(t - float(msg["stamp"]), 0.0)
-        out.append(Track(f"peer:{vid}", p[:2] + v * age, v, VEHICLE_RADIUS_M, None, True))
+        xy = p[:2] + v * age
+        if here_xy is not None and np.hypot(*(xy - np.asarray(here_xy, dtype=float)[:2])) > range_m:
+            continue
+        out.append(Track(f"peer:{vid}", xy, v, VEHICLE_RADIUS_M, None, True))
     return tuple(out)

@@ -283,7 +283,8 @@ class LocalNode:
         seen = self.perceived if self.scan is not None and self._perceived_msg is self.scan else None
         # the other vehicles' newest states stamped before t (the same in replay, which feeds `peers`)
         self._peers_used = self.peers.newest(t, True, PEER_MAX_AGE_S) if self.share_states else {}
-        tracks = (seen.moving() if seen else ()) + peer_tracks(self._peers_used, t, self.world.altitude_m)
+        tracks = (seen.moving() if seen else ()) + peer_tracks(self._peers_used, t, self.world.altitude_m,
+                                                               vs["position"], self.core.params.lidar_range_m)
         inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
                                float(vs["stamp"]), scan, tracks,
                                seen.static_mask if seen else None, seen.free if seen else None)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from runtime.bus import ZenohBus, zenoh_config
 from runtime.mcap_io import read_messages
 from tests.harness import ROOT, RUNNING, Mission, free_port, run_cli
@@ -28,6 +30,7 @@ def assert_replays_per_vehicle(record):
         assert all(s["outputs_compared"] > 0 for s in summary["vehicles"].values())
 
 
+@pytest.mark.slow  # make test flies swap4 through agpf up in the two-router test below
 def test_up_flies_swap4_and_every_vehicle_replays(tmp_path):
     port = free_port()
     record = tmp_path / "f.mcap"
@@ -89,8 +92,13 @@ def test_two_linked_routers_carry_one_fleet(tmp_path):
             proc.communicate(timeout=10)
     assert code == 0, mission.err_path.read_text()[-3000:]
     assert_all_landed(result)
+    services = result["services"]
     assert not any(name.startswith("planner") and set(s["vids"]) & {"uav2", "uav3"}
-                   for name, s in result["services"].items())  # those planned on router B
+                   for name, s in services.items())  # those planned on router B
+    # the simulator serves every vehicle from one process; planner_local's two workers share uav0 and uav1
+    assert services["vehicle_sim"]["vids"] == services["sensor_sim"]["vids"] == ["uav0", "uav1", "uav2", "uav3"]
+    assert sorted(v for name, s in services.items() if name.startswith("planner_local") for v in s["vids"]) \
+        == ["uav0", "uav1"]
     assert heard == {"uav0", "uav1", "uav2", "uav3"}  # router B's subscriber hears router A's vehicles too
     topics = {t for t, *_ in read_messages(mission.record)}  # router A's recorder, router B's plans
     assert {f"agpf/{v}/plan/local" for v in ("uav0", "uav1", "uav2", "uav3")} <= topics

@@ -103,6 +103,9 @@ def test_peer_tracks_carry_each_state_forward_by_its_age_and_leave_out_the_groun
     assert [t.id for t in tracks] == ["peer:uav1"]
     assert np.allclose(tracks[0].position, [2.1, 0.8]) and np.allclose(tracks[0].velocity, [1.0, -2.0])
     assert tracks[0].radius_m == VEHICLE_RADIUS_M and tracks[0].moving
+    # beyond the planner's range (R_L): none
+    near = {"uav1": state(1.0, 4.0, 0.0), "uav3": state(1.0, 6.0, 0.0)}
+    assert [t.id for t in peer_tracks(near, 1.0, 3.0, here_xy=[0.0, 0.0], range_m=5.0)] == ["peer:uav1"]
 
 
 def test_two_bodies_that_touch_are_a_collision_of_both():
