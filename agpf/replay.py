@@ -30,8 +30,10 @@ from shared.world.model import parse_world
 log = logging.getLogger("agpf.replay")
 
 FLOAT_TOL = 1e-9
-# numbering, wall-clock timing and the settings' spelling are not outputs of the computation
-IGNORED_FIELDS = {"seq", "cycle_ms", "settings"}
+# numbering, wall-clock timing and the settings' spelling are not outputs of the computation; nor is `expanded`,
+# the cells a replan's search expanded: D* Lite's work depends on its history, replans that found the same route
+# and were not published included (a replay rebuilds the search from the published ones); the route is compared
+IGNORED_FIELDS = {"seq", "cycle_ms", "settings", "expanded"}
 SERVICES = ("planner_local", "planner_global")
 
 

@@ -49,7 +49,7 @@ from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
 from services.vehicle_sim.quad import QuadParams
 from shared.errors import ParameterError
-from shared.fleet import STATES, TRUTHS, Peers, vid_of
+from shared.fleet import STATES, TRUTHS, Peers, phase_fraction, vid_of
 from shared.noise import expand_noise
 from shared.planning.metrics import latency_summary
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
@@ -148,8 +148,10 @@ class SimVehicle:
         self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(state_noise))
         self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
         self.sensor = SensorNode(world, S.lidar, seed=S.lidar.seed + 7919 * instance if instance else None,
-                                 peers=system.truths, obstacle_truth=instance == 0, vid=vid)
-        self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None)
+                                 peers=system.truths, obstacle_truth=instance == 0, vid=vid,
+                                 phase=phase_fraction(world, vid))
+        self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None,
+                               phase=phase_fraction(world, vid))
         key, lock = (lambda template: template.format(vid=vid)), contextlib.nullcontext()
         self.vehicle_pubs = serve_node(bus, self.vehicle, key, lock)
         self.global_pubs = serve_node(bus, self.global_, key, lock)

@@ -75,6 +75,16 @@ class Peers:
         return dict(sorted(out.items()))
 
 
+def phase_fraction(world, vid: str) -> float:
+    """Where in each period a vehicle of a fleet scans and plans: vehicle i of N at i / N of it (0 alone).
+
+    [decision] The autopilots step in lockstep, so without this every vehicle's scan and plan fell on the same
+    clock tick: a burst of N cycles every 0.1 s, then nothing. Spread over the period, the same work came on
+    time (agpf bench fleet). Each vehicle still scans and plans at 10 Hz, its scan a period before its plan."""
+    vids = world.vids
+    return vids.index(vid) / len(vids) if world.is_fleet and vid in vids else 0.0
+
+
 def peer_tracks(states: dict[str, dict], t: float, altitude_m: float, here_xy=None,
                 range_m: float = np.inf) -> tuple[Track, ...]:
     """The other vehicles as moving tracks: each state's position carried forward to t by its velocity.

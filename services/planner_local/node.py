@@ -85,7 +85,10 @@ class LocalNode:
               "agpf/{vid}/plan/global": ("global", "on_global")}
     OUTPUTS = (TRACKS, PLAN, OBSERVED, SETPOINT, EVENT)
 
-    def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None):
+    def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None,
+                 phase: float = 0.0):
+        """`phase`: where in each plan period the cycles fall, as a fraction of it (a fleet's vehicles apart,
+        shared.fleet.phase_fraction)."""
         self.settings = list(settings or [])
         pairs = parse_settings(self.settings)
         self.rate_hz = float(pairs.pop("plan_rate_hz", 10.0))
@@ -107,6 +110,7 @@ class LocalNode:
         self.perception_ms: list[float] = []  # the cost of each scan's perception (wall ms)
         self._perceived_now: list[dict] = []  # the scans perception took in this cycle (plan/local's inputs)
         self.period = 1.0 / self.rate_hz
+        self.phase_s = phase * self.period
         wished, allowed = self.core.requested.cruise_mps, self.core.params.cruise_mps
         self._limited = None  # a cruise speed the envelope does not allow: said once, in an event and the log
         if allowed < wished - 1e-9:
@@ -276,7 +280,7 @@ class LocalNode:
 
     def cycle(self, t: float) -> list[tuple[str, dict]]:
         """One planning cycle on the latest inputs: plan/local, then any MODE / GOAL_REACHED event."""
-        self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
+        self._next = (math.floor((t - self.phase_s) / self.period + 1e-9) + 1) * self.period + self.phase_s
         self.state, vs = self._newest(self._states, t, strict=False)
         self.scan, scan = self._newest(self._scans, t, strict=True)
         out = self._perceive(t, vs["velocity"])

@@ -13,8 +13,11 @@ import threading
 from runtime.service import run_service
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
-from shared.fleet import TRUTHS, Peers
+from shared.fleet import TRUTHS, Peers, phase_fraction
 from shared.planning.params import parse_settings, replace_from_strings
+
+
+TRUTHS_KEPT = 256  # every vehicle's truth between two clock ticks (64 vehicles, a few ticks)
 
 
 def main(ctx) -> int:
@@ -24,16 +27,18 @@ def main(ctx) -> int:
     peers = Peers() if fleet else None  # a fleet: the other vehicles' bodies are in the scan
     # the noise's seed: lidar.seed (each vehicle of a fleet its own stream, the first the seed as given)
     node = SensorNode(ctx.world, params, seed=params.seed + 7919 * ctx.instance if ctx.instance else None,
-                      peers=peers, obstacle_truth=ctx.instance == 0, vid=ctx.vid)
-    if peers is not None:
-        def on_truth(key, msg):
-            with lock:
-                peers.on_message(key, msg)
-        ctx.bus.subscribe(TRUTHS, on_truth)
+                      peers=peers, obstacle_truth=ctx.instance == 0, vid=ctx.vid,
+                      phase=phase_fraction(ctx.world, ctx.vid))
+    # the vehicles' truths: a Zenoh ring (no Python per sample, no lock in a callback), taken at each tick
+    truths = ctx.bus.subscribe_latest(TRUTHS, capacity=TRUTHS_KEPT) if peers is not None else None
 
     def after(name, msg):
-        """A clock tick the node took may be due for a scan."""
-        out = node.tick(msg["stamp"]) if name == "clock" else []
+        """A clock tick the node took may be due for a scan (with the others' bodies where they are now)."""
+        if name != "clock":
+            return []
+        for key, truth in (truths.drain() if truths is not None else ()):
+            peers.on_message(key, truth)
+        out = node.tick(msg["stamp"])
         if out:
             ctx.t = msg["stamp"]
         return out

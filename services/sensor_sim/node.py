@@ -40,9 +40,10 @@ class SensorNode:
     OUTPUTS = (SCAN, TRUTH)
 
     def __init__(self, world, params: LidarParams | None = None, seed: int | None = None, peers=None,
-                 obstacle_truth: bool = True, vid: str = "uav0"):
+                 obstacle_truth: bool = True, vid: str = "uav0", phase: float = 0.0):
         """`peers`: a shared.fleet.Peers of every vehicle's truth (a fleet: the others, not `vid`, are in the scan);
-        `obstacle_truth`: this node publishes agpf/sim/truth (one node of a fleet does)."""
+        `obstacle_truth`: this node publishes agpf/sim/truth (one node of a fleet does); `phase`: where in each
+        scan period the scans fall, as a fraction of it (shared.fleet.phase_fraction)."""
         self.world = world
         self.vid = vid
         self.peers = peers
@@ -51,6 +52,7 @@ class SensorNode:
         self.lidar = LidarSim(world, self.params)
         self.rng = np.random.default_rng(self.params.seed if seed is None else seed)
         self.period = 1.0 / self.params.rate_hz
+        self.phase_s = phase * self.period
         self.timeline = Timeline()
         self.state: dict | None = None  # the estimate: what the scan is stamped with
         self.truth: dict | None = None  # where the rays leave from
@@ -84,7 +86,7 @@ class SensorNode:
             return []
         fresh = self.truth is not None and abs(self.truth["stamp"] - t) <= TRUTH_AGE_S
         true = self.truth if fresh else self.state  # a vehicle_sim without truth: its state
-        self._next = (math.floor(t / self.period + 1e-9) + 1) * self.period
+        self._next = (math.floor((t - self.phase_s) / self.period + 1e-9) + 1) * self.period + self.phase_s
         world_t = world_time(t, true.get("mission_start_s"))
         p = self.params
         others = [msg["position"] for msg in self.peers.newest(t, False, TRUTH_AGE_S, exclude=self.vid).values()] \
