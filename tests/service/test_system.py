@@ -66,11 +66,16 @@ def test_the_recording_has_valid_foxglove_channels(map3_run):
     assert_foxglove_channels_valid(result["record"])
 
 
-def test_agpf_sim_and_agpf_up_fly_one_mission_loop(map3_run, tmp_path):
-    """The same world flown by `agpf sim` (the nodes in one process) and by `agpf up --rate 5` (five processes
+def test_agpf_sim_and_agpf_up_fly_one_mission_loop(tmp_path):
+    """The same world flown by `agpf sim` (the nodes in one process) and by `agpf up --rate 2` (five processes
     over Zenoh): the same modes, flown lengths and mission times within 5 %, a recording with the same
-    channels, and the sim's recording replays exactly."""
-    _, result, _, _ = map3_run
+    channels, and the sim's recording replays exactly.
+
+    [decision] At rate 2, not the other tests' 5: at rate 5 the six processes saturate the two cores, cycles
+    come late, and agpf up's mission took 16.8-21.9 s against the sim's 16.9 s depending on the machine's
+    speed that hour (issue 17's note); at rate 2 it took 16.8 s. This test is about one loop, not about load."""
+    code, result, err, _ = up("map3", tmp_path, rate="2")
+    assert code == 0, err[-2000:]
     code, sim, err = run_cli("sim", "--world", "map3", "--record", tmp_path / "sim.mcap")
     assert code == 0, err[-2000:]
     assert sim["reached_goal"] and result["reached_goal"] and sim["landed"]
@@ -79,10 +84,8 @@ def test_agpf_sim_and_agpf_up_fly_one_mission_loop(map3_run, tmp_path):
     transient = {"HOLD", "RETURN"}
     assert {mode for _, mode in result["mode_changes"]} - transient == \
         {mode for _, mode in sim["mode_changes"]} - transient, (result["mode_changes"], sim["mode_changes"])
-    # the length within 5 %; the time within 10 %: at rate 5 on two cores agpf up's mission took 17.0-18.2 s
-    # against the sim's 16.9 s (base commit 3aff6a7 and after, issue 16's note): cycles late under load
-    for key, tol in (("path_length_m", 0.05), ("sim_time_s", 0.10)):
-        assert abs(result[key] - sim[key]) / sim[key] < tol, (key, result[key], sim[key])
+    for key in ("path_length_m", "sim_time_s"):
+        assert abs(result[key] - sim[key]) / sim[key] < 0.05, (key, result[key], sim[key])
     topics = [{t for t, *_ in read_messages(f)} for f in (result["record"], tmp_path / "sim.mcap")]
     assert topics[0] == topics[1], topics[0] ^ topics[1]
     for service in ("planner_local", "planner_global"):
