@@ -342,7 +342,6 @@ class MissionOutcome:
                 "failsafes": [list(f) for f in self.failsafes], "rejected": dict(self.rejected),
             }
 
-
     def run(self, result: dict) -> SimRun:
         """The series behind a result, for the plots."""
         with self.lock:
@@ -367,7 +366,7 @@ class FleetOutcome:
                  rejoin_tol_m: float = 0.3):
         self.world = world
         self.radius_m = radius_m
-        self.missions = {vid: MissionOutcome(world.for_vehicle(vid) if world.vehicles else world, vid, radius_m,
+        self.missions = {vid: MissionOutcome(world.for_vehicle(vid), vid, radius_m,
                                              record_hz, rejoin_tol_m) for vid in vids}
         self.lock = threading.Lock()
         self._truth: dict[str, dict] = {}
@@ -415,7 +414,7 @@ class FleetOutcome:
         return any(m.collided for m in self.missions.values())
 
     def goal_of(self, vid: str):
-        return self.world.vehicle(vid).goal if self.world.vehicles else self.world.goal
+        return self.world.vehicle(vid).goal
 
     def result(self, goals: dict | None = None) -> dict:
         """A single vehicle's result; a fleet's: the whole (all reached, any collided, ...) and each vehicle's.
@@ -441,7 +440,6 @@ class FleetOutcome:
             "series_of": next(iter(per)),  # the keys not summed up above (modes, trajectory, ...) are its
         }
 
-
     def run(self, result: dict) -> SimRun:
         """The first vehicle's series (SimRun), with every vehicle's trajectory and the separation over time."""
         first = next(iter(self.missions.values())).run(result)
@@ -457,20 +455,16 @@ FLEET_KEYS = ("reached_goal", "collided", "min_clearance_m", "path_length_m", "s
 
 
 def outcome_of_recording(messages, world: World, radius_m: float = 0.3) -> MissionOutcome:
-    """Feed a recording's messages (replay.load_recording, in log order) to a MissionOutcome."""
+    """Feed a recording's messages (replay.load_recording, in log order) to a MissionOutcome (its first vehicle)."""
     vids = {r.key.split("/")[1] for r in messages if r.key.endswith("/vehicle/state")}
-    out = MissionOutcome(world, sorted(vids)[0] if vids else "uav0", radius_m)
-    handlers = {template.format(vid=out.vid): getattr(out, h) for template, h in MissionOutcome.INPUTS.items()}
-    for r in messages:
-        handler = handlers.get(r.key)
-        if handler is not None:
-            handler(r.key, r.msg)
-    return out
+    vid = sorted(vids)[0] if vids else "uav0"
+    return fleet_of_recording(messages, world, radius_m, [vid]).missions[vid]
 
 
-def fleet_of_recording(messages, world: World, radius_m: float = 0.3) -> FleetOutcome:
-    """Feed a fleet's recording (in log order) to a FleetOutcome: every vehicle's outcome and their separation."""
-    out = FleetOutcome(world, world.vids, radius_m)
+def fleet_of_recording(messages, world: World, radius_m: float = 0.3, vids: list[str] | None = None) -> FleetOutcome:
+    """Feed a recording's messages (in log order) to a FleetOutcome: each vehicle's outcome (`vids`, default the
+    world's) and their separation."""
+    out = FleetOutcome(world, vids or world.vids, radius_m)
     handlers = {template.format(vid=vid): getattr(mission, h) for vid, mission in out.missions.items()
                 for template, h in MissionOutcome.INPUTS.items()}
     for r in messages:

@@ -49,7 +49,7 @@ from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
 from services.vehicle_sim.quad import QuadParams
 from shared.errors import ParameterError
-from shared.fleet import STATES, TRUTHS, Peers, phase_fraction, vid_of
+from shared.fleet import STATES, TRUTHS, Peers, instance_seed, phase_fraction, vid_of
 from shared.noise import expand_noise
 from shared.planning.metrics import latency_summary
 from shared.planning.params import PlannerParams, parse_settings, replace_from_strings
@@ -144,10 +144,10 @@ class SimVehicle:
             + [f"fleet.{item}" for item in S.items.get("fleet", [])] \
             + [f"plan_rate_hz={S.sim.plan_rate_hz:g}", f"planner={planner}"]
         # each vehicle's noise its own stream: the first keeps the seed as given (a single vehicle's as before)
-        state_noise = dataclasses.replace(S.state, seed=S.state.seed + 7919 * instance)
+        state_noise = dataclasses.replace(S.state, seed=instance_seed(S.state.seed, instance))
         self.vehicle = VehicleNode(world, self.client, estimator=StateEstimate(state_noise))
         self.global_ = GlobalNode(world, S.items.get("global", []), known_document(doc))
-        self.sensor = SensorNode(world, S.lidar, seed=S.lidar.seed + 7919 * instance if instance else None,
+        self.sensor = SensorNode(world, S.lidar, seed=instance_seed(S.lidar.seed, instance),
                                  peers=system.truths, obstacle_truth=instance == 0, vid=vid,
                                  phase=phase_fraction(world, vid))
         self.local = LocalNode(world, local_items, known=self.global_.known if not S.items.get("global") else None,
@@ -185,7 +185,7 @@ class InProcessSystem:
         self.truths = Peers() if world.is_fleet else None
         if self.truths is not None:
             self.bus.subscribe(TRUTHS, self.truths.on_message)
-        self.vehicles = [SimVehicle(self, world.for_vehicle(v) if world.vehicles else world, v, i, planner, S,
+        self.vehicles = [SimVehicle(self, world.for_vehicle(v), v, i, planner, S,
                                     world.is_fleet) for i, v in enumerate(vids)]
         first = self.vehicles[0]  # a single vehicle's system, as callers know it
         self.vid, self.outcome = first.vid, self.fleet.missions[first.vid]
@@ -280,7 +280,7 @@ class InProcessSystem:
                     lim[0] = min(max(lim[0], begun + limit_of(path["length_m"])), 3.0 * lim[2])
                     lim[1] = path
             mission_limit_s = max(lim[0] for lim in limits.values())
-            ended = {vid: o.landed_at_goal(self.world.vehicle(vid).goal if self.world.vehicles else self.world.goal)
+            ended = {vid: o.landed_at_goal(self.fleet.goal_of(vid))
                      for vid, o in missions.items()}
             if all(ended.values()):
                 return "landed at the goal"

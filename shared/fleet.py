@@ -75,6 +75,11 @@ class Peers:
         return dict(sorted(out.items()))
 
 
+def instance_seed(seed: int, instance: int) -> int:
+    """Vehicle i's own noise stream from a seed (vehicle 0's is the seed itself: a single vehicle's as before)."""
+    return seed + 7919 * instance
+
+
 def phase_fraction(world, vid: str) -> float:
     """Where in each period a vehicle of a fleet scans and plans: vehicle i of N at i / N of it (0 alone).
 

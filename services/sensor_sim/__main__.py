@@ -13,7 +13,7 @@ import threading
 from runtime.service import run_service
 from services.sensor_sim.lidar import LidarParams
 from services.sensor_sim.node import SensorNode
-from shared.fleet import TRUTHS, Peers, phase_fraction
+from shared.fleet import TRUTHS, Peers, instance_seed, phase_fraction
 from shared.planning.params import parse_settings, replace_from_strings
 
 
@@ -26,7 +26,7 @@ def main(ctx) -> int:
     fleet = ctx.world.is_fleet
     peers = Peers() if fleet else None  # a fleet: the other vehicles' bodies are in the scan
     # the noise's seed: lidar.seed (each vehicle of a fleet its own stream, the first the seed as given)
-    node = SensorNode(ctx.world, params, seed=params.seed + 7919 * ctx.instance if ctx.instance else None,
+    node = SensorNode(ctx.world, params, seed=instance_seed(params.seed, ctx.instance),
                       peers=peers, obstacle_truth=ctx.instance == 0, vid=ctx.vid,
                       phase=phase_fraction(ctx.world, ctx.vid))
     # the vehicles' truths: a Zenoh ring (no Python per sample, no lock in a callback), taken at each tick

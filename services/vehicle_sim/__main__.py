@@ -28,6 +28,7 @@ from services.vehicle_sim.autopilot import AutopilotParams, InternalAutopilot, r
 from services.vehicle_sim.estimate import StateEstimate, StateNoise
 from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
+from shared.fleet import instance_seed
 from shared.planning.params import parse_settings, replace_from_strings
 
 SETPOINT_PERIOD_S = 0.02
@@ -52,7 +53,7 @@ def main(ctx) -> int:
                                                 params=AutopilotParams(system_id=sysid)))
         else:
             client = OffboardClient(local_port=int(port) + vctx.instance, origin_enu=origin, target_system=sysid)
-        estimate = StateEstimate(dataclasses.replace(noise, seed=noise.seed + 7919 * vctx.instance))
+        estimate = StateEstimate(dataclasses.replace(noise, seed=instance_seed(noise.seed, vctx.instance)))
         node = VehicleNode(world, client, ctx.rate, estimate)
         vehicles.append((client, node, vctx.serve_node(node, lock)))
     clock = ctx.bus.publisher(CLOCK)
