@@ -85,7 +85,11 @@ class _LocalPlannerBase:
         scan = inputs.scan
         if scan is None or inputs.t_s - scan.stamp_s > P.stale_s or inputs.t_s - inputs.state_stamp_s > P.stale_s:
             why = "stale scan" if scan is None or inputs.t_s - scan.stamp_s > P.stale_s else "stale vehicle state"
-            return self._finish(inputs, self.hold.decide(inputs, why, self.last_plan))
+            # [decision] from the reference, as every other cycle: braking from the measured state restarted the
+            # setpoints at the lagging vehicle each cycle, with no lead for the position loop (1 m/s^2, not 2;
+            # a killed sensor_sim: 0.96 m past the last scan at 1 m/s, 0.80-0.84 m from the reference)
+            measured, inputs = inputs, self._from_reference(inputs)
+            return self._finish(inputs, self.hold.decide(inputs, why, self.last_plan, measured))
         xy = np.asarray(inputs.position, dtype=float)[:2]
         self.path.advance(xy)
         if self.mode == Mode.GOAL_REACHED or self.path.at_goal(xy):
@@ -167,8 +171,11 @@ class _LocalPlannerBase:
         """The speed a new plan starts from: what the last plan commands now.
 
         [decision] Not the measured one: the vehicle lags its setpoint, and each plan restarting from the lagging
-        speed never got it going. A HOLD brakes from the measured speed, and so does a plan after a gap.
+        speed never got it going. A HOLD brakes from its inputs' speed (the reference's while a plan
+        continues, the measured one after a gap); a plan after a gap starts from the measured one.
         """
+        if d.start_speed_mps is not None:
+            return float(d.start_speed_mps)
         last = self._continued(inputs.t_s)
         if last is not None and d.mode != Mode.HOLD:
             return float(np.hypot(*last.setpoint_at(inputs.t_s).velocity[:2]))
@@ -205,7 +212,8 @@ class _LocalPlannerBase:
             return limits[-1]
 
         bounded = d.mode not in (Mode.HOLD, Mode.GOAL_REACHED) and inputs.scan is not None
-        return path_profile(path, P.cruise_mps, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end,
+        cruise = max(P.cruise_mps, speed) if d.mode == Mode.HOLD else P.cruise_mps  # a HOLD brakes from the speed
+        return path_profile(path, cruise, d.brake_mps2 or P.brake_mps2, self.path.goal, d.stop_at_end,
                             P.lateral_acc_mps2, turn_brake_mps2=P.envelope_brake_mps2, v0_mps=speed,
                             accel_mps2=P.accel_mps2, envelope=envelope if bounded else None)
 

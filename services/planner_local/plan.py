@@ -46,6 +46,7 @@ class Decision:
     reason: str = ""
     stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
     brake_mps2: float | None = None  # a HOLD's own deceleration (None: brake_mps2)
+    start_speed_mps: float | None = None  # a HOLD's speed at the path's start (None: core._start_speed)
 
 
 @dataclass(frozen=True)

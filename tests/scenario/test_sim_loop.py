@@ -1,9 +1,11 @@
 """`agpf sim` is the system's mission loop: the five services' nodes, the MAVLink autopilot, the outcome."""
 
+import numpy as np
 import pytest
 
 from agpf.replay import load_recording, replay_service
-from agpf.simulate import Settings, run_sim
+from agpf.simulate import InProcessSystem, Settings, run_sim
+from services.planner_local.envelope import delay_s, stopping_distance
 from tests.harness import recorded_sim
 from shared import messages as m
 from shared.world.model import load_world
@@ -59,3 +61,40 @@ def test_settings_reach_the_nodes_they_name():
     assert run.result["plan_rate_hz"] == 2.0 and run.result["reason"] == "time limit 5 s"
     stamps = [t for t, *_ in run.u_series]
     assert all(0.45 < b - a < 0.55 for a, b in zip(stamps, stamps[1:]))  # a plan every 0.5 s
+
+
+def _blind_flight(world_name: str, cruise_mps: float, after_s: float, blind_s: float = 2.0):
+    """Fly a mission whose scans stop for blind_s once the vehicle flies faster than 0.5 m/s after after_s (a
+    dead sensor_sim); the result, the vehicle's speed when the last scan was taken, how far it got from there
+    while blind, and the planner's parameters."""
+    settings = Settings.from_list([f"local.cruise_mps={cruise_mps}"])
+    system = InProcessSystem(load_world(world_name), "agpf", settings)
+    states, blind_from = [], []
+    system.bus.subscribe("agpf/uav0/vehicle/state", lambda key, msg: states.append(msg))
+    scan = system.sensor.tick
+
+    def tick(t):
+        if not blind_from and t > after_s and states and np.hypot(*states[-1]["velocity"][:2]) > 0.5:
+            blind_from.append(t)
+        return [] if blind_from and blind_from[0] < t < blind_from[0] + blind_s else scan(t)
+
+    system.sensor.tick = tick
+    system.run(lambda length_m: 3.0 * length_m / cruise_mps + 30.0)
+    t0 = blind_from[0]
+    s0 = min(states, key=lambda s: abs(s["stamp"] - t0))
+    p0 = np.array(s0["position"][:2])
+    travel = max(float(np.hypot(*(np.array(s["position"][:2]) - p0)))
+                 for s in states if t0 <= s["stamp"] <= t0 + blind_s)
+    return system.fleet.result(), float(np.hypot(*s0["velocity"][:2])), travel, system.local.params
+
+
+@pytest.mark.parametrize("world,cruise,after", [("map3", 1.0, 10.4), ("map1", 1.0, 6.0), ("map1", 2.0, 6.0)])
+def test_a_blind_vehicle_stops_within_the_distance_the_envelope_counts_on(world, cruise, after):
+    """The scans stop mid-flight: the planner HOLDs on the stale scans, and the vehicle stops within the
+    stopping distance the safety envelope allows for (delay_s, then envelope_brake_mps2) from where its last
+    scan was taken; it flies on to the goal when they come back."""
+    result, v0, travel, P = _blind_flight(world, cruise, after)
+    assert result["reached_goal"] and not result["collided"]
+    budget = stopping_distance(v0, P.envelope_brake_mps2, delay_s(P))
+    print(f"FIGURE blind_hold_{world}_{cruise:g}: v0 {v0:.2f} m/s, travel {travel:.3f} m, budget {budget:.3f} m")
+    assert v0 > 0.8 * min(cruise, 1.5) and travel <= budget

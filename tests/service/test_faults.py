@@ -19,6 +19,8 @@ import pytest
 
 from agpf import replay as rp
 from runtime.mcap_io import is_complete, read_messages
+from services.planner_local.envelope import delay_s, stopping_distance
+from services.planner_local.params import LocalParams
 from runtime.bus import ZenohBus, zenoh_config
 from shared.world.model import load_world
 from tests.harness import ROOT, Mission, free_udp_port, run_cli
@@ -40,6 +42,11 @@ def _states_of(path) -> list[dict]:
 def _position_at(states, t) -> np.ndarray:
     s = min(states, key=lambda s: abs(s["stamp"] - t))
     return np.array(s["position"])
+
+
+def _velocity_at(states, t) -> np.ndarray:
+    s = min(states, key=lambda s: abs(s["stamp"] - t))
+    return np.array(s["velocity"])
 
 
 def _alive(pid: int) -> bool:
@@ -118,9 +125,15 @@ def test_sensor_sim_killed_the_planner_holds_on_stale_scans_and_resumes(tmp_path
     p0 = _position_at(states, t_lost)
     travel = max(float(np.hypot(*(np.array(s["position"][:2]) - p0[:2])))
                  for s in states if t_lost <= s["stamp"] <= t_back)
+    speed = float(np.hypot(*_velocity_at(states, t_lost)[:2]))
+    P = LocalParams()
+    budget = stopping_distance(speed, P.envelope_brake_mps2, delay_s(P))  # what the safety envelope counts on
     figure("sensor_sim_sigkill", scan_gap_s=round(t_back - t_lost, 2), hold_cycles=len(during),
-           travel_while_blind_m=round(travel, 3), min_clearance_m=result["min_clearance_m"])
-    assert travel < 1.1  # 0.3 s (stale_s) at 1 m/s before the HOLD, then braking at 2 m/s^2 on the last path
+           speed_at_last_scan_mps=round(speed, 3), travel_while_blind_m=round(travel, 3),
+           envelope_stopping_distance_m=round(budget, 3), min_clearance_m=result["min_clearance_m"])
+    # the in-process loop stops within the budget itself (tests/scenario/test_sim_loop.py); here the services at
+    # rate 3 add their latency: up to ~0.2 s of sim time on a loaded machine before the HOLD's setpoints arrive
+    assert travel < budget + 0.2 * speed
 
 
 def test_planner_global_killed_its_restart_asks_for_the_current_goal_and_plans_from_the_vehicle(tmp_path):
