@@ -13,13 +13,9 @@ from shared.planning.dynamic_field import u_do
 from shared.types import Track
 
 
-def _angle_between(a, b) -> float:
-    return math.atan2(a[0] * b[1] - a[1] * b[0], a[0] * b[0] + a[1] * b[1])
-
-
-def _rotate(v, ang: float) -> np.ndarray:
-    c, s = math.cos(ang), math.sin(ang)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+def _angles_between(a, b: np.ndarray) -> np.ndarray:
+    """The signed angle (rad) from the vector a to each row of b."""
+    return np.arctan2(a[0] * b[:, 1] - a[1] * b[:, 0], a[0] * b[:, 0] + a[1] * b[:, 1])
 
 
 class DynamicAvoidance:
@@ -86,34 +82,48 @@ class DynamicAvoidance:
         u = P.K_DO * u_do(pts, track, v, P.d_DO)
         limit = math.radians(limit_deg) if limit_deg is not None else math.inf
         safe_m = track.radius_m + P.danger_m + P.dyn_margin_m
-        candidates, seen = [], set()
-        for k in np.argsort(u, kind="stable"):
-            target = pts[k]
-            alpha = _angle_between(forward, target - xy)
-            if abs(alpha) > limit:
-                target = xy + _rotate(target - xy, math.copysign(limit, alpha) - alpha)
-            key = round(math.degrees(_angle_between(forward, target - xy)))
-            if key in seen or grid.is_blocked(target):
-                continue
-            seen.add(key)
-            candidates.append((target, self.predicted_miss(xy, target, track)))
+        # [decision] the arc at once, in numpy: a Python loop over its 181 points cost ~3 ms per track and call,
+        # and a fleet's vehicles at the centre of cross8 each had several tracks (12 vehicles fell behind)
+        order = np.argsort(u, kind="stable")
+        targets = pts[order]
+        alpha = _angles_between(forward, targets - xy)
+        turn = np.abs(alpha) > limit  # turned to within the heading constraint
+        if turn.any():
+            ang = np.copysign(limit, alpha[turn]) - alpha[turn]
+            dv = targets[turn] - xy
+            c, s = np.cos(ang), np.sin(ang)
+            targets[turn] = xy + np.column_stack([c * dv[:, 0] - s * dv[:, 1], s * dv[:, 0] + c * dv[:, 1]])
+        keys = np.round(np.degrees(_angles_between(forward, targets - xy)))
+        free = ~grid.blocked_at(targets)
+        targets, keys = targets[free], keys[free]
+        _, first = np.unique(keys, return_index=True)  # one per whole degree of heading, the least U_DO
+        targets = targets[np.sort(first)]
+        miss = self.predicted_misses(xy, targets, track)
         # [decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
         # safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss
-        safe = [c for c, miss in candidates if miss >= safe_m]
-        unsafe = [c for c, miss in sorted(candidates, key=lambda cm: -cm[1]) if miss < safe_m]
-        return safe[:6], unsafe[:6]
+        safe = [t for t in targets[miss >= safe_m][:6]]
+        by_miss = np.argsort(-miss, kind="stable")
+        unsafe = [targets[k] for k in by_miss if miss[k] < safe_m][:6]
+        return safe, unsafe
 
     def predicted_miss(self, xy, target, track: Track) -> float:
         """Closest distance (m) to the track's centre within dyn_horizon_s when flying straight at cruise
         towards `target` while the obstacle keeps its velocity."""
+        return float(self.predicted_misses(xy, np.asarray(target, dtype=float)[None, :], track)[0])
+
+    def predicted_misses(self, xy, targets: np.ndarray, track: Track) -> np.ndarray:
+        """predicted_miss for each of (K, 2) targets."""
         P = self.params
-        d = np.asarray(target, dtype=float) - xy
-        u = d / max(math.hypot(*d), 1e-12)
-        r0 = xy - track.position
+        d = np.asarray(targets, dtype=float).reshape(-1, 2) - xy
+        u = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
+        r0 = np.asarray(xy, dtype=float) - track.position
         w = P.cruise_mps * u - track.velocity
-        ww = float(w @ w)
-        t = min(max(-float(r0 @ w) / ww, 0.0), P.dyn_horizon_s) if ww > 1e-12 else 0.0
-        return float(math.hypot(*(r0 + w * t)))
+        ww = w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1]
+        moving = ww > 1e-12
+        t = np.zeros(len(w))
+        t[moving] = np.clip(-(r0[0] * w[moving, 0] + r0[1] * w[moving, 1]) / ww[moving], 0.0, P.dyn_horizon_s)
+        at = r0 + w * t[:, None]
+        return np.hypot(at[:, 0], at[:, 1])
 
     def evasion(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray):
         """Last resort: straight towards the free point of least U_DO on the whole circle, stopping short of any
