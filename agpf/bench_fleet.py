@@ -10,7 +10,8 @@ as one worker per core) at each rate. A watcher on the bus times, per vehicle:
 - **state rate**: vehicle/state messages per second of sim time;
 - **sim rate**: sim seconds per wall second (the requested rate when vehicle_sim keeps up).
 
-CPU is each service's user + system seconds per wall second (/proc), summed and divided by N. A fleet
+CPU is each service's user + system seconds per wall second (/proc), and agpf up's own (`agpf_up`: the Zenoh
+router, the mission's outcome and this watcher, which all run in this process), summed and divided by N. A fleet
 *keeps up* when the sim runs at >= 95 % of the rate and >= 95 % of every vehicle's cycles are on time.
 """
 
@@ -110,13 +111,18 @@ def fly(n: int, rate: float, timeout_s: float, workers: int | None = None) -> di
         path = Path(tmp) / f"{doc['name']}.json"
         path.write_text(json.dumps(doc))
         timing = FleetTiming()
+        cpu0 = time.process_time()  # agpf up runs here: its router, the outcome, the watcher (every thread)
         res = run_up(parse_world(doc), str(path), rate, None, "internal", timeout_s,
                      f"tcp/127.0.0.1:{_free_port()}", log_dir=Path(tmp) / "logs", workers=workers,
                      observers=[timing])
+        up_cpu_s = time.process_time() - cpu0
     t = timing.summary()
     per = t["vehicles"]
     wall = res["wall_s"]
     cpu = {k: (v["cpu_s"] or 0.0) / wall for k, v in res["services"].items()}
+    # [decision] counted: at 12 vehicles agpf up used 42 % of a core (top), the most of any process, and the
+    # table without it showed 13 % per vehicle on a machine with no idle time left
+    cpu["agpf_up"] = up_cpu_s / wall
     on_time = [v["on_time"] for v in per.values() if v["on_time"] is not None]
     lags = [v["plan_lag_ms_p95"] for v in per.values() if v["plan_lag_ms_p95"] is not None]
     state_hz = [v["state_hz"] for v in per.values() if v["state_hz"] is not None]
@@ -171,7 +177,7 @@ def format_row(r: dict) -> str:
 
 def format_table(rows: list[dict], largest: int | None) -> str:
     lines = ["agpf bench fleet: circle worlds through agpf up (on time: plan cycles one period apart; lag: state "
-             "to plan, wall; state: vehicle/state per sim s; CPU: all services per vehicle, % of one core)",
+             "to plan, wall; state: vehicle/state per sim s; CPU: every process per vehicle, agpf up's too, % of one core)",
              HEADER] + [format_row(r) for r in rows]
     lines.append(f"largest fleet that keeps up at rate 1: {largest if largest is not None else 'none'} "
                  f"(sim >= {KEEP_UP:.0%} of the rate, every vehicle's cycles >= {KEEP_UP:.0%} on time)")
