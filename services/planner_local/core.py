@@ -172,7 +172,7 @@ class _LocalPlannerBase:
 
         [decision] Not the measured one: the vehicle lags its setpoint, and each plan restarting from the lagging
         speed never got it going. A HOLD brakes from its inputs' speed (the reference's while a plan
-        continues, the measured one after a gap); a plan after a gap starts from the measured one.
+        continues, else the measured one, as a plan after a gap), or from the start speed its decision names.
         """
         if d.start_speed_mps is not None:
             return float(d.start_speed_mps)

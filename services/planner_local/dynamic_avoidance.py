@@ -101,7 +101,7 @@ class DynamicAvoidance:
         miss = self.predicted_misses(xy, targets, track)
         # [decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
         # safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss
-        safe = [t for t in targets[miss >= safe_m][:6]]
+        safe = list(targets[miss >= safe_m][:6])
         by_miss = np.argsort(-miss, kind="stable")
         unsafe = [targets[k] for k in by_miss if miss[k] < safe_m][:6]
         return safe, unsafe
