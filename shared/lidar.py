@@ -1,5 +1,11 @@
 """The LiDAR's description (paper Table 3): one type that the sensor (sensor_sim) and the planner that reads its
-scans (planner_local: R_L) share, so that its range is defined once (`lidar.range_m`)."""
+scans (planner_local: R_L) share, so that its range is defined once (`lidar.range_m`).
+
+`model` picks the sensor (docs/algorithm.md §3.1): `planar`, the paper's 2-D LiDAR (Table 3, the default), or a
+spinning 3-D LiDAR (`vlp16`, `os1-32`, `os1-64`, `mid360`: `SPINNING`) whose points go out as a cloud and, cut to
+the vehicle's flight band, as the scan the planners read. The planar fields (`n_beams`, `angle_min_deg`,
+`angle_increment_deg`) are then the bins of that band scan, and `range_m` (R_L) its range.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +18,42 @@ from shared.settings import Component
 
 
 @dataclass(frozen=True)
+class Spinning:
+    """A multi-channel spinning LiDAR: one ring of `columns` azimuths per channel elevation, each scan."""
+
+    elevations_deg: tuple[float, ...]  # channel elevations, ascending
+    columns: int  # azimuths per revolution
+    range_m: float  # the sensor's own maximum range
+    note: str
+    shift_columns: bool = False  # each scan's azimuths shift by a fraction of a column (a non-repetitive pattern)
+
+    def elevations_rad(self) -> np.ndarray:
+        return np.radians(np.asarray(self.elevations_deg, dtype=float))
+
+
+def _even(lo: float, hi: float, n: int) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.linspace(lo, hi, n))
+
+
+# the data sheets' figures (channel spread, columns at 10 Hz, range at 80 % reflectivity rounded down)
+SPINNING: dict[str, Spinning] = {
+    "vlp16": Spinning(_even(-15.0, 15.0, 16), 1800, 100.0, "Velodyne VLP-16: 16 channels, -15..+15 deg, 0.2 deg"),
+    "os1-32": Spinning(_even(-22.5, 22.5, 32), 1024, 120.0, "Ouster OS1-32: 32 channels, 45 deg, 1024 columns"),
+    "os1-64": Spinning(_even(-22.5, 22.5, 64), 1024, 120.0, "Ouster OS1-64: 64 channels, 45 deg, 1024 columns"),
+    # [decision] the Mid-360's rosette-like pattern as 32 rings over its -7..+52 deg that shift by a fraction of a
+    # column every scan: 20 000 points a scan (its 200 000 points/s at 10 Hz), a field filled in over scans
+    "mid360": Spinning(_even(-7.0, 52.0, 32), 625, 40.0, "Livox Mid-360: -7..+52 deg, 360 deg, 200 000 pts/s",
+                       shift_columns=True),
+}
+MODELS = ("planar", *SPINNING)
+
+
+@dataclass(frozen=True)
 class LidarParams:
     """The simulated LiDAR; defaults are the paper's Table 3."""
 
-    range_m: float = 5.0  # R_L, maximum range; no return beyond it
+    model: str = "planar"  # planar (Table 3) | vlp16 | os1-32 | os1-64 | mid360
+    range_m: float = 5.0  # R_L, maximum range of the scan; no return beyond it
     n_beams: int = 360  # beams per scan
     angle_min_deg: float = -180.0  # first beam, relative to the vehicle's heading
     angle_increment_deg: float = 1.0  # horizontal resolution
@@ -26,9 +64,14 @@ class LidarParams:
     seed: int = 0  # of the range noise and dropout
 
     def validate(self) -> "LidarParams":
+        if self.model not in MODELS:
+            raise ParameterError("model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
         for name in ("range_m", "angle_increment_deg", "range_resolution_m", "rate_hz"):
             if not getattr(self, name) > 0:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
+        sensor = self.spinning
+        if sensor is not None and self.range_m > sensor.range_m:
+            raise ParameterError("range_m", f"the {self.model} sees at most {sensor.range_m:g} m, got {self.range_m:g}")
         if self.n_beams < 1:
             raise ParameterError("n_beams", f"must be >= 1, got {self.n_beams}")
         if not self.noise_std_m >= 0:
@@ -36,6 +79,11 @@ class LidarParams:
         if not 0 <= self.dropout < 1:
             raise ParameterError("dropout", f"must be in [0, 1), got {self.dropout}")
         return self
+
+    @property
+    def spinning(self) -> Spinning | None:
+        """The 3-D sensor of `model`, None for the planar LiDAR."""
+        return SPINNING.get(self.model)
 
     def beam_angles_rad(self) -> np.ndarray:
         """Beam angles relative to the heading (rad)."""

@@ -43,6 +43,7 @@ REF = {"oneOf": [{"type": "null"}, {"type": "object", "additionalProperties": Fa
 # another vehicle's vehicle/state a fleet's plan used (its id, stamp and seq)
 PEER_REF = {"type": "object", "additionalProperties": False, "required": ["vid", "stamp", "seq"],
             "properties": {"vid": {"type": "string", "pattern": "^[A-Za-z0-9_-]{1,32}$"}, **HEADER}}
+MAX_POINTS = 200_000  # a point cloud's points (an OS1-64 at 1024 columns casts 65 536)
 CELLS = {"type": "array", "maxItems": 1000000, "items": {"type": "array", "items": {"type": "integer", "minimum": 0},
                                                          "minItems": 2, "maxItems": 2}}  # (ix, iy) of a grid
 SETTINGS = {"type": "array", "items": {"type": "string"}, "maxItems": 1000}
@@ -107,6 +108,11 @@ SCHEMAS: dict[str, dict] = {
         "range_max_m": {"type": "number", "exclusiveMinimum": 0},
         "ranges": {"type": "array", "maxItems": 10000, "items": {"type": ["number", "null"], "minimum": 0}}},
         ["position", "yaw_rad", "angle_min_rad", "angle_increment_rad", "range_max_m", "ranges"]),
+    "agpf.PointCloud": _schema("agpf.PointCloud", "A 3-D LiDAR scan: the points with a return, in the sensor frame "
+                                                  "(level, x along the heading, z up)", {
+        "position": VEC3, "yaw_rad": {"type": "number"}, "range_max_m": {"type": "number", "exclusiveMinimum": 0},
+        "points": {"type": "array", "maxItems": MAX_POINTS, "items": VEC3}},
+        ["position", "yaw_rad", "range_max_m", "points"]),
     "agpf.Tracks": _schema("agpf.Tracks", "Obstacles perception estimates from one scan (the stamp is the scan's)", {
         "tracks": {"type": "array", "maxItems": 1000, "items": {
             "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity", "radius_m"],
@@ -132,6 +138,15 @@ CDR_TYPES: dict[str, CdrType] = {
         Field("range_max_m", "float64", "the sensor's range", minimum=0, exclusive=True),
         Field("ranges", "float32[]", "m; +inf = no return within range", minimum=0, max_len=10000, inf_ok=True)],
         "A LiDAR scan (agpf/<vid>/sensor/scan), one beam per range"),
+    "agpf.PointCloud": CdrType("agpf.PointCloud", [
+        Field("stamp", "float64", "sim time of the scan, s", minimum=0),
+        Field("seq", "uint32", "per publisher"),
+        Field("position", "float64[3]", "the sensor in the world (ENU, m)"),
+        Field("yaw_rad", "float64", "the heading: the frame's x axis"),
+        Field("range_max_m", "float64", "the sensor's range", minimum=0, exclusive=True),
+        Field("points", "float32[]", "(x, y, z) per point, m, sensor frame (level, x along the heading, z up)",
+              max_len=3 * MAX_POINTS, width=3, native=True)],
+        "A 3-D LiDAR scan (agpf/<vid>/sensor/cloud): the points with a return"),
     "agpf.ObservedMap": CdrType("agpf.ObservedMap", [
         Field("stamp", "float64", "sim time, s", minimum=0),
         Field("seq", "uint32", "per publisher"),
@@ -157,6 +172,7 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/cmd/setpoint": "agpf.Setpoint",
     "agpf/{vid}/vehicle/state": "agpf.VehicleState",
     "agpf/{vid}/sensor/scan": "agpf.Scan",
+    "agpf/{vid}/sensor/cloud": "agpf.PointCloud",
     "agpf/{vid}/perception/tracks": "agpf.Tracks",
     "agpf/{vid}/world/observed": "agpf.ObservedMap",
     "agpf/{vid}/event": "agpf.Event",
@@ -324,6 +340,8 @@ def _from_json(name: str, payload: dict) -> dict:
     """A bulk type parsed from JSON in the form its CDR decodes to (numpy arrays; no return = +inf)."""
     if name == "agpf.Scan":
         payload["ranges"] = ranges_array(payload["ranges"])
+    elif name == "agpf.PointCloud":
+        payload["points"] = np.array(payload["points"], dtype=np.float32).reshape(-1, 3)
     elif name == "agpf.ObservedMap":
         for k in ("added", "removed"):
             payload[k] = np.array(payload[k], dtype=np.int64).reshape(-1, 2)
@@ -380,6 +398,11 @@ def scan_payload(stamp: float, seq: int, ranges: np.ndarray, angle_min_rad: floa
     return {"stamp": stamp, "seq": seq, "position": list(map(float, position)), "yaw_rad": float(yaw_rad),
             "angle_min_rad": float(angle_min_rad), "angle_increment_rad": float(angle_increment_rad),
             "range_max_m": float(range_max_m), "ranges": np.asarray(ranges, dtype=float)}
+
+
+def cloud_payload(stamp: float, seq: int, points: np.ndarray, position, yaw_rad: float, range_max_m: float) -> dict:
+    return {"stamp": stamp, "seq": seq, "position": list(map(float, position)), "yaw_rad": float(yaw_rad),
+            "range_max_m": float(range_max_m), "points": np.asarray(points, dtype=np.float32).reshape(-1, 3)}
 
 
 def scan_from_payload(msg: dict):

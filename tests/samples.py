@@ -6,7 +6,11 @@ import math
 
 from hypothesis import strategies as st
 
+from shared.messages import KEYS
 from tests.harness import ROOT
+
+# every key a mission with the planar LiDAR (the default) sends: all but the 3-D LiDAR's cloud
+PLANAR_KEYS = [k for k in KEYS if k != "agpf/{vid}/sensor/cloud"]
 
 SAMPLES = {
     "agpf.Clock": {"stamp": 1.5, "seq": 3, "rate": 10.0},
@@ -24,6 +28,8 @@ SAMPLES = {
                           "pitch_rad": 0.0, "yaw_rad": 0.0, "armed": True, "mode": "OFFBOARD", "landed": False},
     "agpf.Scan": {"stamp": 2.0, "seq": 20, "position": [0, 0, 3], "yaw_rad": 0.0, "angle_min_rad": -math.pi,
                   "angle_increment_rad": math.pi / 180, "range_max_m": 5.0, "ranges": [None, 2.5, 4.9]},
+    "agpf.PointCloud": {"stamp": 2.0, "seq": 20, "position": [0, 0, 3], "yaw_rad": 0.5, "range_max_m": 100.0,
+                        "points": [[1.0, 2.0, 0.25], [3.5, -1.0, -0.5]]},
     "agpf.Tracks": {"stamp": 2.0, "seq": 20, "tracks": [{"id": "d1", "position": [3, 3], "velocity": [-1, 0],
                                                          "radius_m": 0.4}]},
     "agpf.Event": {"stamp": 9.0, "seq": 2, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}},

@@ -160,7 +160,8 @@ def _stats(values, *pcts) -> dict:
 def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, suite: str = "wide") -> dict:
     """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios of a suite
     (shared.world.generate.SUITES: `wide`, the widened one, `classic`, issue 3's, `blocked`, the known route
-    closed by unknown barriers, or `movers`, encounters with moving obstacles of every geometry). Each encounter
+    closed by unknown barriers, `movers`, encounters with moving obstacles of every geometry, or `3d`, obstacles
+    off the scan plane that reach into the vehicle's body, flown with a VLP-16 unless lidar.model is set). Each encounter
     with a mover is reported with its geometry (agpf/bench/encounters.py). Flown lengths are against the first global path and against the hindsight-optimal
     route (A* on the true map)."""
     from agpf.bench.encounters import encounters, summary as encounter_summary
@@ -171,13 +172,15 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
 
     from agpf.mission.simulate import warm_up as warm_up_loop
 
+    if suite == "3d" and not any(item.split("=")[0].strip() == "lidar.model" for item in settings_list or []):
+        settings_list = [*(settings_list or []), "lidar.model=vlp16"]  # a 3-D world wants a 3-D LiDAR
     settings = parse_tree(settings_list)
     cruise = settings.get("local")[0].cruise_mps
     warm_up_loop()
     rows = {"agpf": [], "apf": []}
     for i in range(n):
         # the movers are timed to meet the vehicle at its cruise
-        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite == "movers" else SUITES[suite](seed + i)
+        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in ("movers", "3d") else SUITES[suite](seed + i)
         world = parse_world(doc)
         hindsight = hindsight_route_m(doc)
         for planner in rows:
@@ -353,6 +356,7 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     """The local planner's cycle, one LiDAR scan on a 200-obstacle world, and the simulator's speed on map3."""
     from agpf.mission.simulate import run_sim
     from services.sensor_sim.lidar import LidarSim
+    from services.settings import parse_tree
     from shared.world.generate import random_scenario_doc
     from shared.world.model import parse_world
 
@@ -381,6 +385,11 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
         lidar.scan(0.0, (x, y, world.altitude_m))
         scan_s.append(time.perf_counter() - t0)
     scan_ms = np.asarray(scan_s) * 1e3
+    clouds = _clouds(world, spots)
+    cycles_3d = []  # the planner on a 3-D LiDAR's band scans: the paper's worlds and the off-plane ones
+    for name in ("map3", "map4", "dyn1", "dyn2", "beam", "lowwall"):
+        cycles_3d += [c for mode, c in run_sim(load_world(name), None, parse_tree(["lidar.model=vlp16"])).cycles
+                      if mode != "GOAL_REACHED"]
     speeds, mission_speeds = [], []
     for _ in range(runs):  # simulated seconds (boot to disarm) per wall second; the mission's alone
         res = run_sim(load_world("map3"), "agpf").result
@@ -392,6 +401,8 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
            "scan_200_obstacles_ms": {**latency_summary(scan_ms), "beams": lidar.params.n_beams,
                                      "obstacles": len(world.obstacles)},
            "scan_target_ms": 2.0,
+           "cloud_200_obstacles_ms": clouds, "cloud_target_p99_ms": 5.0,
+           "planner_cycle_vlp16_ms": pct(np.asarray(cycles_3d)), "planner_cycle_vlp16_target_p99_ms": 5.0,
            "sim_map3_x_real_time": {"median": float(np.median(speeds)), "min": float(np.min(speeds)), "runs": runs},
            "sim_map3_mission_x_real_time": {"median": float(np.median(mission_speeds)),
                                             "min": float(np.min(mission_speeds))},
@@ -406,9 +417,40 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     s = out["scan_200_obstacles_ms"]
     print(f"360-beam scan, 200-obstacle world: p50 {s['p50']:.2f} ms, p99 {s['p99']:.2f} ms (target <= 2 ms)",
           file=sys.stderr)
+    for model, v in clouds.items():
+        print(f"{model:7s} cloud ({v['rays']} rays, {v['points_p50']} points) p50 {v['p50']:.2f} ms, p99 {v['p99']:.2f} ms"
+              f"; with its band scan p99 {v['with_band']['p99']:.2f} ms (target p99 <= 5 ms for vlp16)", file=sys.stderr)
+    c = out["planner_cycle_vlp16_ms"]
+    print(f"planner cycle on vlp16 band scans ({c['n']} cycles, map3 map4 dyn1 dyn2 beam lowwall): p50 "
+          f"{c['p50']:.2f} ms, p99 {c['p99']:.2f} ms (target p99 <= 5 ms)", file=sys.stderr)
     print(f"agpf sim map3: x{out['sim_map3_x_real_time']['median']:.0f} real time from boot to disarm (median of "
           f"{runs}; target >= x50); the mission phase alone (at altitude, to the landing) "
           f"x{out['sim_map3_mission_x_real_time']['median']:.0f}", file=sys.stderr)
+    return out
+
+
+def _clouds(world, spots) -> dict:
+    """Each 3-D LiDAR model's scan at the spots of a 200-obstacle world: the cloud, and the cloud with its band
+    scan (what sensor_sim does per scan)."""
+    from services.sensor_sim.lidar3d import CloudSim, band_scan
+    from shared.lidar import SPINNING, LidarParams
+
+    out = {}
+    for model in SPINNING:
+        params = LidarParams(model=model)
+        lidar = CloudSim(world, params)
+        lidar.cloud(0.0, (*spots[0], world.altitude_m))
+        cloud_s, both_s, points = [], [], []
+        for x, y in spots:
+            t0 = time.perf_counter()
+            cloud = lidar.cloud(0.0, (x, y, world.altitude_m))
+            t1 = time.perf_counter()
+            band_scan(cloud, params)
+            cloud_s.append(t1 - t0)
+            both_s.append(time.perf_counter() - t0)
+            points.append(len(cloud))
+        out[model] = {**latency_summary(np.asarray(cloud_s) * 1e3), "with_band": latency_summary(np.asarray(both_s) * 1e3),
+                      "rays": len(lidar.el) * lidar.n_az, "points_p50": int(np.median(points))}
     return out
 
 

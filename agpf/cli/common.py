@@ -36,6 +36,22 @@ def emit(result: dict) -> None:
 jsonable = json_default  # numpy values in a result: the messages' own rule
 
 
+def warn_unseen(world, settings) -> list[str]:
+    """Warn (before a flight) of the unknown obstacles the planar LiDAR cannot see: they reach into the flight
+    band without crossing the scan plane (docs/algorithm.md §3.1). Returns their ids (none with a 3-D LiDAR)."""
+    from shared.world.model import FLIGHT_BAND_M
+
+    if settings.get("lidar").model != "planar":
+        return []
+    unseen = world.off_plane()
+    if unseen:
+        log.warning("the planar LiDAR cannot see %s of %s: %s into the flight band (altitude %g m +- %g m) "
+                    "without crossing the scan plane; a 3-D LiDAR sees %s (--set lidar.model=vlp16)",
+                    ", ".join(unseen), world.name, "it reaches" if len(unseen) == 1 else "they reach",
+                    world.altitude_m, FLIGHT_BAND_M, "it" if len(unseen) == 1 else "them")
+    return unseen
+
+
 def finite_or_none(value: float):
     return value if value is not None and math.isfinite(value) else None
 

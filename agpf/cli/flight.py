@@ -6,7 +6,7 @@ import json
 import re
 from pathlib import Path
 
-from agpf.cli.common import EXIT_FAILED, EXIT_OK, InputError, add_settings_args, emit, jsonable, log
+from agpf.cli.common import EXIT_FAILED, EXIT_OK, InputError, add_settings_args, emit, jsonable, log, warn_unseen
 from runtime.bus import DEFAULT_ENDPOINT
 
 
@@ -17,6 +17,7 @@ def cmd_sim(args) -> int:
 
     world = load_world(args.world)
     settings = parse_tree(args.set + ([f"local.planner={args.planner}"] if args.planner else []), args.settings)
+    unseen = warn_unseen(world, settings)
     warm_up()
     recording = None
     if args.record:
@@ -28,6 +29,8 @@ def cmd_sim(args) -> int:
         if recording is not None:
             recording.finish()
     res = run.result
+    if unseen:
+        res["unseen_by_lidar"] = unseen
     if recording is not None:
         res["record"] = str(args.record)
         log.info("%d messages recorded to %s", recording.count, args.record)
@@ -95,13 +98,17 @@ def cmd_up(args) -> int:
     for v in elsewhere:
         if v not in world.vids or not world.vehicles:
             raise InputError("--elsewhere", f"{v!r} is not a vehicle of world {world.name!r} ({', '.join(world.vids)})")
+    settings = parse_tree(args.set, args.settings)
+    unseen = warn_unseen(world, settings)
     res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
-                 settings=parse_tree(args.set, args.settings).items(), secure=args.secure, view_port=args.view, workers=args.local_workers,
+                 settings=settings.items(), secure=args.secure, view_port=args.view, workers=args.local_workers,
                  elsewhere=elsewhere)
     log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
              ("every vehicle reached its goal" if res["reached_goal"] else "NOT every vehicle reached its goal")
              if "vehicles" in res else "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
+    if unseen:
+        res["unseen_by_lidar"] = unseen
     log_fleet(res)
     emit(res)
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED

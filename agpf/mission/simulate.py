@@ -262,3 +262,8 @@ def warm_up() -> None:
                              {"id": "m", "shape": "sphere", "center": [7, 2, 1], "radius": 0.2, "known": False,
                               "motion": {"waypoints": [[7, 2], [0, 2]], "speed": 1.0}}]})
     run_sim(world, "agpf", parse_tree(["sim.time_limit_s=3"]))
+    from services.sensor_sim.lidar3d import CloudSim, band_scan
+    from shared.lidar import LidarParams
+
+    params = LidarParams(model="vlp16")  # the 3-D LiDAR's kernels: one cloud and its band
+    band_scan(CloudSim(world, params).cloud(0.0, world.start), params)

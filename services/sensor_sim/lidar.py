@@ -58,7 +58,8 @@ def ray_box(ox: float, oy: float, dx: np.ndarray, dy: np.ndarray, cx: float, cy:
 class LidarSim:
     """Scans of one world at any time t (moving obstacles at their pose at t)."""
 
-    def __init__(self, world: World, params: LidarParams | None = None):
+    def __init__(self, world: World, params: LidarParams | None = None, probe_m: float | None = None):
+        """`probe_m`: how far the broad phase looks (default the scan's range; a 3-D sensor's own range)."""
         self.world = world
         self.params = (params or LidarParams()).validate()
         self._obstacles = world.obstacles
@@ -68,9 +69,10 @@ class LidarSim:
             self._manager.registerObjects(self._objects)
         self._manager.setup()
         self._moving = [i for i, o in enumerate(self._obstacles) if o.is_moving]
-        self._probe = fcl.CollisionObject(fcl.Sphere(self.params.range_m), fcl.Transform())
+        self._probe = fcl.CollisionObject(fcl.Sphere(probe_m or self.params.range_m), fcl.Transform())
         self._centres = np.array([o.center_at(0.0) for o in self._obstacles]).reshape(-1, 3)
         self._t_posed = 0.0
+        self._index = None  # (the time of the poses, centre -> indices)
         self._angles = self.params.beam_angles_rad()
 
     def _pose_at(self, t_s: float) -> None:
@@ -96,11 +98,21 @@ class LidarSim:
         self._manager.collide(self._probe, fcl.CollisionData(), collect)
         if not found:
             return []
-        # the callback hands back fresh wrappers: identify objects by their centre (a superset is harmless)
+        # the callback hands back fresh wrappers: identify objects by their centre, the very floats set on them
+        by_centre = self._by_centre()
         out = set()
         for c in found:
-            out.update(np.flatnonzero(np.all(np.abs(self._centres - c) < 1e-9, axis=1)).tolist())
+            out.update(by_centre.get(tuple(c.tolist()), ()))
         return sorted(out)
+
+    def _by_centre(self) -> dict:
+        """centre (x, y, z) -> indices of the obstacles there, for the poses set last."""
+        if self._index is None or self._index[0] != self._t_posed:
+            index: dict = {}
+            for i, c in enumerate(self._centres.tolist()):
+                index.setdefault(tuple(c), []).append(i)
+            self._index = (self._t_posed, index)
+        return self._index[1]
 
     def true_ranges(self, t_s: float, position, yaw_rad: float = 0.0, peers=()) -> np.ndarray:
         """Exact range of every beam (m) before quantisation and noise; inf = no return within R_L.
@@ -134,13 +146,19 @@ class LidarSim:
     def scan(self, t_s: float, position, yaw_rad: float = 0.0, rng: np.random.Generator | None = None,
              peers=()) -> np.ndarray:
         """One scan: ranges quantised to the range resolution, with optional noise and dropout (needs rng)."""
-        P = self.params
-        ranges = self.true_ranges(t_s, position, yaw_rad, peers)
-        if rng is not None and P.noise_std_m > 0:
-            ranges = ranges + rng.normal(0.0, P.noise_std_m, ranges.shape)
-        if rng is not None and P.dropout > 0:
-            ranges[rng.random(ranges.shape) < P.dropout] = np.inf
-        finite = np.isfinite(ranges)
-        ranges[finite] = np.maximum(np.round(ranges[finite] / P.range_resolution_m) * P.range_resolution_m, 0.0)
-        ranges[ranges > P.range_m] = np.inf
+        ranges = measured(self.true_ranges(t_s, position, yaw_rad, peers), self.params, rng)
+        ranges[ranges > self.params.range_m] = np.inf
         return ranges
+
+
+def measured(ranges: np.ndarray, params: LidarParams, rng: np.random.Generator | None) -> np.ndarray:
+    """Exact ranges as the sensor reports them: Gaussian noise and dropout (with rng), quantised to the range
+    resolution, never negative; inf stays inf."""
+    if rng is not None and params.noise_std_m > 0:
+        ranges = ranges + rng.normal(0.0, params.noise_std_m, ranges.shape)
+    if rng is not None and params.dropout > 0:
+        ranges[rng.random(ranges.shape) < params.dropout] = np.inf
+    finite = np.isfinite(ranges)
+    step = params.range_resolution_m
+    ranges[finite] = np.maximum(np.round(ranges[finite] / step) * step, 0.0)
+    return ranges

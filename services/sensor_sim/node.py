@@ -12,6 +12,12 @@ from the mission start that the vehicle state names (`mission_start_s`): the
 vehicle at its altitude, as in `agpf sim`, so take-off time does not shift the
 scenario, and a restarted sensor_sim keeps the world's time.
 
+With a 3-D LiDAR (`lidar.model`, not planar) each scan is a point cloud
+(sensor/cloud), and the scan is that cloud's flight band (lidar3d.band_scan):
+[decision] the band is cut here, as a pointcloud_to_laserscan node beside a
+LiDAR driver does, so that the planners and their replay read scans whatever
+the sensor.
+
 There are no tracks here: moving obstacles are what planner_local's perception
 makes of the scans (services/planner_local/perception.py).
 
@@ -26,11 +32,12 @@ import math
 import numpy as np
 
 from services.sensor_sim.lidar import LidarParams, LidarSim
+from services.sensor_sim.lidar3d import CloudSim, band_scan
 from shared import messages as m
 from shared.schedule import Trigger
 from shared.timeline import Timeline, world_time
 
-SCAN, TRUTH = "agpf/{vid}/sensor/scan", "agpf/sim/truth"
+SCAN, CLOUD, TRUTH = "agpf/{vid}/sensor/scan", "agpf/{vid}/sensor/cloud", "agpf/sim/truth"
 TRUTH_AGE_S = 0.1  # the vehicle's truth is used within this of the tick (vehicle_sim sends it with the tick)
 
 
@@ -38,7 +45,7 @@ class SensorNode:
     # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
     INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
               "agpf/sim/truth/{vid}": ("vehicle_truth", "on_vehicle_truth")}
-    OUTPUTS = (SCAN, TRUTH)
+    OUTPUTS = (CLOUD, SCAN, TRUTH)
     TRIGGERS = (Trigger("clock", "tick"),)  # each clock tick: a scan when one is due (runtime/executor.py)
     PEERS = ("agpf/sim/truth/*", "on_peer_truth")  # a fleet: every vehicle's truth (the others are in the scan)
 
@@ -52,7 +59,7 @@ class SensorNode:
         self.peers = peers
         self.obstacle_truth = obstacle_truth
         self.params = params or LidarParams()
-        self.lidar = LidarSim(world, self.params)
+        self.lidar = LidarSim(world, self.params) if self.params.spinning is None else CloudSim(world, self.params)
         self.rng = np.random.default_rng(self.params.seed if seed is None else seed)
         self.period = 1.0 / self.params.rate_hz
         self.phase_s = phase * self.period
@@ -99,11 +106,17 @@ class SensorNode:
         p = self.params
         others = [msg["position"] for msg in self.peers.newest(t, False, TRUTH_AGE_S, exclude=self.vid).values()] \
             if self.peers is not None else ()
-        ranges = self.lidar.scan(world_t, np.array(true["position"], dtype=float), true["yaw_rad"], self.rng, others)
+        at, est = np.array(true["position"], dtype=float), np.array(self.state["position"], dtype=float)
+        out = []
+        if p.spinning is None:
+            ranges = self.lidar.scan(world_t, at, true["yaw_rad"], self.rng, others)
+        else:  # the cloud, and its flight band as the planners' scan
+            points = self.lidar.cloud(world_t, at, true["yaw_rad"], self.rng, others)
+            out.append((CLOUD, m.cloud_payload(t, 0, points, est, self.state["yaw_rad"], p.spinning.range_m)))
+            ranges = band_scan(points, p)
         angles = p.beam_angles_rad()
-        est = np.array(self.state["position"], dtype=float)
-        out = [(SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
-                                     self.state["yaw_rad"], p.range_m))]
+        out.append((SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
+                                         self.state["yaw_rad"], p.range_m)))
         if self.obstacle_truth:
             out.append((TRUTH, {"stamp": t, "obstacles": [
                 {"id": o.id, "position": o.center_at(world_t).tolist(), "velocity": o.velocity_at(world_t).tolist()}

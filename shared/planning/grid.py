@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.world.model import Obstacle
+from shared.world.model import FLIGHT_BAND_M, Obstacle
 
 
 _EPS_M = 1e-9  # a face exactly on a cell boundary does not spill into the next cell
@@ -54,8 +54,10 @@ class Grid:
 
 
 def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, bounds_max, altitude_m: float,
-              cell_m: float = 0.1, inflate_m: float = 0.5, t_s: float = 0.0) -> Grid:
-    """Rasterise obstacles' cross-sections at `altitude_m` (poses at `t_s`).
+              cell_m: float = 0.1, inflate_m: float = 0.5, t_s: float = 0.0, band_m: float = FLIGHT_BAND_M) -> Grid:
+    """Rasterise obstacles' footprints in the flight band round `altitude_m` (poses at `t_s`): each obstacle's
+    widest cross-section within `band_m` of the altitude (Obstacle.band_sdf), so that a known beam just above
+    the flight altitude is an obstacle of the map as much as a wall through it.
 
     A cell is occupied when its centre lies within half a cell of the section
     (signed distance < cell/2; a face on a cell boundary stays out) and
@@ -79,7 +81,7 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
             continue
         xs = origin[0] + (np.arange(ix0, ix1) + 0.5) * cell_m
         ys = origin[1] + (np.arange(iy0, iy1) + 0.5) * cell_m
-        sdf = obstacle.section_sdf(xs[None, :], ys[:, None], altitude_m, t_s)
+        sdf = obstacle.band_sdf(xs[None, :], ys[:, None], altitude_m, band_m, t_s)
         occupied[iy0:iy1, ix0:ix1] |= sdf < 0.5 * cell_m - _EPS_M
         inflated[iy0:iy1, ix0:ix1] |= sdf < reach - _EPS_M
     return Grid(origin=origin, cell_m=cell_m, occupied=occupied, inflated=inflated, inflate_m=inflate_m)

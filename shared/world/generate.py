@@ -450,6 +450,15 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
     return False
 
 
+def _square_layout(rng, name: str, min_size_m: float, m2_per_known: float, min_gap_m: float, altitude_m: float):
+    """A square of min_size_m to 22 m, start and goal 1.5 m in from opposite corners, known obstacles at one per
+    m2_per_known: (size, start, goal, _plannable_layout's document, known obstacles, route, arc length)."""
+    size_m = float(round(rng.uniform(min_size_m, 22.0), 1))
+    start, goal = [1.5, 1.5], [size_m - 1.5, size_m - 1.5]
+    return size_m, start, goal, _plannable_layout(rng, name, size_m, int(round(size_m * size_m / m2_per_known)),
+                                                  min_gap_m, start, goal, altitude_m, tries=2000)
+
+
 def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.0) -> dict:
     """The movers suite (`--suite movers`): encounters with moving spheres the vehicle must get out of the way of.
 
@@ -474,10 +483,7 @@ def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
     from shared.planning.planners import plan
 
     rng = np.random.default_rng([seed, 16])
-    size_m = float(round(rng.uniform(14.0, 22.0), 1))
-    start, goal = [1.5, 1.5], [size_m - 1.5, size_m - 1.5]
-    doc, known, route, s = _plannable_layout(rng, f"movers{seed}", size_m, int(round(size_m * size_m / 40.0)), 1.2,
-                                             start, goal, altitude_m, tries=2000)
+    size_m, start, goal, (doc, known, route, s) = _square_layout(rng, f"movers{seed}", 14.0, 40.0, 1.2, altitude_m)
     length = float(s[-1])
     obstacles = list(known)
 
@@ -567,6 +573,128 @@ def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
     return doc
 
 
+VOLUME_KINDS = ("beam", "lowwall", "overhang", "canopy", "mover")
+
+
+def _r2(v) -> float:
+    return round(float(v), 2)
+
+
+def _volume_obstacle(rng, kind: str, j: int, p, tangent, altitude_m: float) -> list[dict]:
+    """One obstacle of the 3-D suite at route point p (with its supports): it reaches 0-0.25 m into the vehicle's
+    body from above or below the scan plane (a canopy may also cut the plane a little)."""
+    normal = np.array([-tangent[1], tangent[0]])
+    yaw = _r2(np.degrees(np.arctan2(tangent[1], tangent[0])))
+    oid = f"v{j}-{kind}"
+    if kind in ("beam", "lowwall"):
+        length, side = float(rng.uniform(2.5, 6.0)), float(rng.uniform(-1.0, 1.0))
+        c = p + side * normal
+        if kind == "beam":  # a pipe across the route, its underside 0-0.25 m above the altitude, on posts or not
+            t = float(rng.uniform(0.1, 0.3))
+            under = altitude_m + float(rng.uniform(0.0, 0.25))
+            out = [{"id": oid, "shape": "box", "center": [_r2(c[0]), _r2(c[1]), _r2(under + t / 2)],
+                    "size": [_r2(t), _r2(length), _r2(t)], "yaw_deg": yaw, "known": False}]
+            if rng.random() < 0.5:
+                for k, end in enumerate((-1, 1)):
+                    e = c + end * (length / 2) * normal
+                    top = under + t
+                    out.append({"id": f"{oid}-post{k}", "shape": "cylinder", "center": [_r2(e[0]), _r2(e[1]), _r2(top / 2)],
+                                "radius": _r2(rng.uniform(0.1, 0.15)), "height": _r2(top), "known": False})
+            return out
+        top = altitude_m - float(rng.uniform(0.0, 0.25))  # a wall whose top is 0-0.25 m below the altitude
+        return [{"id": oid, "shape": "box", "center": [_r2(c[0]), _r2(c[1]), _r2(top / 2)],
+                 "size": [_r2(rng.uniform(0.2, 0.4)), _r2(length), _r2(top)], "yaw_deg": yaw, "known": False}]
+    if kind == "overhang":  # a slab over or beside the route, its underside 0-0.25 m above the altitude
+        c = p + float(rng.uniform(-0.8, 0.8)) * normal
+        h, under = float(rng.uniform(0.3, 2.0)), altitude_m + float(rng.uniform(0.0, 0.25))
+        return [{"id": oid, "shape": "box", "center": [_r2(c[0]), _r2(c[1]), _r2(under + h / 2)],
+                 "size": [_r2(rng.uniform(1.0, 2.5)), _r2(rng.uniform(1.0, 2.5)), _r2(h)],
+                 "yaw_deg": _r2(rng.uniform(0, 180)), "known": False}]
+    # a tree: a trunk through the plane and a canopy whose lowest point is 0.2 m below to 0.25 m above the altitude
+    c = p + float(rng.uniform(-1.5, 1.5)) * normal
+    r = float(rng.uniform(0.8, 1.5))
+    centre_z = altitude_m + r + float(rng.uniform(-0.2, 0.25))
+    return [{"id": oid, "shape": "sphere", "center": [_r2(c[0]), _r2(c[1]), _r2(centre_z)], "radius": _r2(r),
+             "known": False},
+            {"id": f"{oid}-trunk", "shape": "cylinder", "center": [_r2(c[0]), _r2(c[1]), _r2(centre_z / 2)],
+             "radius": _r2(rng.uniform(0.1, 0.2)), "height": _r2(centre_z), "known": False}]
+
+
+def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.0) -> dict:
+    """The 3-D suite (`--suite 3d`): what a planar LiDAR cannot see, on a random known layout.
+
+    - A square of 16 to 22 m, known obstacles at one per 60 m^2, 1.6 m between any two.
+    - 2 to 4 unknown obstacles on or near the AGPF route, at least 3.5 m apart along it, of a kind named in the id
+      (`v1-beam`), each reaching 0-0.25 m into the vehicle's 0.3 m body from above or below the scan plane:
+      - `beam`: a pipe (0.1-0.3 m thick, 2.5-6 m long) across the route, underside above the altitude, on two
+        posts half the time;
+      - `lowwall`: a wall (2.5-6 m long) across the route, its top below the altitude;
+      - `overhang`: a slab (1-2.5 m square) over or beside the route, its underside above the altitude;
+      - `canopy`: a tree beside the route: a trunk through the plane and a canopy (r 0.8-1.5 m) whose lowest point
+        is 0.2 m below to 0.25 m above the altitude;
+      - `mover`: a sphere (r 0.3-0.5 m) whose centre is above or below the plane by its radius and 0-0.2 m,
+        crossing the route at 30-150 deg and 0.3-1.5 x cruise, timed to meet the vehicle.
+    - Always a way past: AGPF plans through the true map (every static obstacle known, as the flight band cuts
+      it), and every obstacle keeps 2.5 m from start and goal.
+    Deterministic in `seed`.
+    """
+    from shared.planning.planners import plan
+
+    rng = np.random.default_rng([seed, 27])
+    size_m, start, goal, (doc, known, route, s) = _square_layout(rng, f"volume{seed}", 16.0, 60.0, 1.6, altitude_m)
+    length = float(s[-1])
+    ends = np.array([start, goal], dtype=float)
+    statics, movers, used_at = list(known), [], []
+    for j in range(int(rng.integers(2, 5))):
+        kind = str(rng.choice(VOLUME_KINDS))
+        for _try in range(60):
+            at = float(rng.uniform(3.5, max(length - 3.5, 3.6)))
+            if any(abs(at - a) < 3.5 for a in used_at):
+                continue
+            i = min(int(np.searchsorted(s, at)), len(route) - 1)
+            p, tangent = route[i], _unit_tangent(route, i)
+            if kind == "mover":
+                mover = _volume_mover(rng, j, p, tangent, at, cruise_mps, altitude_m, statics, ends)
+                if mover is None:
+                    continue
+                movers.append(mover)
+            else:
+                new = _volume_obstacle(rng, kind, j, p, tangent, altitude_m)
+                inside = all(1.0 <= v <= size_m - 1.0 for o in new for v in o["center"][:2])
+                if not inside or _gap(ends, new).min() < 2.5 \
+                        or not plan("agpf", _all_known(doc, [*statics, *new])).success:
+                    continue
+                statics += new
+            used_at.append(at)
+            break
+    doc["obstacles"] = statics + movers
+    kinds = [o["id"] for o in doc["obstacles"] if o["id"].startswith("v") and o["id"].count("-") == 1]
+    doc["description"] = f"3-D scenario {seed}: {size_m:g} m, {len(known)} known, {', '.join(kinds) or 'nothing else'}"
+    return doc
+
+
+def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitude_m: float, statics, ends):
+    """A sphere off the scan plane crossing the route at p when the vehicle gets there, or None."""
+    radius = float(rng.uniform(0.3, 0.5))
+    heading = float(np.arctan2(tangent[1], tangent[0]))
+    bearing = float(rng.choice([-1, 1])) * float(rng.uniform(30, 150)) * np.pi / 180
+    speed = float(rng.uniform(0.3, 1.5)) * cruise_mps
+    u = np.array([np.cos(heading + bearing), np.sin(heading + bearing)])
+    back = _free_run(p, u, 8.0, radius + 0.3, statics)
+    ahead = _free_run(p, -u, 30.0, radius + 0.3, statics)
+    if back < 3.0 or ahead < 2.0:
+        return None
+    p0, p1 = p + back * u, p - ahead * u
+    if min(np.hypot(*(ends - p0).T).min(), np.hypot(*(ends - p1).T).min()) < 3.0 + radius:
+        return None
+    z = altitude_m + float(rng.choice([-1, 1])) * (radius + float(rng.uniform(0.0, 0.2)))
+    start_s = max(at / cruise_mps + SET_OFF_S - back / speed, 0.0)
+    return {"id": f"v{j}-mover", "shape": "sphere", "radius": _r2(radius), "known": False,
+            "center": [_r2(p0[0]), _r2(p0[1]), _r2(z)],
+            "motion": {"waypoints": [[_r2(p0[0]), _r2(p0[1])], [_r2(p1[0]), _r2(p1[1])]], "speed": _r2(speed),
+                       "start_s": _r2(start_s), "loop": False}}
+
+
 def hindsight_route_m(doc: dict) -> float:
     """The hindsight-optimal route's length: A* on the true map (every static obstacle known)."""
     from shared.planning.planners import plan
@@ -575,4 +703,4 @@ def hindsight_route_m(doc: dict) -> float:
 
 
 SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc,
-          "movers": movers_scenario_doc}
+          "movers": movers_scenario_doc, "3d": volume_scenario_doc}

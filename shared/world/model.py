@@ -130,6 +130,38 @@ class Obstacle:
         r = self.radius if self.shape == "cylinder" else math.sqrt(max(self.radius**2 - (z - c[2]) ** 2, 0.0))
         return np.hypot(dx, dy) - r
 
+    def band_height(self, z: float, band_m: float) -> float | None:
+        """The height within [z - band_m, z + band_m] where the obstacle's cross-section is widest (its own
+        height for a box or cylinder, which are the same at every height), None when it does not reach the band."""
+        bottom, top = self.z_range
+        if bottom > z + band_m or top < z - band_m:
+            return None
+        if self.shape == "sphere":
+            return float(np.clip(self.center[2], z - band_m, z + band_m))
+        return float(np.clip(z, bottom, top))
+
+    def band_sdf(self, x: np.ndarray, y: np.ndarray, z: float, band_m: float, t_s: float = 0.0) -> np.ndarray:
+        """Signed 2-D distance (m) from points (x, y) to the obstacle's footprint within the flight band round z:
+        the widest cross-section it has within band_m of z (docs/algorithm.md §3.1). `inf` when it stays out."""
+        h = self.band_height(z, band_m)
+        if h is None:
+            return np.full(np.broadcast(x, y).shape, np.inf)
+        return self.section_sdf(x, y, h, t_s)
+
+    def hidden_from_plane_m(self, z: float, band_m: float) -> float:
+        """How much wider (m) the obstacle is within the flight band than in the plane z: what a planar LiDAR at
+        height z cannot see of it (0: nothing; a beam just above the plane: all of it)."""
+        h = self.band_height(z, band_m)
+        if h is None:
+            return 0.0
+        widest = self.radius if self.shape == "sphere" else self.section_radius_bound()
+        bottom, top = self.z_range
+        if not bottom <= z <= top:
+            return widest
+        if self.shape != "sphere":
+            return 0.0
+        return float(widest - math.sqrt(max(self.radius**2 - (z - self.center[2]) ** 2, 0.0)))
+
     def section_radius_bound(self) -> float:
         """Radius (m) of a vertical cylinder about the centre that contains the obstacle."""
         if self.shape == "box":
@@ -138,6 +170,9 @@ class Obstacle:
 
 
 VEHICLE_RADIUS_M = 0.3  # each vehicle's body: the sphere the others' LiDAR sees (docs/design.md §3)
+# the flight band: what reaches within this of the vehicle's height is an obstacle of its planners (the body and
+# 0.15 m for height error; docs/algorithm.md §3.1)
+FLIGHT_BAND_M = VEHICLE_RADIUS_M + 0.15
 
 
 @dataclass(frozen=True)
@@ -189,6 +224,13 @@ class World:
         if spec.start is self.start and spec.goal is self.goal:
             return self
         return dataclasses.replace(self, start=spec.start, goal=spec.goal)
+
+    def off_plane(self, band_m: float | None = None, tolerance_m: float = 0.05) -> list[str]:
+        """Ids of the unknown obstacles that reach into the flight band more than `tolerance_m` beyond what the
+        scan plane (the altitude) cuts of them: a planar LiDAR cannot see them (`agpf sim` warns)."""
+        band_m = FLIGHT_BAND_M if band_m is None else band_m
+        return [o.id for o in self.obstacles
+                if not o.known and o.hidden_from_plane_m(self.altitude_m, band_m) > tolerance_m]
 
     @property
     def known_static(self) -> tuple[Obstacle, ...]:

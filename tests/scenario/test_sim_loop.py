@@ -8,6 +8,7 @@ from agpf.mission.simulate import InProcessSystem, run_sim
 from services.settings import parse_tree
 from services.planner_local.envelope import delay_s, stopping_distance
 from tests.harness import recorded_sim
+from tests.samples import PLANAR_KEYS
 from shared import messages as m
 from shared.world.model import load_world
 
@@ -29,7 +30,8 @@ def test_the_sim_records_every_key_valid_and_the_phases_in_order(recorded_map3):
     _, path = recorded_map3
     messages = load_recording(path)  # each decoded against its schema: one that fails is left out and logged
     keys = {r.key for r in messages}
-    assert {m.key(k, "uav0") for k in m.KEYS} <= keys
+    assert {m.key(k, "uav0") for k in PLANAR_KEYS} <= keys
+    assert "agpf/uav0/sensor/cloud" not in keys
     phases = [r.msg["detail"]["phase"] for r in messages if r.key == "agpf/uav0/event" and r.msg["kind"] == "PHASE"]
     assert phases == ["PREFLIGHT", "TAKEOFF", "FLY", "LAND", "DONE"]
     first_setpoint = next(r.msg["stamp"] for r in messages if r.key == "agpf/uav0/cmd/setpoint")

@@ -12,6 +12,7 @@ from agpf.mission.supervisor import SERVICES, compose_services
 from runtime.mcap_io import read_messages
 from shared import messages as m
 from tests.harness import Mission, free_port, payload, run_cli, up
+from tests.samples import PLANAR_KEYS
 
 AVOID = {"AVOID_STATIC", "AVOID_DYNAMIC"}
 
@@ -41,7 +42,7 @@ def test_recording_holds_every_key_and_every_message_validates(map3_run):
         assert schema == (m.CDR_TYPES[name].ros2_name if name in m.CDR_TYPES else name)
         m.decode(name, data)  # raises on an invalid message
         seen[topic] = seen.get(topic, 0) + 1
-    expected = {m.key(k, "uav0") for k in m.KEYS}
+    expected = {m.key(k, "uav0") for k in PLANAR_KEYS}
     assert expected <= set(seen), expected - set(seen)
 
 
@@ -254,7 +255,7 @@ def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recordi
     out = mission.record
     lines = [json.loads(line) for line in echo.stdout.splitlines() if line.startswith('{"key"')]
     keys = {line["key"] for line in lines}
-    assert {m.key(k, "uav0") for k in m.KEYS} <= keys, {m.key(k, "uav0") for k in m.KEYS} - keys
+    assert {m.key(k, "uav0") for k in PLANAR_KEYS} <= keys, {m.key(k, "uav0") for k in PLANAR_KEYS} - keys
     assert all(set(line) == {"key", "stamp", "payload"} for line in lines)
     code, result, err = run_cli("inspect", out)
     assert code == 0

@@ -21,11 +21,13 @@ def test_cdr_channels_decode_with_the_ros2_decoder_foxglove_uses(tmp_path):
     rec.add("agpf/uav0/sensor/scan", m.encode("agpf.Scan", scan), log_time_ns=5)
     rec.add("agpf/uav0/world/observed", m.encode("agpf.ObservedMap", SAMPLES["agpf.ObservedMap"]), log_time_ns=6)
     rec.add("agpf/uav0/event", m.encode("agpf.Event", SAMPLES["agpf.Event"]), log_time_ns=7)
+    rec.add("agpf/uav0/sensor/cloud", m.encode("agpf.PointCloud", SAMPLES["agpf.PointCloud"]), log_time_ns=8)
     rec.finish()
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         decoded = {channel.topic: (schema, channel, msg) for schema, channel, _, msg in
-                   reader.iter_decoded_messages(topics=["agpf/uav0/sensor/scan", "agpf/uav0/world/observed"])}
+                   reader.iter_decoded_messages(topics=["agpf/uav0/sensor/scan", "agpf/uav0/world/observed",
+                                                        "agpf/uav0/sensor/cloud"])}
     schema, channel, got = decoded["agpf/uav0/sensor/scan"]
     assert (channel.message_encoding, schema.encoding, schema.name) == ("cdr", "ros2msg", "agpf/msg/Scan")
     assert got.stamp == scan["stamp"] and got.seq == scan["seq"] and list(got.position) == scan["position"]
@@ -35,6 +37,9 @@ def test_cdr_channels_decode_with_the_ros2_decoder_foxglove_uses(tmp_path):
     want = SAMPLES["agpf.ObservedMap"]
     assert list(obs.added) == [c for cell in want["added"] for c in cell] and obs.full is False
     assert list(obs.shape) == want["shape"] and obs.version == want["version"]
+    schema, _, cloud = decoded["agpf/uav0/sensor/cloud"]
+    assert schema.name == "agpf/msg/PointCloud"
+    assert np.allclose(np.reshape(cloud.points, (-1, 3)), SAMPLES["agpf.PointCloud"]["points"])
     # the JSON channel stays JSON, and publish time is each message's stamp whatever its encoding
     rows = {topic: (pub, data) for topic, _, pub, data, _ in read_messages(path)}
     assert json.loads(rows["agpf/uav0/event"][1])["kind"] == SAMPLES["agpf.Event"]["kind"]

@@ -1,0 +1,74 @@
+"""Obstacles that reach into the vehicle's body without cutting the scan plane (issue: see the volume): a pipe
+just above the flight altitude, a wall just below it. The planar LiDAR cannot see them and `agpf sim` warns
+before it flies; a 3-D LiDAR sees them in the flight band and the vehicle goes round."""
+
+import numpy as np
+import pytest
+
+from agpf.mission.simulate import run_sim
+from services.settings import parse_tree
+from shared.planning.grid import rasterize
+from shared.world.model import load_world, parse_world
+from tests.harness import run_cli
+
+
+@pytest.mark.parametrize("name", ["beam", "lowwall"])
+@pytest.mark.parametrize("model", ["vlp16", "mid360"])
+def test_a_3d_lidar_sees_what_reaches_into_the_flight_band_and_the_vehicle_goes_round(name, model):
+    res = run_sim(load_world(name), None, parse_tree([f"lidar.model={model}"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert res["min_clearance_m"] > res["collision_threshold_m"]
+
+
+def test_the_planar_lidar_is_blind_to_it_and_agpf_sim_says_so_before_it_flies():
+    code, result, err = run_cli("sim", "--world", "beam")
+    assert "the planar LiDAR cannot see pipe of beam" in err
+    assert result["unseen_by_lidar"] == ["pipe"]
+    assert result["collided"] and code != 0  # what the warning is about: the outcome's 3-D check finds it
+    code, result, err = run_cli("sim", "--world", "beam", "--set", "lidar.model=vlp16")
+    assert code == 0 and "cannot see" not in err and "unseen_by_lidar" not in result
+
+
+def test_a_known_beam_above_the_altitude_is_in_the_known_map():
+    doc = {"name": "k", "bounds": {"min": [0, 0], "max": [6, 6]}, "altitude": 2.0, "start": [1, 3, 2],
+           "goal": [5, 3, 2], "obstacles": [
+               {"id": "beam", "shape": "box", "center": [3, 3, 2.2], "size": [0.2, 4, 0.1], "known": True},
+               {"id": "high", "shape": "box", "center": [4, 3, 3.0], "size": [0.2, 4, 0.1], "known": True},
+               {"id": "ball", "shape": "sphere", "center": [2, 1, 1.3], "radius": 0.5, "known": True}]}
+    world = parse_world(doc)
+    grid = rasterize(world.known_static, world.bounds_min, world.bounds_max, world.altitude_m, inflate_m=0.0)
+
+    def occupied(x, y):
+        return bool(grid.occupied[int(y / grid.cell_m), int(x / grid.cell_m)])
+
+    assert occupied(3.0, 3.0)  # 0.15 m above the altitude: in the band
+    assert not occupied(4.0, 3.0)  # 0.95 m above: flown under
+    # the sphere's top is 0.2 m below the altitude: its widest section within the band has a 0.43 m radius
+    assert occupied(2.0, 1.0) and occupied(2.0, 1.3) and not occupied(2.0, 1.55)
+    assert np.any(grid.occupied)
+
+
+def test_the_3d_suite_has_every_kind_off_the_plane_and_a_way_past():
+    from shared.planning.planners import plan
+    from shared.world import generate as g
+
+    kinds = set()
+    for seed in range(12):
+        doc = g.volume_scenario_doc(seed)
+        world = parse_world(doc)
+        placed = [o for o in doc["obstacles"] if o["id"].startswith("v") and o["id"].count("-") == 1]
+        kinds |= {o["id"].split("-")[1] for o in placed}
+        assert placed and set(world.off_plane()) >= {o["id"] for o in placed if o["id"].split("-")[1] != "canopy"}
+        statics = [o for o in doc["obstacles"] if "motion" not in o]
+        assert plan("agpf", g._all_known(doc, statics)).success  # the true map (band footprints) has a way past
+        assert doc == g.volume_scenario_doc(seed)  # deterministic
+    assert kinds == set(g.VOLUME_KINDS)
+
+
+def test_a_3d_suite_world_flies_without_collision_with_a_3d_lidar_and_not_with_the_planar_one():
+    from shared.world import generate as g
+
+    world = parse_world(g.volume_scenario_doc(1))  # a beam and a low wall across the route
+    res = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert run_sim(world, None, parse_tree([])).result["collided"]
