@@ -7,6 +7,7 @@ gives, as (topic, schema name, payload):
 |---|---|---|
 | vehicle/state | foxglove/tf (world -> <vid>) | foxglove.FrameTransform |
 | sensor/scan | foxglove/<vid>/scan | foxglove.LaserScan |
+| sensor/cloud | foxglove/<vid>/cloud | foxglove.PointCloud (at most CLOUD_POINTS points, every CLOUD_EVERY_S) |
 | world/known, sim/truth | foxglove/obstacles | foxglove.SceneUpdate |
 | plan/global | foxglove/<vid>/global_path, foxglove/<vid>/astar | foxglove.PosesInFrame |
 | plan/local | foxglove/<vid>/local_path | foxglove.PosesInFrame |
@@ -33,6 +34,7 @@ name; Foxglove renders by the name.
 
 from __future__ import annotations
 
+import base64
 import math
 
 import numpy as np
@@ -58,7 +60,11 @@ FLIGHT_EVERY_S = 0.2  # flight status (speed, clearance) at most every 0.2 s of 
 U_DO_HALF_M, U_DO_CELL_M = 4.0, 0.4  # the U_DO grid: 8 m x 8 m around the vehicle, 0.4 m cells
 SCENARIOS = {1: "scenario 1 (Fig. 9)", 2: "scenario 2 (Fig. 9)", 3: "scenario 3 (Fig. 9)"}
 CASES = {1: "case 1 (Fig. 12)", 2: "case 2 (Fig. 12)", 3: "case 3 (Fig. 12)"}
-SCHEMA_NAMES = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.SceneUpdate", "foxglove.PosesInFrame")
+SCHEMA_NAMES = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.SceneUpdate", "foxglove.PosesInFrame",
+                "foxglove.PointCloud")
+CLOUD_POINTS = 6000  # a 3-D LiDAR's cloud is thinned (evenly) to this for display: 72 kB, not 350
+CLOUD_EVERY_S = 0.2  # and drawn at most every 0.2 s of sim time (5 Hz)
+CLOUD_FIELDS = [{"name": axis, "offset": 4 * i, "type": 7} for i, axis in enumerate("xyz")]  # FLOAT32
 
 
 def time_of(ns: int) -> dict:
@@ -152,6 +158,7 @@ class FoxgloveDeriver:
         self._vehicle_sent: dict[str, int] = {}  # vid -> log time (ns) its vehicle marker was last sent
         self._flight_stamp: dict[str, float] = {}  # vid -> sim stamp of its latest flight status
         self._route_sent: dict[str, tuple] = {}  # vid -> (log time, (path, astar)) of the route last drawn
+        self._cloud_stamp: dict[str, float] = {}  # vid -> sim stamp of the cloud last drawn
 
     def derive(self, key: str, msg: dict, time_ns: int) -> list[tuple[str, str, dict]]:
         parts = key.split("/")
@@ -180,6 +187,8 @@ class FoxgloveDeriver:
                           "start_angle": a0, "end_angle": a0 + inc * max(n - 1, 0),
                           "ranges": _ranges(msg["ranges"]),
                           "intensities": []})]
+            if what == "sensor/cloud":
+                return self._cloud(vid, msg, t)
             if what == "world/known":
                 return self._world(self.world or msg["world"], t)
             if key == "agpf/sim/truth":
@@ -226,11 +235,26 @@ class FoxgloveDeriver:
         markers = (f"foxglove/{vid}/markers", "foxglove.SceneUpdate")
         return {"vehicle/state": [("foxglove/tf", "foxglove.FrameTransform"), markers],
                 "sensor/scan": [(f"foxglove/{vid}/scan", "foxglove.LaserScan")],
+                "sensor/cloud": [(f"foxglove/{vid}/cloud", "foxglove.PointCloud")],
                 "world/known": [("foxglove/obstacles", "foxglove.SceneUpdate")],
                 "plan/global": [(f"foxglove/{vid}/global_path", "foxglove.PosesInFrame"),
                                 (f"foxglove/{vid}/astar", "foxglove.PosesInFrame")],
                 "plan/local": [(f"foxglove/{vid}/local_path", "foxglove.PosesInFrame"), markers],
                 }.get(what, [])
+
+    def _cloud(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
+        """A 3-D LiDAR's points in the world frame at the sensor's pose (level, turned by its heading), thinned."""
+        stamp = float(msg["stamp"])
+        if abs(stamp - self._cloud_stamp.get(vid, -math.inf)) < CLOUD_EVERY_S:
+            return []
+        self._cloud_stamp[vid] = stamp
+        points = np.asarray(msg["points"], dtype="<f4").reshape(-1, 3)
+        if len(points) > CLOUD_POINTS:
+            points = points[np.linspace(0, len(points) - 1, CLOUD_POINTS).astype(int)]
+        return [(f"foxglove/{vid}/cloud", "foxglove.PointCloud",
+                 {"timestamp": t, "frame_id": WORLD_FRAME, "pose": _pose(*msg["position"], quaternion(yaw=msg["yaw_rad"])),
+                  "point_stride": 12, "fields": CLOUD_FIELDS,
+                  "data": base64.b64encode(np.ascontiguousarray(points).tobytes()).decode()})]
 
     def _flight(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         """The vehicle's true speed and clearance (a plot's series)."""

@@ -10,9 +10,11 @@ No protobuf package is needed: the SDK carries both.
 
 from __future__ import annotations
 
+import base64
 import functools
 
-PROTOBUF_SCHEMAS = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.PosesInFrame", "foxglove.SceneUpdate")
+PROTOBUF_SCHEMAS = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.PosesInFrame", "foxglove.SceneUpdate",
+                    "foxglove.PointCloud")
 _UNUSED = ("metadata", "lines", "triangles", "models")  # SceneEntity fields the deriver leaves empty
 
 
@@ -24,7 +26,7 @@ def _types() -> dict:
                        "color": fm.Color, "entities": fm.SceneEntity, "cubes": fm.CubePrimitive,
                        "spheres": fm.SpherePrimitive, "cylinders": fm.CylinderPrimitive, "arrows": fm.ArrowPrimitive,
                        "texts": fm.TextPrimitive, "deletions": fm.SceneEntityDeletion, "translation": fm.Vector3,
-                       "rotation": fm.Quaternion, "poses": fm.Pose},
+                       "rotation": fm.Quaternion, "poses": fm.Pose, "fields": fm.PackedElementField},
             "top": {name: getattr(fm, name.split(".", 1)[1]) for name in PROTOBUF_SCHEMAS},
             "fm": fm}
 
@@ -42,6 +44,10 @@ def _build(cls, d: dict):
             kw[key] = (fm.Timestamp if key == "timestamp" else fm.Duration)(value["sec"], value["nsec"])
         elif key == "type" and cls is fm.SceneEntityDeletion:
             kw[key] = fm.SceneEntityDeletionType.All if value == 1 else fm.SceneEntityDeletionType.MatchingId
+        elif key == "type" and cls is fm.PackedElementField:
+            kw[key] = {7: fm.PackedElementFieldNumericType.Float32}[value]
+        elif key == "data" and cls is fm.PointCloud:
+            kw[key] = base64.b64decode(value)  # base64 is the JSON form of bytes
         elif key in t["nested"]:
             nested = t["nested"][key]
             kw[key] = [_build(nested, v) for v in value] if isinstance(value, list) else _build(nested, value)

@@ -22,6 +22,8 @@ def layout(vid: str = "uav0") -> dict:
         f"foxglove/{vid}/markers": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         f"foxglove/{vid}/scan": fl.BaseRendererLaserScanTopicSettings(visible=True, point_size=4.0,
                                                                          color_mode="flat", flat_color="#ffd24a"),
+        f"foxglove/{vid}/cloud": fl.BaseRendererPointCloudTopicSettings(visible=True, point_size=2.0,
+                                                                         color_mode="colormap", color_field="z", color_map="turbo"),
         f"foxglove/{vid}/global_path": fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.06,
                                                                             gradient=("#3a8dff", "#3a8dff")),
         f"foxglove/{vid}/astar": fl.BaseRendererPosesTopicSettings(visible=True, type="line", line_width=0.03,

@@ -72,3 +72,11 @@ def test_a_3d_suite_world_flies_without_collision_with_a_3d_lidar_and_not_with_t
     res = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
     assert res["reached_goal"] and not res["collided"], res["reason"]
     assert run_sim(world, None, parse_tree([])).result["collided"]
+
+
+@pytest.mark.parametrize("name", ["map3", "map4", "dyn1", "dyn2"])
+def test_the_papers_worlds_fly_the_same_with_a_3d_lidar(name):
+    planar = run_sim(load_world(name), None, parse_tree([])).result
+    res = run_sim(load_world(name), None, parse_tree(["lidar.model=vlp16"])).result
+    assert res["reached_goal"] and not res["collided"] and planar["reached_goal"] and not planar["collided"]
+    assert abs(res["path_length_m"] - planar["path_length_m"]) <= 0.1 * planar["path_length_m"]

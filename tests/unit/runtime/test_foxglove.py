@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -80,9 +81,10 @@ def _timestamps(d):
     return out
 
 
-def assert_foxglove_channels_valid(path) -> dict[str, int]:
+def assert_foxglove_channels_valid(path, cloud: bool = False) -> dict[str, int]:
     """Every foxglove/... message is valid: a JSON one against Foxglove's published JSON Schema of its channel's
-    schema name, a protobuf one decoded by the FileDescriptorSet of its channel (the SDK's, Foxglove's own)."""
+    schema name, a protobuf one decoded by the FileDescriptorSet of its channel (the SDK's, Foxglove's own).
+    Every schema is there (the point cloud only with `cloud`: a 3-D LiDAR's flight)."""
     if SCHEMA_DIR is None:
         pytest.skip("Foxglove's schemas are not beside this checkout")
     validators = {name: official_validator(name) for name in SCHEMA_NAMES}
@@ -105,7 +107,7 @@ def assert_foxglove_channels_valid(path) -> dict[str, int]:
         names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     for topic, messages in proto_dicts(path).items():
         counts[names.get(topic, topic)] = counts.get(names.get(topic, topic), 0) + len(messages)
-    assert set(counts) == {*SCHEMA_NAMES, "agpf.FlightStatus"}, counts
+    assert set(counts) == {*SCHEMA_NAMES, "agpf.FlightStatus"} - (set() if cloud else {"foxglove.PointCloud"}), counts
     return counts
 
 
@@ -317,3 +319,30 @@ def test_flight_status_gives_speed_and_clearance_against_the_simulated_world(exp
         assert f["against"] == "world" and f["clearance_m"] == min(parts)  # dyn1: one moving sphere, no static
     aloft = [f["clearance_m"] for _, f in flights if f["altitude_m"] > 1.0]
     assert aloft and 0.3 < min(aloft) < 5.0  # dyn1's flight: near its obstacles, never into them
+
+
+@needs_schemas
+@pytest.mark.parametrize("encoding", ["json", "protobuf"])
+def test_a_3d_lidars_cloud_is_a_valid_foxglove_point_cloud_at_its_pose(tmp_path, encoding):
+    from runtime.foxglove import CLOUD_POINTS
+
+    out = tmp_path / "beam.mcap"
+    code, _, err = run_cli("sim", "--world", "beam", "--set", "lidar.model=vlp16", "--record", out)
+    assert code == 0, err
+    if encoding == "json":
+        exported = tmp_path / "beam_json.mcap"
+        code, _, err = run_cli("export", out, "--foxglove", "--foxglove-encoding", "json", "--out", exported)
+        assert code == 0, err
+        out = exported
+    counts = assert_foxglove_channels_valid(out, cloud=True)
+    assert counts["foxglove.PointCloud"] >= 50  # 5 Hz over a 25 s flight
+    if encoding == "protobuf":
+        return
+    import base64
+
+    clouds = [(log_ns, json.loads(data)) for topic, log_ns, _, data, _ in read_messages(out)
+              if topic == "foxglove/uav0/cloud"]
+    _, first = clouds[len(clouds) // 3]
+    points = np.frombuffer(base64.b64decode(first["data"]), dtype="<f4").reshape(-1, 3)
+    assert 0 < len(points) <= CLOUD_POINTS and first["point_stride"] == 12 and first["frame_id"] == "world"
+    assert np.all(np.linalg.norm(points, axis=1) <= 100.0)  # in the sensor's frame: within the VLP-16's range
