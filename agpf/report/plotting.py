@@ -10,7 +10,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Polygon  # noqa: E402
+from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
+
+from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M  # noqa: E402
 
 COLORS = {"astar": "#1f77b4", "apf": "#d62728", "ju": "#ff7f0e", "agpf": "#2ca02c"}
 LABELS = {"astar": "A*", "apf": "APF", "ju": "Ju's fusion", "agpf": "AGPF"}
@@ -85,14 +87,69 @@ MODE_COLORS = {"FOLLOW_GLOBAL": "#2ca02c", "AVOID_STATIC": "#d62728", "AVOID_DYN
 
 
 def _section_patch(o, alt: float, center, **style):
+    """The obstacle's footprint in the flight band round alt (its widest section there: what the planners avoid)."""
     if o.shape == "box":
         yaw = math.radians(o.yaw_deg)
         hx, hy = o.size[0] / 2, o.size[1] / 2
         corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         rot = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
         return Polygon(corners @ rot.T + center[:2], closed=True, **style)
-    r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - (alt - center[2]) ** 2, 0.0))
+    h = o.band_height(alt, FLIGHT_BAND_M) if o.shape == "sphere" else None
+    z = alt if h is None else h + center[2] - o.center[2]
+    r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - (z - center[2]) ** 2, 0.0))
     return Circle(center[:2], r, **style)
+
+
+def _off_plane(world) -> list:
+    """The obstacles that reach into the flight band without the scan plane cutting all of it (a side view shows
+    them)."""
+    return [o for o in world.obstacles if o.hidden_from_plane_m(world.altitude_m, FLIGHT_BAND_M) > 0.05]
+
+
+def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float = 0.5) -> None:
+    """Height against the distance along the first planned route: every obstacle that reaches into the flight band
+    off the scan plane where its footprint comes within near_m of the route (what the route runs into, or under or
+    over), and the height the vehicle flew, with its body and the band."""
+    route = np.asarray(route, dtype=float)[:, :2]
+    dense = _resampled(route, 0.05)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense, axis=0).T))])
+    alt = world.altitude_m
+    for o in _off_plane(world):
+        if o.is_moving:
+            continue
+        sdf = o.band_sdf(dense[:, 0], dense[:, 1], alt, FLIGHT_BAND_M, 0.0)
+        near = sdf < 0.0 if (sdf < 0.0).any() else sdf < near_m  # where the route crosses it, else passes it
+        if not near.any():
+            continue
+        bottom, top = o.z_range
+        color = "0.35" if o.known else "#e45756"
+        ax.add_patch(Rectangle((s[near].min(), bottom), max(s[near].max() - s[near].min(), 0.05), top - bottom,
+                               color=color, alpha=0.55))
+        ax.annotate(o.id, (s[near].mean(), min(top, alt + 1.2)), fontsize=7, ha="center", va="bottom", color=color)
+    if len(traj):  # each flown point at the station of the route it is nearest to
+        d = np.hypot(traj[:, None, 1] - dense[None, :, 0], traj[:, None, 2] - dense[None, :, 1])
+        station = s[np.argmin(d, axis=1)]
+        order = np.argsort(station, kind="stable")
+        ax.plot(station[order], traj[order, 3], ".", color="k", ms=1.5, label="vehicle (at its nearest station)")
+    ax.fill_between([0, s[-1]], alt - VEHICLE_RADIUS_M, alt + VEHICLE_RADIUS_M, color="#1f77b4", alpha=0.25,
+                    label=f"its body at the altitude ({VEHICLE_RADIUS_M:g} m)")
+    for sign in (-1, 1):
+        ax.axhline(alt + sign * FLIGHT_BAND_M, color="#1f77b4", ls=":", lw=0.8,
+                   label=f"flight band (+-{FLIGHT_BAND_M:g} m)" if sign > 0 else None)
+    ax.axhline(alt, color="#ffb000", lw=0.8, label="the planar LiDAR's scan plane")
+    ax.set_ylim(alt - 1.5, alt + 1.5)
+    ax.set_xlim(0, max(float(s[-1]), 1.0))
+    ax.set_xlabel("distance along the first planned route (m)")
+    ax.set_ylabel("height (m)")
+    ax.set_title("side view along the route: obstacles that reach into the flight band off the scan plane",
+                 fontsize=9)
+    ax.legend(loc="lower right", fontsize=6, ncol=2)
+
+
+def _resampled(xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    from shared.world.geometry import resample_polyline
+
+    return resample_polyline(xy, spacing_m) if len(xy) > 1 else xy
 
 
 def plot_sim(world, run, path: Path) -> None:
@@ -108,13 +165,21 @@ def plot_sim(world, run, path: Path) -> None:
         plot_fleet(world, run, path)
         return
     res = run.result
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
+    side = bool(_off_plane(world))
+    if side:
+        fig = plt.figure(figsize=(13, 8.4))
+        grid = fig.add_gridspec(2, 2, width_ratios=[1.15, 1], height_ratios=[3.0, 1.1])
+        ax, ax2, ax_side = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, :])
+    else:
+        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
     alt = world.altitude_m
+    hidden = {o.id for o in _off_plane(world)}
     for o in world.obstacles:
         if o.is_moving:
             continue
         ax.add_patch(_section_patch(o, alt, o.center, color="0.35" if o.known else "#e45756",
-                                    alpha=1.0 if o.known else 0.85))
+                                    alpha=1.0 if o.known else 0.85, hatch="////" if o.id in hidden else None,
+                                    ec="k" if o.id in hidden else None, lw=0.3))
     traj = run.trajectory
     t_end = traj[-1, 0] if len(traj) else 0.0
     for o in world.obstacles:
@@ -182,6 +247,9 @@ def plot_sim(world, run, path: Path) -> None:
         ax2.axvline(t, color=MODE_COLORS.get(mode, "k"), lw=0.8, alpha=0.6)
     ax2.set_xlabel("time (s)")
     ax2.legend(loc="upper left", fontsize=7)
+    if side:
+        first = run.replaced_paths[0][1] if run.replaced_paths else gp
+        draw_side_view(ax_side, world, first, traj)
     save(fig, path)
 
 

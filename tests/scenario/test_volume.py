@@ -80,3 +80,19 @@ def test_the_papers_worlds_fly_the_same_with_a_3d_lidar(name):
     res = run_sim(load_world(name), None, parse_tree(["lidar.model=vlp16"])).result
     assert res["reached_goal"] and not res["collided"] and planar["reached_goal"] and not planar["collided"]
     assert abs(res["path_length_m"] - planar["path_length_m"]) <= 0.1 * planar["path_length_m"]
+
+
+def test_the_plot_adds_a_side_view_where_something_crosses_the_band_off_the_plane(tmp_path):
+    import struct
+
+    from agpf.report.plotting import plot_sim
+
+    def png_size(path):
+        with open(path, "rb") as f:
+            return struct.unpack(">II", f.read(24)[16:24])  # IHDR: width, height
+
+    for name in ("beam", "map3"):
+        world = load_world(name)
+        plot_sim(world, run_sim(world, None, parse_tree(["lidar.model=vlp16"])), tmp_path / f"{name}.png")
+    (w_beam, h_beam), (w_map3, h_map3) = png_size(tmp_path / "beam.png"), png_size(tmp_path / "map3.png")
+    assert w_beam == w_map3 and h_beam > 1.25 * h_map3  # the side view's row below the map
