@@ -12,12 +12,19 @@ from shared.world.model import load_world, parse_world
 from tests.harness import run_cli
 
 
-@pytest.mark.parametrize("name", ["beam", "lowwall"])
-@pytest.mark.parametrize("model", ["vlp16", "mid360"])
+@pytest.mark.parametrize("name, model", [("beam", "vlp16"), ("lowwall", "vlp16"), ("forest3d", "vlp16"),
+                                         ("bridge", "vlp16"), ("beam", "mid360"), ("lowwall", "os1-32")])
 def test_a_3d_lidar_sees_what_reaches_into_the_flight_band_and_the_vehicle_goes_round(name, model):
     res = run_sim(load_world(name), None, parse_tree([f"lidar.model={model}"])).result
     assert res["reached_goal"] and not res["collided"], res["reason"]
     assert res["min_clearance_m"] > res["collision_threshold_m"]
+
+
+@pytest.mark.parametrize("name, unseen", [("forest3d", ["low1", "low2", "low3"]), ("bridge", ["deck"])])
+def test_the_planar_lidar_misses_what_hangs_or_spans_into_the_band(name, unseen):
+    world = load_world(name)
+    assert world.off_plane() == unseen
+    assert run_sim(world, None, parse_tree([])).result["collided"]
 
 
 def test_the_planar_lidar_is_blind_to_it_and_agpf_sim_says_so_before_it_flies():
