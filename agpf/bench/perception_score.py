@@ -58,7 +58,7 @@ class PerceptionScore:
         if o.shape == "sphere":
             dz = float(centre[2]) - self.world.altitude_m
             return math.sqrt(max(o.radius ** 2 - dz * dz, 0.0))
-        bottom, top = o.z_range
+        bottom, top = float(centre[2]) - o.half_height, float(centre[2]) + o.half_height
         return o.section_radius_bound() if bottom <= self.world.altitude_m <= top else 0.0
 
     def on_tracks(self, msg: dict) -> None:

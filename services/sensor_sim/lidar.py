@@ -124,10 +124,9 @@ class LidarSim:
         ranges = np.full(self.params.n_beams, np.inf)
         for i in self.candidates(t_s, (x, y, z)):
             o = self._obstacles[i]
-            bottom, top = o.z_range
-            if not bottom <= z <= top:
-                continue
             c = self._centres[i]
+            if not c[2] - o.half_height <= z <= c[2] + o.half_height:  # its height at t (a mover may climb)
+                continue
             if o.shape == "box":
                 hit = ray_box(x, y, dx, dy, c[0], c[1], o.size[0] / 2, o.size[1] / 2, math.radians(o.yaw_deg))
             else:

@@ -573,7 +573,7 @@ def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
     return doc
 
 
-VOLUME_KINDS = ("beam", "lowwall", "overhang", "canopy", "mover")
+VOLUME_KINDS = ("beam", "lowwall", "overhang", "canopy", "mover", "drop")
 
 
 def _r2(v) -> float:
@@ -633,7 +633,9 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
       - `canopy`: a tree beside the route: a trunk through the plane and a canopy (r 0.8-1.5 m) whose lowest point
         is 0.2 m below to 0.25 m above the altitude;
       - `mover`: a sphere (r 0.3-0.5 m) whose centre is above or below the plane by its radius and 0-0.2 m,
-        crossing the route at 30-150 deg and 0.3-1.5 x cruise, timed to meet the vehicle.
+        crossing the route at 30-150 deg and 0.3-1.5 x cruise, timed to meet the vehicle;
+      - `drop`: the same, but it starts 0.8-2 m higher (or lower) and comes down (or up) to that height on its
+        way to the meeting point, then goes on across.
     - Always a way past: AGPF plans through the true map (every static obstacle known, as the flight band cuts
       it), and every obstacle keeps 2.5 m from start and goal.
     Deterministic in `seed`.
@@ -653,8 +655,8 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
                 continue
             i = min(int(np.searchsorted(s, at)), len(route) - 1)
             p, tangent = route[i], _unit_tangent(route, i)
-            if kind == "mover":
-                mover = _volume_mover(rng, j, p, tangent, at, cruise_mps, altitude_m, statics, ends)
+            if kind in ("mover", "drop"):
+                mover = _volume_mover(rng, j, p, tangent, at, cruise_mps, altitude_m, statics, ends, kind == "drop")
                 if mover is None:
                     continue
                 movers.append(mover)
@@ -673,8 +675,10 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
     return doc
 
 
-def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitude_m: float, statics, ends):
-    """A sphere off the scan plane crossing the route at p when the vehicle gets there, or None."""
+def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitude_m: float, statics, ends,
+                  drop: bool = False):
+    """A sphere off the scan plane crossing the route at p when the vehicle gets there (`drop`: coming down or up
+    to that height on its way), or None."""
     radius = float(rng.uniform(0.3, 0.5))
     heading = float(np.arctan2(tangent[1], tangent[0]))
     bearing = float(rng.choice([-1, 1])) * float(rng.uniform(30, 150)) * np.pi / 180
@@ -687,12 +691,15 @@ def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitud
     p0, p1 = p + back * u, p - ahead * u
     if min(np.hypot(*(ends - p0).T).min(), np.hypot(*(ends - p1).T).min()) < 3.0 + radius:
         return None
-    z = altitude_m + float(rng.choice([-1, 1])) * (radius + float(rng.uniform(0.0, 0.2)))
-    start_s = max(at / cruise_mps + SET_OFF_S - back / speed, 0.0)
-    return {"id": f"v{j}-mover", "shape": "sphere", "radius": _r2(radius), "known": False,
-            "center": [_r2(p0[0]), _r2(p0[1]), _r2(z)],
-            "motion": {"waypoints": [[_r2(p0[0]), _r2(p0[1])], [_r2(p1[0]), _r2(p1[1])]], "speed": _r2(speed),
-                       "start_s": _r2(start_s), "loop": False}}
+    side = float(rng.choice([-1, 1]))
+    z = altitude_m + side * (radius + float(rng.uniform(0.0, 0.2)))
+    z0 = z + side * float(rng.uniform(0.8, 2.0)) if drop else z
+    first_leg = float(np.hypot(back, z0 - z))
+    start_s = max(at / cruise_mps + SET_OFF_S - first_leg / speed, 0.0)
+    waypoints = [[_r2(p0[0]), _r2(p0[1]), _r2(z0)], [_r2(p[0]), _r2(p[1]), _r2(z)], [_r2(p1[0]), _r2(p1[1]), _r2(z)]]
+    return {"id": f"v{j}-{'drop' if drop else 'mover'}", "shape": "sphere", "radius": _r2(radius), "known": False,
+            "center": waypoints[0], "motion": {"waypoints": waypoints if drop else [w[:2] for w in waypoints[::2]],
+                                                "speed": _r2(speed), "start_s": _r2(start_s), "loop": False}}
 
 
 def hindsight_route_m(doc: dict) -> float:

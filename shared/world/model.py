@@ -2,7 +2,7 @@
 
 Frame ENU (x east, y north, z up), metres, seconds. Shapes: `box` (size, yaw about
 z), `cylinder` (vertical axis), `sphere`. An obstacle with `motion` moves along its
-waypoints (x, y at its own z) at constant speed from `start_s`; with `loop` the
+waypoints ((x, y) at its own height, or (x, y, z)) at constant speed from `start_s`; with `loop` the
 waypoints form a closed polygon driven round forever, without it the obstacle
 stops at the last waypoint.
 """
@@ -28,27 +28,31 @@ SHAPES = ("box", "cylinder", "sphere")
 
 @dataclass(frozen=True)
 class Motion:
-    """Constant-speed motion along a polyline of (x, y) waypoints."""
+    """Constant-speed motion along a polyline of (x, y, z) waypoints (a world file's (x, y) ones at the obstacle's
+    own height)."""
 
-    waypoints_xy: np.ndarray  # (K, 2)
+    waypoints: np.ndarray  # (K, 3)
     speed_mps: float
     start_s: float = 0.0
     loop: bool = False
 
+    @property
+    def waypoints_xy(self) -> np.ndarray:
+        return self.waypoints[:, :2]
+
     def _legs(self) -> tuple[np.ndarray, np.ndarray]:
-        pts = self.waypoints_xy
+        pts = self.waypoints
         if self.loop:
             pts = np.vstack([pts, pts[:1]])
-        seg = np.diff(pts, axis=0)
-        return pts, np.hypot(seg[:, 0], seg[:, 1])
+        return pts, np.linalg.norm(np.diff(pts, axis=0), axis=1)
 
     def offset_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """(x, y) position and velocity at time `t_s`."""
+        """(x, y, z) position and velocity at time `t_s`."""
         pts, lengths = self._legs()
         total = float(lengths.sum())
         s = max(0.0, t_s - self.start_s) * self.speed_mps
         if total <= 0.0:
-            return pts[0].copy(), np.zeros(2)
+            return pts[0].copy(), np.zeros(3)
         moving = True
         if self.loop:
             s = s % total
@@ -61,7 +65,7 @@ class Motion:
         direction = (pts[leg + 1] - pts[leg]) / max(lengths[leg], 1e-12)
         position = pts[leg] + direction * (s - cum[leg])
         started = t_s >= self.start_s
-        velocity = direction * self.speed_mps if (moving and started) else np.zeros(2)
+        velocity = direction * self.speed_mps if (moving and started) else np.zeros(3)
         return position, velocity
 
 
@@ -84,36 +88,38 @@ class Obstacle:
         return self.motion is not None
 
     def center_at(self, t_s: float) -> np.ndarray:
-        """Centre at time `t_s` (the motion replaces x, y; z stays)."""
+        """Centre at time `t_s` (the motion's; (x, y) waypoints keep the centre's height)."""
         if self.motion is None:
             return self.center.copy()
-        xy, _ = self.motion.offset_at(t_s)
-        return np.array([xy[0], xy[1], self.center[2]])
+        return self.motion.offset_at(t_s)[0]
 
     def velocity_at(self, t_s: float) -> np.ndarray:
         """Velocity (m/s, ENU) at time `t_s`."""
         if self.motion is None:
             return np.zeros(3)
-        _, v = self.motion.offset_at(t_s)
-        return np.array([v[0], v[1], 0.0])
+        return self.motion.offset_at(t_s)[1]
+
+    @property
+    def half_height(self) -> float:
+        if self.shape == "box":
+            return float(self.size[2] / 2)
+        return float(self.height / 2 if self.shape == "cylinder" else self.radius)
 
     @property
     def z_range(self) -> tuple[float, float]:
-        """Bottom and top z (m)."""
-        if self.shape == "box":
-            half = self.size[2] / 2
-        elif self.shape == "cylinder":
-            half = self.height / 2
-        else:
-            half = self.radius
-        return float(self.center[2] - half), float(self.center[2] + half)
+        """Bottom and top z (m) at t = 0 (`z_range_at`: of a mover that climbs or descends)."""
+        return float(self.center[2] - self.half_height), float(self.center[2] + self.half_height)
+
+    def z_range_at(self, t_s: float) -> tuple[float, float]:
+        z = float(self.center_at(t_s)[2]) if self.motion is not None else float(self.center[2])
+        return z - self.half_height, z + self.half_height
 
     def section_sdf(self, x: np.ndarray, y: np.ndarray, z: float, t_s: float = 0.0) -> np.ndarray:
         """Signed 2-D distance (m) from points (x, y) to the obstacle's cross-section at height z.
 
         Negative inside. `inf` everywhere when the plane z does not cut the obstacle.
         """
-        bottom, top = self.z_range
+        bottom, top = self.z_range_at(t_s)
         if not bottom <= z <= top:
             return np.full(np.broadcast(x, y).shape, np.inf)
         c = self.center_at(t_s)
@@ -130,37 +136,42 @@ class Obstacle:
         r = self.radius if self.shape == "cylinder" else math.sqrt(max(self.radius**2 - (z - c[2]) ** 2, 0.0))
         return np.hypot(dx, dy) - r
 
-    def band_height(self, z: float, band_m: float) -> float | None:
-        """The height within [z - band_m, z + band_m] where the obstacle's cross-section is widest (its own
-        height for a box or cylinder, which are the same at every height), None when it does not reach the band."""
-        bottom, top = self.z_range
+    def band_height(self, z: float, band_m: float, t_s: float = 0.0) -> float | None:
+        """The height within [z - band_m, z + band_m] where the obstacle's cross-section is widest at t_s (any of
+        its own heights for a box or cylinder, the same at every height), None when it does not reach the band."""
+        bottom, top = self.z_range_at(t_s)
         if bottom > z + band_m or top < z - band_m:
             return None
         if self.shape == "sphere":
-            return float(np.clip(self.center[2], z - band_m, z + band_m))
+            return float(np.clip((bottom + top) / 2, z - band_m, z + band_m))
         return float(np.clip(z, bottom, top))
 
     def band_sdf(self, x: np.ndarray, y: np.ndarray, z: float, band_m: float, t_s: float = 0.0) -> np.ndarray:
         """Signed 2-D distance (m) from points (x, y) to the obstacle's footprint within the flight band round z:
         the widest cross-section it has within band_m of z (docs/algorithm.md §3.1). `inf` when it stays out."""
-        h = self.band_height(z, band_m)
+        h = self.band_height(z, band_m, t_s)
         if h is None:
             return np.full(np.broadcast(x, y).shape, np.inf)
         return self.section_sdf(x, y, h, t_s)
 
     def hidden_from_plane_m(self, z: float, band_m: float) -> float:
         """How much wider (m) the obstacle is within the flight band than in the plane z: what a planar LiDAR at
-        height z cannot see of it (0: nothing; a beam just above the plane: all of it)."""
-        h = self.band_height(z, band_m)
-        if h is None:
+        height z cannot see of it (0: nothing; a beam just above the plane: all of it). A mover that climbs or
+        descends: the most at any height of its motion."""
+        heights = [float(self.center[2])]
+        if self.motion is not None:
+            heights += [float(v) for v in self.motion.waypoints[:, 2]]
+        return max(self._hidden_at(h, z, band_m) for h in heights)
+
+    def _hidden_at(self, centre_z: float, z: float, band_m: float) -> float:
+        bottom, top = centre_z - self.half_height, centre_z + self.half_height
+        if bottom > z + band_m or top < z - band_m:
             return 0.0
-        widest = self.radius if self.shape == "sphere" else self.section_radius_bound()
-        bottom, top = self.z_range
-        if not bottom <= z <= top:
-            return widest
         if self.shape != "sphere":
-            return 0.0
-        return float(widest - math.sqrt(max(self.radius**2 - (z - self.center[2]) ** 2, 0.0)))
+            return 0.0 if bottom <= z <= top else self.section_radius_bound()
+        nearest = float(np.clip(centre_z, z - band_m, z + band_m))
+        widest = math.sqrt(max(self.radius**2 - (nearest - centre_z) ** 2, 0.0))
+        return float(widest - math.sqrt(max(self.radius**2 - (z - centre_z) ** 2, 0.0)))
 
     def section_radius_bound(self) -> float:
         """Radius (m) of a vertical cylinder about the centre that contains the obstacle."""
@@ -307,7 +318,8 @@ def parse_world(doc: Any, source: str = "world") -> World:
         motion = None
         if "motion" in o:
             m = o["motion"]
-            wps = np.array(m["waypoints"], dtype=float)
+            wps = [list(w) + ([o["center"][2]] if len(w) == 2 else []) for w in m["waypoints"]]  # xy: its own z
+            wps = np.array(wps, dtype=float)
             if not np.all(np.isfinite(wps)) or not math.isfinite(m["speed"]):
                 raise WorldError(f"{where}.motion", "numbers must be finite")
             motion = Motion(wps, float(m["speed"]), float(m.get("start_s", 0.0)), bool(m.get("loop", False)))
