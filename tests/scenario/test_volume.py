@@ -103,3 +103,13 @@ def test_the_plot_adds_a_side_view_where_something_crosses_the_band_off_the_plan
         plot_sim(world, run_sim(world, None, parse_tree(["lidar.model=vlp16"])), tmp_path / f"{name}.png")
     (w_beam, h_beam), (w_map3, h_map3) = png_size(tmp_path / "beam.png"), png_size(tmp_path / "map3.png")
     assert w_beam == w_map3 and h_beam > 1.25 * h_map3  # the side view's row below the map
+
+
+def test_a_sphere_that_comes_down_onto_the_route_is_seen_in_the_band_and_avoided():
+    world = load_world("descend")
+    (d1,) = world.obstacles
+    assert d1.center_at(0.0)[2] == pytest.approx(4.5) and d1.center_at(60.0)[2] == pytest.approx(2.5)
+    assert world.off_plane() == ["d1"]
+    res = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert run_sim(world, None, parse_tree([])).result["collided"]  # the planar LiDAR never sees it
