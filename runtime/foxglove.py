@@ -8,6 +8,7 @@ gives, as (topic, schema name, payload):
 | vehicle/state | foxglove/tf (world -> <vid>) | foxglove.FrameTransform |
 | sensor/scan | foxglove/<vid>/scan | foxglove.LaserScan |
 | sensor/cloud | foxglove/<vid>/cloud | foxglove.PointCloud (at most CLOUD_POINTS points, every CLOUD_EVERY_S) |
+| world/voxels | foxglove/<vid>/voxels | foxglove.PointCloud: the occupied voxels' centres (drawn as cubes), every VOXELS_EVERY_S |
 | world/known, sim/truth | foxglove/obstacles | foxglove.SceneUpdate |
 | plan/global | foxglove/<vid>/global_path, foxglove/<vid>/astar | foxglove.PosesInFrame |
 | plan/local | foxglove/<vid>/local_path | foxglove.PosesInFrame |
@@ -64,6 +65,7 @@ SCHEMA_NAMES = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.Scene
                 "foxglove.PointCloud")
 CLOUD_POINTS = 6000  # a 3-D LiDAR's cloud is thinned (evenly) to this for display: 72 kB, not 350
 CLOUD_EVERY_S = 0.2  # and drawn at most every 0.2 s of sim time (5 Hz)
+VOXELS_EVERY_S = 1.0  # the voxel map's occupied voxels, at most once a second of sim time
 CLOUD_FIELDS = [{"name": axis, "offset": 4 * i, "type": 7} for i, axis in enumerate("xyz")]  # FLOAT32
 
 
@@ -159,6 +161,8 @@ class FoxgloveDeriver:
         self._flight_stamp: dict[str, float] = {}  # vid -> sim stamp of its latest flight status
         self._route_sent: dict[str, tuple] = {}  # vid -> (log time, (path, astar)) of the route last drawn
         self._cloud_stamp: dict[str, float] = {}  # vid -> sim stamp of the cloud last drawn
+        self._voxels: dict[str, tuple[dict, set]] = {}  # vid -> (the map's header, its occupied voxels)
+        self._voxels_stamp: dict[str, float] = {}  # vid -> sim stamp of the voxels last drawn
 
     def derive(self, key: str, msg: dict, time_ns: int) -> list[tuple[str, str, dict]]:
         parts = key.split("/")
@@ -189,6 +193,8 @@ class FoxgloveDeriver:
                           "intensities": []})]
             if what == "sensor/cloud":
                 return self._cloud(vid, msg, t)
+            if what == "world/voxels":
+                return self._voxel_map(vid, msg, t)
             if what == "world/known":
                 return self._world(self.world or msg["world"], t)
             if key == "agpf/sim/truth":
@@ -236,6 +242,7 @@ class FoxgloveDeriver:
         return {"vehicle/state": [("foxglove/tf", "foxglove.FrameTransform"), markers],
                 "sensor/scan": [(f"foxglove/{vid}/scan", "foxglove.LaserScan")],
                 "sensor/cloud": [(f"foxglove/{vid}/cloud", "foxglove.PointCloud")],
+                "world/voxels": [(f"foxglove/{vid}/voxels", "foxglove.PointCloud")],
                 "world/known": [("foxglove/obstacles", "foxglove.SceneUpdate")],
                 "plan/global": [(f"foxglove/{vid}/global_path", "foxglove.PosesInFrame"),
                                 (f"foxglove/{vid}/astar", "foxglove.PosesInFrame")],
@@ -255,6 +262,27 @@ class FoxgloveDeriver:
                  {"timestamp": t, "frame_id": WORLD_FRAME, "pose": _pose(*msg["position"], quaternion(yaw=msg["yaw_rad"])),
                   "point_stride": 12, "fields": CLOUD_FIELDS,
                   "data": base64.b64encode(np.ascontiguousarray(points).tobytes()).decode()})]
+
+    def _voxel_map(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
+        """The occupied voxels of world/voxels (a full map replaces them, a change adds and removes), their centres
+        as a point cloud in the world frame."""
+        cells = {tuple(c) for c in np.asarray(msg["added"]).reshape(-1, 3).tolist()}
+        if msg["full"] or vid not in self._voxels:
+            self._voxels[vid] = (msg, cells)
+        else:
+            occupied = self._voxels[vid][1]
+            occupied |= cells
+            occupied -= {tuple(c) for c in np.asarray(msg["removed"]).reshape(-1, 3).tolist()}
+        stamp = float(msg["stamp"])
+        if stamp - self._voxels_stamp.get(vid, -math.inf) < VOXELS_EVERY_S:
+            return []
+        self._voxels_stamp[vid] = stamp
+        head, occupied = self._voxels[vid]
+        ijk = np.array(sorted(occupied), dtype=float).reshape(-1, 3)
+        centres = (np.asarray(head["origin"], dtype=float) + (ijk + 0.5) * float(head["cell_m"])).astype("<f4")
+        return [(f"foxglove/{vid}/voxels", "foxglove.PointCloud",
+                 {"timestamp": t, "frame_id": WORLD_FRAME, "pose": _pose(0.0, 0.0, 0.0), "point_stride": 12,
+                  "fields": CLOUD_FIELDS, "data": base64.b64encode(centres.tobytes()).decode()})]
 
     def _flight(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         """The vehicle's true speed and clearance (a plot's series)."""

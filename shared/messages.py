@@ -46,6 +46,8 @@ PEER_REF = {"type": "object", "additionalProperties": False, "required": ["vid",
 MAX_POINTS = 200_000  # a point cloud's points (an OS1-64 at 1024 columns casts 65 536)
 CELLS = {"type": "array", "maxItems": 1000000, "items": {"type": "array", "items": {"type": "integer", "minimum": 0},
                                                          "minItems": 2, "maxItems": 2}}  # (ix, iy) of a grid
+VOXELS = {"type": "array", "maxItems": 2000000, "items": {"type": "array", "items": {"type": "integer", "minimum": 0},
+                                                           "minItems": 3, "maxItems": 3}}  # (i, j, k) of a voxel map
 SETTINGS = {"type": "array", "items": {"type": "string"}, "maxItems": 1000}
 
 
@@ -54,6 +56,15 @@ def _schema(name: str, title: str, props: dict, required: list[str]) -> dict:
             "type": "object", "properties": {**HEADER, **props}, "required": ["stamp", "seq", *required],
             "additionalProperties": False}
 
+
+
+def _map_schema(name: str, what: str, dims: int, cells: dict) -> dict:
+    """A map's changes in JSON (world/observed: 2-D cells, world/voxels: voxels)."""
+    return _schema(name, f"{what}: added and removed since the last message, or all (full)", {
+        "origin": VEC2 if dims == 2 else VEC3, "cell_m": {"type": "number", "exclusiveMinimum": 0},
+        "shape": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": dims, "maxItems": dims},
+        "version": {"type": "integer", "minimum": 0}, "full": {"type": "boolean"},
+        "added": cells, "removed": cells}, ["origin", "cell_m", "shape", "version", "full", "added", "removed"])
 
 SCHEMAS: dict[str, dict] = {
     "agpf.Clock": _schema("agpf.Clock", "Simulated time (stamp) from vehicle_sim", {
@@ -73,12 +84,8 @@ SCHEMAS: dict[str, dict] = {
         "settings": SETTINGS, "trigger": {"type": "string"},  # a replan's: why (absent for a goal's first plan)
         "observed_cells": {"type": "integer", "minimum": 0}, "expanded": {"type": "integer", "minimum": 0}},
         ["goal", "path", "success", "reason"]),
-    "agpf.ObservedMap": _schema("agpf.ObservedMap", "Static obstacles the LiDAR found: cells of the known map's grid "
-                                                    "added and removed since the last message, or all (full)", {
-        "origin": VEC2, "cell_m": {"type": "number", "exclusiveMinimum": 0},
-        "shape": {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2},
-        "version": {"type": "integer", "minimum": 0}, "full": {"type": "boolean"},
-        "added": CELLS, "removed": CELLS}, ["origin", "cell_m", "shape", "version", "full", "added", "removed"]),
+    "agpf.ObservedMap": _map_schema("agpf.ObservedMap", "Static obstacles the LiDAR found: cells of the known map's "
+                                    "grid", 2, CELLS),
     "agpf.LocalPlan": _schema("agpf.LocalPlan", "One local-planner cycle: mode, target, local A*, local path", {
         "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
@@ -113,6 +120,7 @@ SCHEMAS: dict[str, dict] = {
         "position": VEC3, "yaw_rad": {"type": "number"}, "range_max_m": {"type": "number", "exclusiveMinimum": 0},
         "points": {"type": "array", "maxItems": MAX_POINTS, "items": VEC3}},
         ["position", "yaw_rad", "range_max_m", "points"]),
+    "agpf.VoxelMap": _map_schema("agpf.VoxelMap", "Occupied voxels of a 3-D LiDAR's map", 3, VOXELS),
     "agpf.Tracks": _schema("agpf.Tracks", "Obstacles perception estimates from one scan (the stamp is the scan's)", {
         "tracks": {"type": "array", "maxItems": 1000, "items": {
             "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity", "radius_m"],
@@ -125,6 +133,21 @@ SCHEMAS: dict[str, dict] = {
         "source": {"type": "string"}, "kind": {"type": "string"}, "detail": {"type": "object"}},
         ["source", "kind"]),
 }
+
+def _map_fields(dims: int, unit: str, what: str, max_len: int) -> list[Field]:
+    """The fields of a map's changes (world/observed: 2-D cells, world/voxels: voxels), the same but for the axes."""
+    axes, index = ("x and y", "(ix, iy) pairs") if dims == 2 else ("x, y and z", "(i, j, k) triples")
+    zero = ", ".join(["0"] * dims)
+    return [Field("stamp", "float64", "sim time, s", minimum=0),
+            Field("seq", "uint32", "per publisher"),
+            Field("origin", f"float64[{dims}]", f"corner of {unit} ({zero}) in the world (ENU, m)"),
+            Field("cell_m", "float64", f"{unit} size, m", minimum=0, exclusive=True),
+            Field("shape", f"uint32[{dims}]", f"{unit}s along {axes}", minimum=1),
+            Field("version", "uint32", "counts the map's changes"),
+            Field("full", "bool", f"added holds every {what} (else the changes since the last message)"),
+            Field("added", "int32[]", f"{index}, flattened", minimum=0, max_len=max_len, width=dims),
+            Field("removed", "int32[]", f"{index}, flattened", minimum=0, max_len=max_len, width=dims)]
+
 
 # the bulk types, in CDR on the wire (the field order is the byte layout: a change is a new version of the type)
 CDR_TYPES: dict[str, CdrType] = {
@@ -147,17 +170,12 @@ CDR_TYPES: dict[str, CdrType] = {
         Field("points", "float32[]", "(x, y, z) per point, m, sensor frame (level, x along the heading, z up)",
               max_len=3 * MAX_POINTS, width=3, native=True)],
         "A 3-D LiDAR scan (agpf/<vid>/sensor/cloud): the points with a return"),
-    "agpf.ObservedMap": CdrType("agpf.ObservedMap", [
-        Field("stamp", "float64", "sim time, s", minimum=0),
-        Field("seq", "uint32", "per publisher"),
-        Field("origin", "float64[2]", "corner of cell (0, 0) in the world (ENU, m)"),
-        Field("cell_m", "float64", "cell size, m", minimum=0, exclusive=True),
-        Field("shape", "uint32[2]", "cells along x and y", minimum=1),
-        Field("version", "uint32", "counts the map's changes"),
-        Field("full", "bool", "added holds every observed cell (else the changes since the last message)"),
-        Field("added", "int32[]", "(ix, iy) pairs, flattened", minimum=0, max_len=2_000_000, width=2),
-        Field("removed", "int32[]", "(ix, iy) pairs, flattened", minimum=0, max_len=2_000_000, width=2)],
-        "Static obstacles the LiDAR found (agpf/<vid>/world/observed): cells of the known map's grid"),
+    "agpf.ObservedMap": CdrType("agpf.ObservedMap", _map_fields(2, "cell", "observed cell", 2_000_000),
+                                "Static obstacles the LiDAR found (agpf/<vid>/world/observed): cells of the known "
+                                "map's grid"),
+    "agpf.VoxelMap": CdrType("agpf.VoxelMap", _map_fields(3, "voxel", "occupied voxel", 6_000_000),
+                             "Occupied voxels of the map planner_local builds from a 3-D LiDAR's clouds "
+                             "(agpf/<vid>/world/voxels)"),
 }
 
 # key expression (with {vid}) -> message type
@@ -175,6 +193,7 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/sensor/cloud": "agpf.PointCloud",
     "agpf/{vid}/perception/tracks": "agpf.Tracks",
     "agpf/{vid}/world/observed": "agpf.ObservedMap",
+    "agpf/{vid}/world/voxels": "agpf.VoxelMap",
     "agpf/{vid}/event": "agpf.Event",
 }
 
@@ -342,9 +361,10 @@ def _from_json(name: str, payload: dict) -> dict:
         payload["ranges"] = ranges_array(payload["ranges"])
     elif name == "agpf.PointCloud":
         payload["points"] = np.array(payload["points"], dtype=np.float32).reshape(-1, 3)
-    elif name == "agpf.ObservedMap":
+    elif name in ("agpf.ObservedMap", "agpf.VoxelMap"):
+        width = 2 if name == "agpf.ObservedMap" else 3
         for k in ("added", "removed"):
-            payload[k] = np.array(payload[k], dtype=np.int64).reshape(-1, 2)
+            payload[k] = np.array(payload[k], dtype=np.int64).reshape(-1, width)
     return payload
 
 

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from shared.messages import KEYS
 from tests.harness import ROOT
 
-# every key a mission with the planar LiDAR (the default) sends: all but the 3-D LiDAR's cloud
-PLANAR_KEYS = [k for k in KEYS if k != "agpf/{vid}/sensor/cloud"]
+# every key a mission with the planar LiDAR (the default) sends: all but the 3-D LiDAR's cloud and voxel map
+PLANAR_KEYS = [k for k in KEYS if k not in ("agpf/{vid}/sensor/cloud", "agpf/{vid}/world/voxels")]
 
 SAMPLES = {
     "agpf.Clock": {"stamp": 1.5, "seq": 3, "rate": 10.0},
@@ -30,6 +30,8 @@ SAMPLES = {
                   "angle_increment_rad": math.pi / 180, "range_max_m": 5.0, "ranges": [None, 2.5, 4.9]},
     "agpf.PointCloud": {"stamp": 2.0, "seq": 20, "position": [0, 0, 3], "yaw_rad": 0.5, "range_max_m": 100.0,
                         "points": [[1.0, 2.0, 0.25], [3.5, -1.0, -0.5]]},
+    "agpf.VoxelMap": {"stamp": 2.0, "seq": 3, "origin": [-1, -1, 0], "cell_m": 0.2, "shape": [60, 60, 35],
+                      "version": 2, "full": False, "added": [[30, 40, 10], [31, 40, 10]], "removed": [[5, 6, 7]]},
     "agpf.Tracks": {"stamp": 2.0, "seq": 20, "tracks": [{"id": "d1", "position": [3, 3], "velocity": [-1, 0],
                                                          "radius_m": 0.4}]},
     "agpf.Event": {"stamp": 9.0, "seq": 2, "source": "planner_local", "kind": "GOAL_REACHED", "detail": {}},

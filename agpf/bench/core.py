@@ -386,6 +386,7 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
         scan_s.append(time.perf_counter() - t0)
     scan_ms = np.asarray(scan_s) * 1e3
     clouds = _clouds(world, spots)
+    voxels = _voxel_figures(world, spots)
     cycles_3d = []  # the planner on a 3-D LiDAR's band scans: the paper's worlds and the off-plane ones
     for name in ("map3", "map4", "dyn1", "dyn2", "beam", "lowwall"):
         cycles_3d += [c for mode, c in run_sim(load_world(name), None, parse_tree(["lidar.model=vlp16"])).cycles
@@ -401,7 +402,7 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
            "scan_200_obstacles_ms": {**latency_summary(scan_ms), "beams": lidar.params.n_beams,
                                      "obstacles": len(world.obstacles)},
            "scan_target_ms": 2.0,
-           "cloud_200_obstacles_ms": clouds, "cloud_target_p99_ms": 5.0,
+           "cloud_200_obstacles_ms": clouds, "cloud_target_p99_ms": 5.0, "voxel_map": voxels,
            "planner_cycle_vlp16_ms": pct(np.asarray(cycles_3d)), "planner_cycle_vlp16_target_p99_ms": 5.0,
            "sim_map3_x_real_time": {"median": float(np.median(speeds)), "min": float(np.min(speeds)), "runs": runs},
            "sim_map3_mission_x_real_time": {"median": float(np.median(mission_speeds)),
@@ -420,6 +421,12 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     for model, v in clouds.items():
         print(f"{model:7s} cloud ({v['rays']} rays, {v['points_p50']} points) p50 {v['p50']:.2f} ms, p99 {v['p99']:.2f} ms"
               f"; with its band scan p99 {v['with_band']['p99']:.2f} ms (target p99 <= 5 ms for vlp16)", file=sys.stderr)
+    for cell, v in voxels["update_ms"].items():
+        print(f"voxel map at {cell} m: a VLP-16 cloud into it p50 {v['p50']:.1f} ms, p99 {v['p99']:.1f} ms; "
+              f"{v['blocks']} blocks, {v['memory_mb']:.1f} MB held after {v['scans']} scans", file=sys.stderr)
+    for cell, v in voxels["memory_100x100x20_m"].items():
+        print(f"voxel map of 100 x 100 x 20 m at {cell} m: dense {v['dense_bytes'] / 1e6:.0f} MB; paged "
+              f"{v['block_table_bytes'] / 1e3:.0f} kB of table + 4 kB a block seen", file=sys.stderr)
     c = out["planner_cycle_vlp16_ms"]
     print(f"planner cycle on vlp16 band scans ({c['n']} cycles, map3 map4 dyn1 dyn2 beam lowwall): p50 "
           f"{c['p50']:.2f} ms, p99 {c['p99']:.2f} ms (target p99 <= 5 ms)", file=sys.stderr)
@@ -451,6 +458,31 @@ def _clouds(world, spots) -> dict:
             points.append(len(cloud))
         out[model] = {**latency_summary(np.asarray(cloud_s) * 1e3), "with_band": latency_summary(np.asarray(both_s) * 1e3),
                       "rays": len(lidar.el) * lidar.n_az, "points_p50": int(np.median(points))}
+    return out
+
+
+def _voxel_figures(world, spots) -> dict:
+    """The voxel map: a VLP-16 cloud integrated at each spot (0.1 and 0.2 m voxels, rays of up to 8 m), what it
+    holds afterwards, and the memory of a 100 x 100 x 20 m map."""
+    from services.sensor_sim.lidar3d import CloudSim
+    from shared.lidar import LidarParams
+    from shared.voxels import VoxelMap, memory_bytes
+
+    lidar = CloudSim(world, LidarParams(model="vlp16"))
+    clouds = [(np.array([x, y, world.altitude_m]), lidar.cloud(0.0, (x, y, world.altitude_m)).astype(float))
+              for x, y in spots[:60]]
+    size = [*(world.bounds_max - world.bounds_min), world.altitude_m + 4.0]
+    out = {"update_ms": {}, "memory_100x100x20_m": {c: memory_bytes([100, 100, 20], c) for c in (0.1, 0.2)}}
+    for cell in (0.1, 0.2):
+        vm = VoxelMap([*world.bounds_min, 0.0], size, cell)
+        vm.integrate(clouds[0][0], clouds[0][1] + clouds[0][0])  # warm: the kernels and the first blocks
+        times = []
+        for at, pts in clouds:
+            t0 = time.perf_counter()
+            vm.integrate(at, pts + at)
+            times.append(time.perf_counter() - t0)
+        out["update_ms"][cell] = {**latency_summary(np.asarray(times) * 1e3), "blocks": vm.blocks,
+                                  "memory_mb": vm.memory_bytes / 1e6, "scans": len(clouds)}
     return out
 
 

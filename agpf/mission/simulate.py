@@ -265,5 +265,9 @@ def warm_up() -> None:
     from services.sensor_sim.lidar3d import CloudSim, band_scan
     from shared.lidar import LidarParams
 
-    params = LidarParams(model="vlp16")  # the 3-D LiDAR's kernels: one cloud and its band
-    band_scan(CloudSim(world, params).cloud(0.0, world.start), params)
+    from shared.voxels import VoxelMap
+
+    params = LidarParams(model="vlp16")  # the 3-D LiDAR's kernels: one cloud, its band, the voxel map
+    cloud = CloudSim(world, params).cloud(0.0, world.start)
+    band_scan(cloud, params)
+    VoxelMap([0.0, 0.0, 0.0], [8.0, 4.0, 3.0]).integrate(world.start, cloud.astype(float) + world.start)

@@ -50,6 +50,8 @@ log = logging.getLogger("agpf.planner_local")
 PLAN, SETPOINT, EVENT = "agpf/{vid}/plan/local", "agpf/{vid}/cmd/setpoint", "agpf/{vid}/event"
 TRACKS = "agpf/{vid}/perception/tracks"
 OBSERVED = "agpf/{vid}/world/observed"
+VOXELS = "agpf/{vid}/world/voxels"
+VOXEL_CEILING_M = 4.0  # the voxel map reaches this far above the flight altitude (and down to the ground)
 OBSERVED_FULL_S = 2.0  # the whole observed map this often (sim s), for late joiners; changes as they happen
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
@@ -83,15 +85,15 @@ class LocalNode:
     # what the node reads (key template -> its name in plan/local's `inputs`, its handler) and writes: the service
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
     INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
-              "agpf/{vid}/plan/global": ("global", "on_global")}
-    OUTPUTS = (TRACKS, PLAN, OBSERVED, SETPOINT, EVENT)
+              "agpf/{vid}/plan/global": ("global", "on_global"), "agpf/{vid}/sensor/cloud": ("cloud", "on_cloud")}
+    OUTPUTS = (TRACKS, PLAN, OBSERVED, VOXELS, SETPOINT, EVENT)
     # the executor's schedule (runtime/executor.py): each vehicle state is a tick of the sim clock (vehicle_sim sends
     # one per clock tick): acting on the state itself, not on agpf/sim/clock, means the cycle of t always holds the
     # state of t, whatever the order in which different keys arrive. Scans and global paths wait in bounded rings
     # until the tick (a flood cannot queue up work, a repeated message cannot push a new one out); a fleet's other
     # vehicles' states too (cooperative tracks, fleet.share_states)
     TRIGGERS = (Trigger("state", "tick"),)
-    BATCHED = {"scan": 8, "global": 4}
+    BATCHED = {"scan": 8, "global": 4, "cloud": 4}
     PEERS = ("agpf/*/vehicle/state", "on_peer_state")
 
     def __init__(self, world, settings: list[str] | None = None, known: KnownMap | None = None,
@@ -103,6 +105,7 @@ class LocalNode:
         self.rate_hz, self.planner_kind = run.plan_rate_hz, run.planner
         self.share_states = FLEET.build(group(self.settings, "fleet"))[0].share_states
         perception_params = PERCEPTION.build(group(self.settings, "perception"))[0]
+        self.voxel_params = (perception_params.voxel_m, perception_params.voxel_range_m)
         lidar = LIDAR.build(group(self.settings, "lidar"))[0]
         self.params = flown_params(local, run, lidar.range_m)
         self.world = world
@@ -138,10 +141,22 @@ class LocalNode:
         self._observed_full_at = 0.0  # when the whole observed map goes out next
         self._held_since = None  # a blocked-way HOLD began (sim s)
         self._blocked_asked = None  # when ROUTE_BLOCKED last went out in this HOLD
+        self.voxels = None  # a 3-D LiDAR's map (shared.voxels.VoxelMap), made at its first cloud
+        self._clouds: deque = deque(maxlen=HISTORY)  # clouds not yet in the voxel map, by stamp
+        self._voxels_full_at = 0.0
 
     # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
     def on_scan(self, msg: dict) -> str | None:
         return self._keep(self._scans, msg, m.scan_from_payload)
+
+    def on_cloud(self, msg: dict) -> str | None:
+        """A 3-D LiDAR's cloud, for the voxel map (the planners read its flight band from the scan)."""
+        if self.timeline.latest is not None and msg["stamp"] > self.timeline.latest + FUTURE_S:
+            return f"stamped {msg['stamp'] - self.timeline.latest:.2f} s ahead of the vehicle's clock"
+        if self._clouds and msg["stamp"] <= self._clouds[-1]["stamp"]:
+            return None if msg["stamp"] == self._clouds[-1]["stamp"] else "older than a cloud already taken"
+        self._clouds.append(msg)
+        return None
 
     def on_state(self, msg: dict) -> str | None:
         if not self.timeline.accept(msg["stamp"]):
@@ -153,6 +168,8 @@ class LocalNode:
             self.peers.clear()
             self.perceived = self._perceived_msg = None
             self._observed_full_at = 0.0  # sim times of the old timeline: the whole map goes out again now
+            self._voxels_full_at = 0.0
+            self._clouds.clear()
             self._held_since = self._blocked_asked = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S
@@ -265,6 +282,44 @@ class LocalNode:
             out.append((OBSERVED, {**head, "full": True, "added": observed.cells(), "removed": []}))
         return out
 
+    def _voxels_out(self, t: float) -> list[tuple[str, dict]]:
+        """world/voxels: each cloud stamped before t into the voxel map (in the world frame, at the pose it was
+        stamped with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
+        from shared.voxels import VoxelMap
+
+        taken = []
+        while self._clouds and self._clouds[0]["stamp"] < t - 1e-9:
+            taken.append(self._clouds.popleft())
+        if self.voxels is None and not taken:
+            return []
+        if self.voxels is None:
+            cell, reach = self.voxel_params
+            lo, hi = self.world.bounds_min, self.world.bounds_max
+            self.voxels = VoxelMap([lo[0], lo[1], 0.0], [hi[0] - lo[0], hi[1] - lo[1],
+                                                         self.world.altitude_m + VOXEL_CEILING_M], cell, reach)
+            self.voxels.mark_known(self.world.known_static)
+        added, removed = [], []
+        for msg in taken:
+            c, s_ = math.cos(msg["yaw_rad"]), math.sin(msg["yaw_rad"])
+            p = np.asarray(msg["points"], dtype=float)
+            world_pts = np.column_stack([c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1], p[:, 2]]) + \
+                np.asarray(msg["position"], dtype=float)
+            a, r = self.voxels.integrate(msg["position"], world_pts)
+            added.append(a)
+            removed.append(r)
+        v = self.voxels
+        head = {"stamp": t, "origin": [float(x) for x in v.lo], "cell_m": v.cell_m, "shape": list(v.shape),
+                "version": v.version}
+        out = []
+        if any(len(a) for a in added) or any(len(r) for r in removed):
+            out.append((VOXELS, {**head, "full": False, "added": np.concatenate(added).astype(np.int32),
+                                 "removed": np.concatenate(removed).astype(np.int32)}))
+        if t + 1e-9 >= self._voxels_full_at:
+            self._voxels_full_at = t + OBSERVED_FULL_S
+            out.append((VOXELS, {**head, "full": True, "added": v.occupied().astype(np.int32),
+                                 "removed": np.zeros((0, 3), np.int32)}))
+        return out
+
     def _route_blocked(self, t: float, plan, vs: dict) -> list[tuple[str, dict]]:
         """ROUTE_BLOCKED for planner_global after hold_replan_s of HOLD with the way blocked, and again every
         hold_replan_s while it lasts (planner_global answers with a new route, or NO_ROUTE)."""
@@ -305,6 +360,7 @@ class LocalNode:
         out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
         out += self._observed_out(t)
+        out += self._voxels_out(t)
         out += self._route_blocked(t, plan, vs)
         if self._limited is not None:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",

@@ -89,11 +89,13 @@ class PerceptionParams:
     static_mps: float = 0.15  # a moving track slower than this is static again
     radius_alpha: float = 0.2  # the radius estimate's smoothing (exponential, per measurement)
     max_tracks: int = 64  # at most this many tracks at once (no new one is born beyond it)
+    voxel_m: float = 0.2  # the voxel map of a 3-D LiDAR's clouds (world/voxels): its voxels' side
+    voxel_range_m: float = 8.0  # ... and how far along each ray it is updated (a longer ray clears up to there)
 
     def validate(self) -> "PerceptionParams":
         for name in ("gap_m", "max_extent_m", "meas_std_m", "occluded_std_factor", "accel_std_mps2",
                      "birth_speed_std_mps", "gate_chi2", "gate_m", "coast_gate_mps", "coast_s", "moving_mps", "radius_alpha",
-                     "free_window_s", "dynamic_fraction", "slide_mps", "slide_m"):
+                     "free_window_s", "dynamic_fraction", "slide_mps", "slide_m", "voxel_m", "voxel_range_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(f"perception.{name}", f"must be > 0, got {value}")

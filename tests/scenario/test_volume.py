@@ -113,3 +113,29 @@ def test_a_sphere_that_comes_down_onto_the_route_is_seen_in_the_band_and_avoided
     res = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
     assert res["reached_goal"] and not res["collided"], res["reason"]
     assert run_sim(world, None, parse_tree([])).result["collided"]  # the planar LiDAR never sees it
+
+
+def test_a_3d_lidars_flight_builds_a_voxel_map_and_replays_identically(tmp_path):
+    from agpf.mission.replay import load_recording, replay_service
+    from runtime.mcap_io import Recording
+
+    world = load_world("beam")
+    path = tmp_path / "beam.mcap"
+    rec = Recording(path, foxglove=True, world=world.document)
+    try:
+        run_sim(world, None, parse_tree(["lidar.model=vlp16"]), record=rec)
+    finally:
+        rec.finish()
+    messages = load_recording(path)
+    voxels = [r.msg for r in messages if r.key == "agpf/uav0/world/voxels"]
+    full = [v for v in voxels if v["full"]]
+    assert len(full) >= 5 and len(voxels) > len(full)
+    last = full[-1]
+    centres = np.asarray(last["origin"]) + (np.asarray(last["added"], dtype=float) + 0.5) * last["cell_m"]
+    on_pipe = (np.abs(centres[:, 0] - 7.0) < 0.3) & (centres[:, 2] > world.altitude_m + 0.05)
+    assert on_pipe.sum() >= 3  # the pipe above the scan plane is in the map
+    from runtime.mcap_io import read_messages
+
+    assert {"foxglove/uav0/voxels", "foxglove/uav0/cloud"} <= {topic for topic, *_ in read_messages(path)}
+    summary = replay_service(messages, "planner_local").summary()
+    assert summary["identical"] and summary["outputs_compared"] > 300

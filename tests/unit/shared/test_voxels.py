@@ -1,0 +1,93 @@
+"""The voxel map: occupied voxels lie on surfaces (against FCL), free space clears a mover's trail, known voxels
+stay, changes are net over a scan, and the memory it states."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.sensor_sim.lidar3d import CloudSim
+from shared.lidar import LidarParams
+from shared.voxels import BLOCK, KNOWN, VoxelMap, memory_bytes
+from shared.world.geometry import Clearance
+from shared.world.model import load_world, parse_world
+
+
+def world_points(lidar, at, t=0.0):
+    return lidar.cloud(t, at).astype(float) + at  # heading 0: the sensor frame is the world's, shifted
+
+
+def test_occupied_voxels_lie_on_the_surfaces_and_the_pipe_above_the_plane_is_in_the_map():
+    world = load_world("beam")
+    lidar = CloudSim(world, LidarParams(model="vlp16"))
+    vm = VoxelMap([0, 0, 0], [14, 10, 5], 0.1)
+    for x in (2.0, 3.0, 4.0, 5.0):
+        vm.integrate((x, 5.0, 2.0), world_points(lidar, np.array([x, 5.0, 2.0])))
+    occupied = vm.occupied()
+    assert len(occupied) > 50 and vm.skipped == 0
+    clearance = Clearance(world.obstacles)
+    far = [clearance.point(c) for c in vm.centres(occupied)]
+    assert max(far) <= 0.1 * math.sqrt(3) / 2 + 0.05  # a voxel's half diagonal, and the range quantisation
+    pipe = [c for c in vm.centres(occupied) if abs(c[0] - 7.0) < 0.3 and c[2] > 2.05]
+    assert len(pipe) >= 5  # seen from below and ahead: the pipe's front face
+
+
+def test_a_movers_voxels_are_cleared_once_rays_pass_where_it_was():
+    doc = {"name": "m", "bounds": {"min": [0, 0], "max": [12, 8]}, "altitude": 2.0, "start": [1, 4, 2],
+           "goal": [11, 4, 2], "obstacles": [
+               {"id": "d", "shape": "sphere", "center": [5, 4, 2], "radius": 0.4, "known": False,
+                "motion": {"waypoints": [[5, 4], [5, 7.5]], "speed": 1.0, "start_s": 1.0}},
+               {"id": "wall", "shape": "box", "center": [9, 4, 2], "size": [0.3, 6, 4], "known": False}]}
+    world = parse_world(doc)
+    lidar = CloudSim(world, LidarParams(model="vlp16"))
+    at = np.array([2.0, 4.0, 2.0])
+    vm = VoxelMap([0, 0, 0], [12, 8, 4], 0.2)
+    added, _ = vm.integrate(at, world_points(lidar, at, 0.0))
+    assert vm.occupied_at([[4.65, 4.0, 2.0]])[0]  # the sphere's near side
+    assert len(added) > 0
+    removed_all = []
+    for t in (4.0, 4.1, 4.2, 4.3):  # the sphere has moved off to y = 7: rays now reach the wall behind it
+        _, removed = vm.integrate(at, world_points(lidar, at, t))
+        removed_all.append(removed)
+    removed = np.concatenate(removed_all)
+    assert len(removed) > 0 and not vm.occupied_at([[4.65, 4.0, 2.0]])[0]
+    assert vm.occupied_at([[8.8, 4.0, 2.0]])[0]  # and the wall stays
+
+
+def test_known_voxels_stay_whatever_the_rays_say():
+    world = load_world("map3")  # its known wall; a cloud of an empty world sees through it
+    vm = VoxelMap([-1, -1, 0], [12, 12, 7], 0.2)
+    n = vm.mark_known(world.known_static)
+    assert n > 0
+    wall = world.known_static[0]
+    assert vm.occupied_at([wall.center])[0]
+    empty = parse_world({**world.document, "obstacles": [{"id": "far", "shape": "box", "center": [10.5, 10.5, 3],
+                                                        "size": [0.2, 0.2, 6], "known": False}]})
+    lidar = CloudSim(empty, LidarParams(model="vlp16"))
+    for _ in range(5):  # rays from beside the wall, straight through it
+        vm.integrate((3.5, 3.0, 3.0), lidar.cloud(0.0, np.array([3.5, 3.0, 3.0])).astype(float) + [3.5, 3.0, 3.0])
+    assert vm.occupied_at([wall.center])[0]
+    cells = np.floor((np.asarray([wall.center]) - vm.lo) / vm.cell_m).astype(int)
+    assert vm.log_odds(cells)[0] == KNOWN
+
+
+def test_changes_are_net_over_a_scan_and_a_sensor_off_the_map_changes_nothing():
+    vm = VoxelMap([0, 0, 0], [10, 10, 4], 0.5, max_range_m=20.0)
+    origin = np.array([1.0, 5.0, 2.0])
+    added, removed = vm.integrate(origin, [[6.0, 5.0, 2.0]])
+    assert added.tolist() == [[12, 10, 4]] and len(removed) == 0
+    # one ray ends in the voxel, a longer one passes through it: misses first, then the hit; no net change
+    added, removed = vm.integrate(origin, [[6.1, 5.0, 2.0], [9.0, 5.0, 2.0]])
+    assert [12, 10, 4] not in added.tolist() and [12, 10, 4] not in removed.tolist()
+    assert vm.occupied_at([[6.1, 5.0, 2.0]])[0]
+    assert vm.integrate((-5.0, 5.0, 2.0), [[1.0, 5.0, 2.0]])[0].shape == (0, 3)
+
+
+def test_the_memory_it_states_for_a_100_m_world():
+    fine, coarse = memory_bytes([100, 100, 20], 0.1), memory_bytes([100, 100, 20], 0.2)
+    assert fine["dense_bytes"] == 200_000_000 and coarse["dense_bytes"] == 25_000_000
+    assert fine["block_table_bytes"] == 4 * 63 * 63 * 13 and coarse["block_table_bytes"] == 4 * 32 * 32 * 7
+    vm = VoxelMap([0, 0, 0], [100, 100, 20], 0.1)
+    assert vm.memory_bytes == fine["block_table_bytes"]  # nothing seen: nothing allocated
+    vm.integrate((50.0, 50.0, 3.0), [[53.0, 50.0, 3.0]])
+    assert vm.memory_bytes == fine["block_table_bytes"] + vm.blocks * BLOCK**3 and 1 <= vm.blocks <= 4
