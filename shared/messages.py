@@ -96,6 +96,7 @@ SCHEMAS: dict[str, dict] = {
         "inputs": {"type": "object", "additionalProperties": False,
                    "properties": {**{k: REF for k in ("scan", "tracks", "state", "global")},
                                   "perceived": {"type": "array", "maxItems": 100, "items": REF},
+                                  "clouds": {"type": "array", "maxItems": 100, "items": REF},
                                   "peers": {"type": "array", "maxItems": 64, "items": PEER_REF}}},
         "settings": SETTINGS},
         ["mode", "local_path"]),

@@ -308,6 +308,7 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
         events: list[dict] = []
         tracks: list[dict] = []
         scan_key = m.key("agpf/{vid}/sensor/scan", vid)
+        cloud_key = m.key("agpf/{vid}/sensor/cloud", vid)
         for rec in segment:
             refs = rec.msg.get("inputs")
             missing = refs is None
@@ -318,6 +319,8 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                     fed &= feed(suffix, index[suffix], refs[name], getattr(node, handler))
             for r in refs.get("perceived", []):  # every scan perception took in the cycle, in order
                 fed &= feed(scan_key, index[scan_key], r, node.on_scan)
+            for r in refs.get("clouds", []):  # and every cloud (a 3-D LiDAR's), in order
+                fed &= feed(cloud_key, index[cloud_key], r, node.on_cloud)
             node.peers.clear()  # exactly the other vehicles' states the cycle used (a fleet), none fed before
             for r in refs.get("peers", []):
                 key = m.key("agpf/{vid}/vehicle/state", r["vid"])

@@ -25,6 +25,7 @@ or may not be here yet: it is left for the next cycle).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import logging
 import math
 import time
@@ -43,7 +44,8 @@ from shared.schedule import Trigger
 from shared.settings import group
 from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
-from shared.types import Setpoint
+from shared.types import Scan, Setpoint
+from shared.world.model import FLIGHT_BAND_M
 
 log = logging.getLogger("agpf.planner_local")
 
@@ -52,6 +54,8 @@ TRACKS = "agpf/{vid}/perception/tracks"
 OBSERVED = "agpf/{vid}/world/observed"
 VOXELS = "agpf/{vid}/world/voxels"
 VOXEL_CEILING_M = 4.0  # the voxel map reaches this far above the flight altitude (and down to the ground)
+APPROACH_M = 1.5  # a 3-D LiDAR's movers are tracked this far above and below the flight band too ...
+APPROACH_RANGE = 2.0  # ... out to this times R_L (the vertical field of view reaches higher farther out)
 OBSERVED_FULL_S = 2.0  # the whole observed map this often (sim s), for late joiners; changes as they happen
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
@@ -113,6 +117,16 @@ class LocalNode:
         self.core = local_planner(self.planner_kind, self.known.grid, world.bounds_min, world.bounds_max,
                                   world.altitude_m, self.params)
         self.perception = Perception(self.core.known, perception_params, self.params.known_margin_m)
+        # [decision] a 3-D LiDAR's movers above and below the flight band, tracked in the band's two neighbours
+        # (the cloud's points up to APPROACH_M beyond it, as a scan): their moving tracks are the planner's too,
+        # so that a sphere coming down onto the route is a threat before it is in the band (docs/algorithm.md §3.1)
+        self.lidar_params = lidar
+        sensor = lidar.spinning
+        self._approach_params = dataclasses.replace(lidar, range_m=min(APPROACH_RANGE * lidar.range_m,
+                                                                       sensor.range_m if sensor else lidar.range_m))
+        self.approach = Perception(self.core.known, perception_params, self.params.known_margin_m)
+        self.approach_seen: PerceptionResult | None = None
+        self._clouds_now: list[dict] = []  # the clouds this cycle took (plan/local's inputs)
         self.perceived: PerceptionResult | None = None  # of the newest scan perception has taken
         self._perceived_msg: dict | None = None
         self.perception_ms: list[float] = []  # the cost of each scan's perception (wall ms)
@@ -170,6 +184,8 @@ class LocalNode:
             self._observed_full_at = 0.0  # sim times of the old timeline: the whole map goes out again now
             self._voxels_full_at = 0.0
             self._clouds.clear()
+            self.approach.reset()
+            self.approach_seen = None
             self._held_since = self._blocked_asked = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S
@@ -213,6 +229,8 @@ class LocalNode:
     def inputs_ref(self) -> dict:
         refs = {"scan": ref(self.scan), "state": ref(self.state), "global": ref(self.global_msg),
                 "perceived": list(self._perceived_now)}
+        if self._clouds_now:  # a 3-D LiDAR's clouds the cycle took (approach tracks, voxel map)
+            refs["clouds"] = [ref(msg) for msg in self._clouds_now]
         if self._peers_used:  # a fleet's cycle names the other vehicles' states it used
             refs["peers"] = [{"vid": vid, **ref(msg)} for vid, msg in self._peers_used.items()]
         return refs
@@ -282,14 +300,36 @@ class LocalNode:
             out.append((OBSERVED, {**head, "full": True, "added": observed.cells(), "removed": []}))
         return out
 
-    def _voxels_out(self, t: float) -> list[tuple[str, dict]]:
-        """world/voxels: each cloud stamped before t into the voxel map (in the world frame, at the pose it was
-        stamped with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
-        from shared.voxels import VoxelMap
+    def _take_clouds(self, t: float, velocity) -> list[dict]:
+        """The clouds stamped before t, in stamp order, each turned into its approach scan for perception (the
+        points beyond the flight band by at most APPROACH_M, nearest per bin)."""
+        from services.sensor_sim.lidar3d import band_scan
 
         taken = []
         while self._clouds and self._clouds[0]["stamp"] < t - 1e-9:
             taken.append(self._clouds.popleft())
+        for msg in taken:
+            p = np.asarray(msg["points"], dtype=float).reshape(-1, 3)
+            beyond = p[np.abs(p[:, 2]) > FLIGHT_BAND_M]
+            ranges = band_scan(beyond, self._approach_params, FLIGHT_BAND_M + APPROACH_M)
+            angles = self.lidar_params.beam_angles_rad()
+            scan = Scan(float(msg["stamp"]), ranges, angles, np.asarray(msg["position"], dtype=float),
+                        float(msg["yaw_rad"]), self._approach_params.range_m)
+            self.approach_seen = self.approach.update(scan, velocity)
+        self._clouds_now = taken
+        return taken
+
+    def _approach_tracks(self) -> tuple:
+        """The moving tracks above and below the band (their ids marked, apart from the band's own)."""
+        if self.approach_seen is None:
+            return ()
+        return tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in self.approach_seen.moving())
+
+    def _voxels_out(self, t: float, taken: list[dict]) -> list[tuple[str, dict]]:
+        """world/voxels: the cycle's clouds into the voxel map (in the world frame, at the pose each was stamped
+        with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
+        from shared.voxels import VoxelMap
+
         if self.voxels is None and not taken:
             return []
         if self.voxels is None:
@@ -345,11 +385,12 @@ class LocalNode:
         self.state, vs = self._newest(self._states, t, strict=False)
         self.scan, scan = self._newest(self._scans, t, strict=True)
         out = self._perceive(t, vs["velocity"])
+        clouds = self._take_clouds(t, vs["velocity"])
         seen = self.perceived if self.scan is not None and self._perceived_msg is self.scan else None
         # the other vehicles' newest states stamped before t (the same in replay, which feeds `peers`)
         self._peers_used = self.peers.newest(t, True, PEER_MAX_AGE_S) if self.share_states else {}
-        tracks = (seen.moving() if seen else ()) + peer_tracks(self._peers_used, t, self.world.altitude_m,
-                                                               vs["position"], self.core.params.lidar_range_m)
+        tracks = (seen.moving() if seen else ()) + self._approach_tracks() + \
+            peer_tracks(self._peers_used, t, self.world.altitude_m, vs["position"], self.core.params.lidar_range_m)
         inputs = PlannerInputs(t, np.array(vs["position"], dtype=float), np.array(vs["velocity"], dtype=float),
                                float(vs["stamp"]), scan, tracks,
                                seen.static_mask if seen else None, seen.free if seen else None)
@@ -360,7 +401,7 @@ class LocalNode:
         out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
         out += self._observed_out(t)
-        out += self._voxels_out(t)
+        out += self._voxels_out(t, clouds)
         out += self._route_blocked(t, plan, vs)
         if self._limited is not None:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",

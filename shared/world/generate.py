@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from shared.lidar import LidarParams
-from shared.world.model import World, parse_world
+from shared.world.model import Motion, World, parse_world
 
 
 def random_world_doc(seed: int, size_m: float = 100.0, n_obstacles: int = 400, altitude_m: float = 3.0,
@@ -633,7 +633,9 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
       - `canopy`: a tree beside the route: a trunk through the plane and a canopy (r 0.8-1.5 m) whose lowest point
         is 0.2 m below to 0.25 m above the altitude;
       - `mover`: a sphere (r 0.3-0.5 m) whose centre is above or below the plane by its radius and 0-0.2 m,
-        crossing the route at 30-150 deg and 0.3-1.5 x cruise, timed to meet the vehicle;
+        crossing the route at 30-150 deg and 0.3-1.5 x cruise, timed to meet the vehicle, with a way out as the
+        movers suite checks it (`_escape_exists`, on its horizontal motion) and within the VLP-16's +-15 deg when it
+        first comes within 5 m (`_in_view_when_near`);
       - `drop`: the same, but it starts 0.8-2 m higher (or lower) and comes down (or up) to that height on its
         way to the meeting point, then goes on across.
     - Always a way past: AGPF plans through the true map (every static obstacle known, as the flight band cuts
@@ -656,7 +658,8 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
             i = min(int(np.searchsorted(s, at)), len(route) - 1)
             p, tangent = route[i], _unit_tangent(route, i)
             if kind in ("mover", "drop"):
-                mover = _volume_mover(rng, j, p, tangent, at, cruise_mps, altitude_m, statics, ends, kind == "drop")
+                mover = _volume_mover(rng, j, p, tangent, at, cruise_mps, altitude_m, statics, ends, route, s,
+                                      kind == "drop")
                 if mover is None:
                     continue
                 movers.append(mover)
@@ -676,7 +679,7 @@ def volume_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
 
 
 def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitude_m: float, statics, ends,
-                  drop: bool = False):
+                  route, s, drop: bool = False):
     """A sphere off the scan plane crossing the route at p when the vehicle gets there (`drop`: coming down or up
     to that height on its way), or None."""
     radius = float(rng.uniform(0.3, 0.5))
@@ -696,10 +699,36 @@ def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitud
     z0 = z + side * float(rng.uniform(0.8, 2.0)) if drop else z
     first_leg = float(np.hypot(back, z0 - z))
     start_s = max(at / cruise_mps + SET_OFF_S - first_leg / speed, 0.0)
+    # the movers suite's check of a way out, on the horizontal motion (a drop's first leg is slower across)
+    if not _escape_exists(route, s, cruise_mps, p0, p1, speed * back / first_leg, start_s, radius, statics):
+        return None
     waypoints = [[_r2(p0[0]), _r2(p0[1]), _r2(z0)], [_r2(p[0]), _r2(p[1]), _r2(z)], [_r2(p1[0]), _r2(p1[1]), _r2(z)]]
+    if not _in_view_when_near(route, s, cruise_mps, Motion(np.array(waypoints), speed, start_s), radius, altitude_m):
+        return None
     return {"id": f"v{j}-{'drop' if drop else 'mover'}", "shape": "sphere", "radius": _r2(radius), "known": False,
             "center": waypoints[0], "motion": {"waypoints": waypoints if drop else [w[:2] for w in waypoints[::2]],
                                                 "speed": _r2(speed), "start_s": _r2(start_s), "loop": False}}
+
+
+VIEW_DEG = 15.0  # the VLP-16's vertical field of view (+-15 deg), the 3-D suite's sensor
+
+
+def _in_view_when_near(route, s, cruise_mps: float, motion: Motion, radius_m: float, altitude_m: float,
+                       dt: float = 0.05) -> bool:
+    """Whether a mover is within the sensor's vertical field of view (VIEW_DEG) from the vehicle flying its route
+    at the moment it first comes within LIDAR_RANGE_M once under way (or never comes that near): a sphere that
+    drops onto the vehicle from above the field of view is no test of a planner."""
+    t = np.arange(0.0, s[-1] / cruise_mps + SET_OFF_S + 6.0, dt)
+    along = np.clip((t - SET_OFF_S) * cruise_mps, 0.0, s[-1])
+    vehicle = np.column_stack([np.interp(along, s, route[:, 0]), np.interp(along, s, route[:, 1])])
+    for ti, q in zip(t, vehicle):
+        if ti < motion.start_s:
+            continue
+        c = motion.offset_at(ti)[0]
+        near = float(np.hypot(*(c[:2] - q))) - radius_m
+        if near <= LIDAR_RANGE_M:
+            return abs(c[2] - altitude_m) - radius_m <= np.tan(np.radians(VIEW_DEG)) * max(near, 0.0)
+    return True
 
 
 def hindsight_route_m(doc: dict) -> float:

@@ -69,7 +69,7 @@ def test_the_3d_suite_has_every_kind_off_the_plane_and_a_way_past():
         statics = [o for o in doc["obstacles"] if "motion" not in o]
         assert plan("agpf", g._all_known(doc, statics)).success  # the true map (band footprints) has a way past
         assert doc == g.volume_scenario_doc(seed)  # deterministic
-    assert kinds == set(g.VOLUME_KINDS)
+    assert kinds == set(g.VOLUME_KINDS)  # every kind, drops and movers among them
 
 
 def test_a_3d_suite_world_flies_without_collision_with_a_3d_lidar_and_not_with_the_planar_one():
