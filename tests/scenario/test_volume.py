@@ -139,3 +139,18 @@ def test_a_3d_lidars_flight_builds_a_voxel_map_and_replays_identically(tmp_path)
     assert {"foxglove/uav0/voxels", "foxglove/uav0/cloud"} <= {topic for topic, *_ in read_messages(path)}
     summary = replay_service(messages, "planner_local").summary()
     assert summary["identical"] and summary["outputs_compared"] > 300
+
+
+def test_a_sphere_coming_down_across_the_route_is_tracked_before_it_reaches_the_band(monkeypatch):
+    """Seen in the band only for its last metre, it is a threat from the tracks beside the band (the approach
+    perception); without them the vehicle is hit."""
+    import json
+
+    import services.planner_local.node as node
+    from tests.harness import ROOT
+
+    world = parse_world(json.loads((ROOT / "tests" / "data" / "drop79.json").read_text()))
+    res = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    monkeypatch.setattr(node.LocalNode, "_approach_tracks", lambda self: ())
+    assert run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result["collided"]
