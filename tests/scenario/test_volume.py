@@ -12,8 +12,10 @@ from shared.world.model import load_world, parse_world
 from tests.harness import run_cli
 
 
-@pytest.mark.parametrize("name, model", [("beam", "vlp16"), ("lowwall", "vlp16"), ("forest3d", "vlp16"),
-                                         ("bridge", "vlp16"), ("beam", "mid360"), ("lowwall", "os1-32")])
+@pytest.mark.parametrize("name, model", [
+    ("beam", "vlp16"), ("lowwall", "vlp16"),
+    *[pytest.param(*case, marks=pytest.mark.slow)  # the other worlds and sensors: make test-heavy
+      for case in [("forest3d", "vlp16"), ("bridge", "vlp16"), ("beam", "mid360"), ("lowwall", "os1-32")]]])
 def test_a_3d_lidar_sees_what_reaches_into_the_flight_band_and_the_vehicle_goes_round(name, model):
     res = run_sim(load_world(name), None, parse_tree([f"lidar.model={model}"])).result
     assert res["reached_goal"] and not res["collided"], res["reason"]
@@ -81,6 +83,7 @@ def test_a_3d_suite_world_flies_without_collision_with_a_3d_lidar_and_not_with_t
     assert run_sim(world, None, parse_tree([])).result["collided"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["map3", "map4", "dyn1", "dyn2"])
 def test_the_papers_worlds_fly_the_same_with_a_3d_lidar(name):
     planar = run_sim(load_world(name), None, parse_tree([])).result
@@ -89,6 +92,7 @@ def test_the_papers_worlds_fly_the_same_with_a_3d_lidar(name):
     assert abs(res["path_length_m"] - planar["path_length_m"]) <= 0.1 * planar["path_length_m"]
 
 
+@pytest.mark.slow
 def test_the_plot_adds_a_side_view_where_something_crosses_the_band_off_the_plane(tmp_path):
     import struct
 
