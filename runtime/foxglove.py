@@ -158,11 +158,9 @@ class FoxgloveDeriver:
         self._clearance = None  # (WorldClearance, against) once there is a world
         self._known: dict | None = None  # the latest world/known's world file (without the simulated world)
         self._vehicle_sent: dict[str, int] = {}  # vid -> log time (ns) its vehicle marker was last sent
-        self._flight_stamp: dict[str, float] = {}  # vid -> sim stamp of its latest flight status
+        self._drawn: dict[tuple[str, str], float] = {}  # (what, vid) -> sim stamp it was last drawn at (throttled)
         self._route_sent: dict[str, tuple] = {}  # vid -> (log time, (path, astar)) of the route last drawn
-        self._cloud_stamp: dict[str, float] = {}  # vid -> sim stamp of the cloud last drawn
         self._voxels: dict[str, tuple[dict, set]] = {}  # vid -> (the map's header, its occupied voxels)
-        self._voxels_stamp: dict[str, float] = {}  # vid -> sim stamp of the voxels last drawn
 
     def derive(self, key: str, msg: dict, time_ns: int) -> list[tuple[str, str, dict]]:
         parts = key.split("/")
@@ -202,9 +200,8 @@ class FoxgloveDeriver:
             if key.startswith("agpf/sim/truth/"):
                 vid = parts[3]
                 stamp = float(msg["stamp"])
-                if abs(stamp - self._flight_stamp.get(vid, -math.inf)) < FLIGHT_EVERY_S:
+                if not self._due("flight", vid, stamp, FLIGHT_EVERY_S):
                     return []
-                self._flight_stamp[vid] = stamp
                 return self._flight(vid, msg, t)
             if what == "plan/global":
                 route = (msg["path"], msg["astar"])
@@ -251,17 +248,13 @@ class FoxgloveDeriver:
 
     def _cloud(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         """A 3-D LiDAR's points in the world frame at the sensor's pose (level, turned by its heading), thinned."""
-        stamp = float(msg["stamp"])
-        if abs(stamp - self._cloud_stamp.get(vid, -math.inf)) < CLOUD_EVERY_S:
+        if not self._due("cloud", vid, float(msg["stamp"]), CLOUD_EVERY_S):
             return []
-        self._cloud_stamp[vid] = stamp
         points = np.asarray(msg["points"], dtype="<f4").reshape(-1, 3)
         if len(points) > CLOUD_POINTS:
             points = points[np.linspace(0, len(points) - 1, CLOUD_POINTS).astype(int)]
         return [(f"foxglove/{vid}/cloud", "foxglove.PointCloud",
-                 {"timestamp": t, "frame_id": WORLD_FRAME, "pose": _pose(*msg["position"], quaternion(yaw=msg["yaw_rad"])),
-                  "point_stride": 12, "fields": CLOUD_FIELDS,
-                  "data": base64.b64encode(np.ascontiguousarray(points).tobytes()).decode()})]
+                 _point_cloud(t, _pose(*msg["position"], quaternion(yaw=msg["yaw_rad"])), points))]
 
     def _voxel_map(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         """The occupied voxels of world/voxels (a full map replaces them, a change adds and removes), their centres
@@ -273,16 +266,21 @@ class FoxgloveDeriver:
             occupied = self._voxels[vid][1]
             occupied |= cells
             occupied -= {tuple(c) for c in np.asarray(msg["removed"]).reshape(-1, 3).tolist()}
-        stamp = float(msg["stamp"])
-        if stamp - self._voxels_stamp.get(vid, -math.inf) < VOXELS_EVERY_S:
+        if not self._due("voxels", vid, float(msg["stamp"]), VOXELS_EVERY_S):
             return []
-        self._voxels_stamp[vid] = stamp
         head, occupied = self._voxels[vid]
         ijk = np.array(sorted(occupied), dtype=float).reshape(-1, 3)
-        centres = (np.asarray(head["origin"], dtype=float) + (ijk + 0.5) * float(head["cell_m"])).astype("<f4")
-        return [(f"foxglove/{vid}/voxels", "foxglove.PointCloud",
-                 {"timestamp": t, "frame_id": WORLD_FRAME, "pose": _pose(0.0, 0.0, 0.0), "point_stride": 12,
-                  "fields": CLOUD_FIELDS, "data": base64.b64encode(centres.tobytes()).decode()})]
+        centres = np.asarray(head["origin"], dtype=float) + (ijk + 0.5) * float(head["cell_m"])
+        return [(f"foxglove/{vid}/voxels", "foxglove.PointCloud", _point_cloud(t, _pose(0.0, 0.0, 0.0), centres))]
+
+    def _due(self, what: str, vid: str, stamp: float, every_s: float) -> bool:
+        """Whether `what` of vid is drawn again at sim stamp (at most every every_s; a clock that went back is a
+        new start); if so, it counts as drawn now."""
+        key = (what, vid)
+        if abs(stamp - self._drawn.get(key, -math.inf)) < every_s:
+            return False
+        self._drawn[key] = stamp
+        return True
 
     def _flight(self, vid: str, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         """The vehicle's true speed and clearance (a plot's series)."""
@@ -416,6 +414,13 @@ FLIGHT_SCHEMA = {
                    "altitude_m": {"type": "number"},
                    "clearance_m": {"type": ["number", "null"]}, "clearance_static_m": {"type": ["number", "null"]},
                    "clearance_moving_m": {"type": ["number", "null"]}, "against": {"enum": ["world", "known"]}}}
+
+
+def _point_cloud(t: dict, pose: dict, points) -> dict:
+    """A foxglove.PointCloud of (x, y, z) points at `pose` in the world frame (float32, base64 in JSON)."""
+    data = np.ascontiguousarray(np.asarray(points, dtype="<f4").reshape(-1, 3)).tobytes()
+    return {"timestamp": t, "frame_id": WORLD_FRAME, "pose": pose, "point_stride": 12, "fields": CLOUD_FIELDS,
+            "data": base64.b64encode(data).decode()}
 
 
 def _ranges(ranges) -> list[float]:

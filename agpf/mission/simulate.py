@@ -264,7 +264,6 @@ def warm_up() -> None:
     run_sim(world, "agpf", parse_tree(["sim.time_limit_s=3"]))
     from services.sensor_sim.lidar3d import CloudSim, band_scan
     from shared.lidar import LidarParams
-
     from shared.voxels import VoxelMap
 
     params = LidarParams(model="vlp16")  # the 3-D LiDAR's kernels: one cloud, its band, the voxel map

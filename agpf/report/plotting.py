@@ -100,13 +100,7 @@ def _section_patch(o, alt: float, center, **style):
     return Circle(center[:2], r, **style)
 
 
-def _off_plane(world) -> list:
-    """The obstacles that reach into the flight band without the scan plane cutting all of it (a side view shows
-    them)."""
-    return [o for o in world.obstacles if o.hidden_from_plane_m(world.altitude_m, FLIGHT_BAND_M) > 0.05]
-
-
-def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float = 0.5) -> None:
+def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float = 0.5, hidden=None) -> None:
     """Height against the distance along the first planned route: every obstacle that reaches into the flight band
     off the scan plane where its footprint comes within near_m of the route (what the route runs into, or under or
     over), and the height the vehicle flew, with its body and the band."""
@@ -114,8 +108,9 @@ def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float
     dense = _resampled(route, 0.05)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense, axis=0).T))])
     alt = world.altitude_m
-    for o in _off_plane(world):
-        if o.is_moving:
+    hidden = set(world.off_plane(known=True)) if hidden is None else hidden  # the ids to draw
+    for o in world.obstacles:
+        if o.id not in hidden or o.is_moving:
             continue
         sdf = o.band_sdf(dense[:, 0], dense[:, 1], alt, FLIGHT_BAND_M, 0.0)
         near = sdf < 0.0 if (sdf < 0.0).any() else sdf < near_m  # where the route crosses it, else passes it
@@ -165,7 +160,8 @@ def plot_sim(world, run, path: Path) -> None:
         plot_fleet(world, run, path)
         return
     res = run.result
-    side = bool(_off_plane(world))
+    hidden = set(world.off_plane(known=True))  # drawn hatched, and a side view below
+    side = bool(hidden)
     if side:
         fig = plt.figure(figsize=(13, 8.4))
         grid = fig.add_gridspec(2, 2, width_ratios=[1.15, 1], height_ratios=[3.0, 1.1])
@@ -173,7 +169,6 @@ def plot_sim(world, run, path: Path) -> None:
     else:
         fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
     alt = world.altitude_m
-    hidden = {o.id for o in _off_plane(world)}
     for o in world.obstacles:
         if o.is_moving:
             continue
@@ -249,7 +244,7 @@ def plot_sim(world, run, path: Path) -> None:
     ax2.legend(loc="upper left", fontsize=7)
     if side:
         first = run.replaced_paths[0][1] if run.replaced_paths else gp
-        draw_side_view(ax_side, world, first, traj)
+        draw_side_view(ax_side, world, first, traj, hidden=hidden)
     save(fig, path)
 
 

@@ -120,10 +120,10 @@ class LocalNode:
         # [decision] a 3-D LiDAR's movers above and below the flight band, tracked in the band's two neighbours
         # (the cloud's points up to APPROACH_M beyond it, as a scan): their moving tracks are the planner's too,
         # so that a sphere coming down onto the route is a threat before it is in the band (docs/algorithm.md §3.1)
-        self.lidar_params = lidar
         sensor = lidar.spinning
         self._approach_params = dataclasses.replace(lidar, range_m=min(APPROACH_RANGE * lidar.range_m,
                                                                        sensor.range_m if sensor else lidar.range_m))
+        self._beam_angles = lidar.beam_angles_rad()
         self.approach = Perception(self.core.known, perception_params, self.params.known_margin_m)
         self.approach_seen: PerceptionResult | None = None
         self._clouds_now: list[dict] = []  # the clouds this cycle took (plan/local's inputs)
@@ -156,7 +156,7 @@ class LocalNode:
         self._held_since = None  # a blocked-way HOLD began (sim s)
         self._blocked_asked = None  # when ROUTE_BLOCKED last went out in this HOLD
         self.voxels = None  # a 3-D LiDAR's map (shared.voxels.VoxelMap), made at its first cloud
-        self._clouds: deque = deque(maxlen=HISTORY)  # clouds not yet in the voxel map, by stamp
+        self._clouds: deque = deque(maxlen=HISTORY)  # clouds no cycle has taken yet, by stamp
         self._voxels_full_at = 0.0
 
     # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
@@ -164,7 +164,8 @@ class LocalNode:
         return self._keep(self._scans, msg, m.scan_from_payload)
 
     def on_cloud(self, msg: dict) -> str | None:
-        """A 3-D LiDAR's cloud, for the voxel map (the planners read its flight band from the scan)."""
+        """A 3-D LiDAR's cloud, for the tracks beside the flight band and the voxel map (the band itself comes as
+        the scan)."""
         if self.timeline.latest is not None and msg["stamp"] > self.timeline.latest + FUTURE_S:
             return f"stamped {msg['stamp'] - self.timeline.latest:.2f} s ahead of the vehicle's clock"
         if self._clouds and msg["stamp"] <= self._clouds[-1]["stamp"]:
@@ -300,23 +301,22 @@ class LocalNode:
             out.append((OBSERVED, {**head, "full": True, "added": observed.cells(), "removed": []}))
         return out
 
-    def _take_clouds(self, t: float, velocity) -> list[dict]:
-        """The clouds stamped before t, in stamp order, each turned into its approach scan for perception (the
-        points beyond the flight band by at most APPROACH_M, nearest per bin)."""
+    def _take_clouds(self, t: float, velocity) -> list[tuple[dict, np.ndarray]]:
+        """The clouds stamped before t, in stamp order, with their points (sensor frame), each turned into its
+        approach scan for perception (the points beyond the flight band by at most APPROACH_M, nearest per bin)."""
         from services.sensor_sim.lidar3d import band_scan
 
         taken = []
         while self._clouds and self._clouds[0]["stamp"] < t - 1e-9:
-            taken.append(self._clouds.popleft())
-        for msg in taken:
-            p = np.asarray(msg["points"], dtype=float).reshape(-1, 3)
+            msg = self._clouds.popleft()
+            taken.append((msg, np.asarray(msg["points"], dtype=float).reshape(-1, 3)))
+        for msg, p in taken:
             beyond = p[np.abs(p[:, 2]) > FLIGHT_BAND_M]
             ranges = band_scan(beyond, self._approach_params, FLIGHT_BAND_M + APPROACH_M)
-            angles = self.lidar_params.beam_angles_rad()
-            scan = Scan(float(msg["stamp"]), ranges, angles, np.asarray(msg["position"], dtype=float),
+            scan = Scan(float(msg["stamp"]), ranges, self._beam_angles, np.asarray(msg["position"], dtype=float),
                         float(msg["yaw_rad"]), self._approach_params.range_m)
             self.approach_seen = self.approach.update(scan, velocity)
-        self._clouds_now = taken
+        self._clouds_now = [msg for msg, _ in taken]
         return taken
 
     def _approach_tracks(self) -> tuple:
@@ -325,7 +325,7 @@ class LocalNode:
             return ()
         return tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in self.approach_seen.moving())
 
-    def _voxels_out(self, t: float, taken: list[dict]) -> list[tuple[str, dict]]:
+    def _voxels_out(self, t: float, taken: list[tuple[dict, np.ndarray]]) -> list[tuple[str, dict]]:
         """world/voxels: the cycle's clouds into the voxel map (in the world frame, at the pose each was stamped
         with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
         from shared.voxels import VoxelMap
@@ -339,9 +339,8 @@ class LocalNode:
                                                          self.world.altitude_m + VOXEL_CEILING_M], cell, reach)
             self.voxels.mark_known(self.world.known_static)
         added, removed = [], []
-        for msg in taken:
+        for msg, p in taken:
             c, s_ = math.cos(msg["yaw_rad"]), math.sin(msg["yaw_rad"])
-            p = np.asarray(msg["points"], dtype=float)
             world_pts = np.column_stack([c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1], p[:, 2]]) + \
                 np.asarray(msg["position"], dtype=float)
             a, r = self.voxels.integrate(msg["position"], world_pts)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.lidar import LidarParams
+from shared.lidar import SPINNING, LidarParams
 from shared.world.model import Motion, World, parse_world
 
 
@@ -407,6 +407,14 @@ def _mover_at(t: np.ndarray, p0, p1, speed_mps: float, start_s: float) -> np.nda
     return p0 + (run / max(length, 1e-9))[:, None] * (p1 - p0)
 
 
+def _vehicle_on_route(route, s, cruise_mps: float, after_s: float, dt: float):
+    """(times, positions) of the vehicle as the generator expects it: along its route at cruise from SET_OFF_S
+    into the mission, every dt until after_s past its end."""
+    t = np.arange(0.0, s[-1] / cruise_mps + SET_OFF_S + after_s, dt)
+    along = np.clip((t - SET_OFF_S) * cruise_mps, 0.0, s[-1])
+    return t, np.column_stack([np.interp(along, s, route[:, 0]), np.interp(along, s, route[:, 1])])
+
+
 def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_s: float, radius_m: float,
                    statics, horizon_s: float = 6.0, dt: float = 0.05) -> bool:
     """Whether the vehicle can keep out of a mover's way (the generator's check of a feasible escape).
@@ -416,9 +424,7 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
     of 16 directions (braking and sidestepping among them), up to 1.5 x cruise, must keep the mover's radius +
     0.35 m from its centre for horizon_s, and 0.3 m from every static obstacle. Before it acts, the route itself
     must not bring the two within touching distance."""
-    t = np.arange(0.0, s[-1] / cruise_mps + SET_OFF_S + horizon_s, dt)
-    along = np.clip((t - SET_OFF_S) * cruise_mps, 0.0, s[-1])
-    vehicle = np.column_stack([np.interp(along, s, route[:, 0]), np.interp(along, s, route[:, 1])])
+    t, vehicle = _vehicle_on_route(route, s, cruise_mps, horizon_s, dt)
     mover = _mover_at(t, p0, p1, speed_mps, start_s)
     gap = np.hypot(*(vehicle - mover).T)
     seen = np.nonzero(gap <= LIDAR_RANGE_M)[0]
@@ -710,7 +716,7 @@ def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitud
                                                 "speed": _r2(speed), "start_s": _r2(start_s), "loop": False}}
 
 
-VIEW_DEG = 15.0  # the VLP-16's vertical field of view (+-15 deg), the 3-D suite's sensor
+VIEW_DEG = SPINNING["vlp16"].elevations_deg[-1]  # the VLP-16's vertical field of view (+-15 deg), the suite's sensor
 
 
 def _in_view_when_near(route, s, cruise_mps: float, motion: Motion, radius_m: float, altitude_m: float,
@@ -718,9 +724,7 @@ def _in_view_when_near(route, s, cruise_mps: float, motion: Motion, radius_m: fl
     """Whether a mover is within the sensor's vertical field of view (VIEW_DEG) from the vehicle flying its route
     at the moment it first comes within LIDAR_RANGE_M once under way (or never comes that near): a sphere that
     drops onto the vehicle from above the field of view is no test of a planner."""
-    t = np.arange(0.0, s[-1] / cruise_mps + SET_OFF_S + 6.0, dt)
-    along = np.clip((t - SET_OFF_S) * cruise_mps, 0.0, s[-1])
-    vehicle = np.column_stack([np.interp(along, s, route[:, 0]), np.interp(along, s, route[:, 1])])
+    t, vehicle = _vehicle_on_route(route, s, cruise_mps, 6.0, dt)
     for ti, q in zip(t, vehicle):
         if ti < motion.start_s:
             continue

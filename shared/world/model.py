@@ -111,7 +111,7 @@ class Obstacle:
         return float(self.center[2] - self.half_height), float(self.center[2] + self.half_height)
 
     def z_range_at(self, t_s: float) -> tuple[float, float]:
-        z = float(self.center_at(t_s)[2]) if self.motion is not None else float(self.center[2])
+        z = float(self.center_at(t_s)[2])
         return z - self.half_height, z + self.half_height
 
     def section_sdf(self, x: np.ndarray, y: np.ndarray, z: float, t_s: float = 0.0) -> np.ndarray:
@@ -236,12 +236,13 @@ class World:
             return self
         return dataclasses.replace(self, start=spec.start, goal=spec.goal)
 
-    def off_plane(self, band_m: float | None = None, tolerance_m: float = 0.05) -> list[str]:
-        """Ids of the unknown obstacles that reach into the flight band more than `tolerance_m` beyond what the
-        scan plane (the altitude) cuts of them: a planar LiDAR cannot see them (`agpf sim` warns)."""
+    def off_plane(self, band_m: float | None = None, tolerance_m: float = 0.05, known: bool = False) -> list[str]:
+        """Ids of the unknown obstacles (`known`: and the known ones) that reach into the flight band more than
+        `tolerance_m` beyond what the scan plane (the altitude) cuts of them: a planar LiDAR cannot see them
+        (`agpf sim` warns; a plot draws them hatched, with a side view)."""
         band_m = FLIGHT_BAND_M if band_m is None else band_m
         return [o.id for o in self.obstacles
-                if not o.known and o.hidden_from_plane_m(self.altitude_m, band_m) > tolerance_m]
+                if (known or not o.known) and o.hidden_from_plane_m(self.altitude_m, band_m) > tolerance_m]
 
     @property
     def known_static(self) -> tuple[Obstacle, ...]:
