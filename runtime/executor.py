@@ -3,8 +3,9 @@
 A node (services/*/node.py) declares
 - `INPUTS`: key template -> (input name, handler); a handler takes one message and returns why it refused it (a
   str), messages it answers with (a list of (key template, payload)), or anything else for a message taken;
-- `TRIGGERS`: `Trigger(on, method, period_s)`: when input `on` arrives with stamp t, `method(t)` runs (at most once
-  per `period_s` of sim time; 0: every time) and returns the messages to publish;
+- `TRIGGERS`: `Trigger(on, method, period_s, then)`: when input `on` arrives with stamp t, `method(t)` runs (at most
+  once per `period_s` of sim time; 0: every time) and returns the messages to publish; `then(t)`, when named, runs
+  once those are published and returns more (work off the path from input to output);
 - `BATCHED` (optional): {input name: ring size}: inputs a live executor keeps in a bounded ring (the oldest go)
   and hands to the node only at its next trigger, so that a flood cannot queue up work;
 - `NEWEST` (optional): inputs of which a live executor handles only the newest message waiting (a flood of goals
@@ -70,6 +71,10 @@ class SimExecutor:
                         reject(k, why)
                     return
                 for template, payload in out:
+                    pubs[template].put(payload)
+                with self.lock:
+                    later = schedule.run_then()
+                for template, payload in later:
                     pubs[template].put(payload)
             return on_message
 
@@ -166,6 +171,18 @@ class LiveExecutor:
                 if tick and self.on_tick is not None:
                     self.on_tick(msg["stamp"])
                 self.publish(out)
+                if tick:
+                    self._then()
+
+    def _then(self) -> None:
+        """The triggers' `then` work, after their messages went out (a failure: logged, the node lives on)."""
+        try:
+            with self.lock:
+                out = self.schedule.run_then()
+        except Exception:
+            log.exception("%s: the work after a tick failed", type(self.node).__name__)
+            return
+        self.publish(out)
 
     def _batched(self) -> list:
         """The batched inputs and the peers that came since the last trigger, handed to the node."""

@@ -87,7 +87,7 @@ class Settings:
 
     def local_params(self):
         """planner_local's coefficients as it flies them (R_L from lidar.range_m, the period from the rate)."""
-        return flown_params(*self.get("local"), self.get("lidar").range_m)
+        return flown_params(*self.get("local"), self.get("lidar"))
 
     def items(self, *components: str) -> list[str]:
         """The items given, as `component.name=value` (of these components only, if named)."""

@@ -62,11 +62,13 @@ class LidarParams:
     noise_std_m: float = 0.0  # Gaussian range noise (off by default, as in the paper)
     dropout: float = 0.0  # probability that a beam returns nothing (off by default)
     seed: int = 0  # of the range noise and dropout
+    min_obstacle_m: float = 0.1  # a 3-D LiDAR: the thinnest obstacle (vertically) the envelope counts on seeing
+    # in the flight band; its channels' spacing sets how far that is (`sight_m`)
 
     def validate(self) -> "LidarParams":
         if self.model not in MODELS:
             raise ParameterError("model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
-        for name in ("range_m", "angle_increment_deg", "range_resolution_m", "rate_hz"):
+        for name in ("range_m", "angle_increment_deg", "range_resolution_m", "rate_hz", "min_obstacle_m"):
             if not getattr(self, name) > 0:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         sensor = self.spinning
@@ -85,10 +87,31 @@ class LidarParams:
         """The 3-D sensor of `model`, None for the planar LiDAR."""
         return SPINNING.get(self.model)
 
+    def sight_m(self, band_m: float) -> float:
+        """How far an obstacle in the flight band (sensor height +- band_m) is surely seen: the safety envelope's
+        observed range. The planar LiDAR: R_L (it sees its plane, nothing else: the band's blind part is warned
+        of). A 3-D LiDAR: within R_L, the least over slabs [z, z + t] (t = min_obstacle_m) that reach into the
+        band of the farthest range at which a channel (height r tan(el)) passes through the slab: as the vehicle
+        closes in from there, it has seen the slab. The gap between the channels nearest the horizontal decides:
+        a VLP-16 (2 deg) sees a 0.1 m slab at its height from 2.86 m."""
+        sensor = self.spinning
+        if sensor is None:
+            return self.range_m
+        slope = np.tan(sensor.elevations_rad())
+        t = self.min_obstacle_m
+        z = np.linspace(-band_m - t, band_m, 2001)[:, None]  # the slabs' lower faces
+        lo, hi = z, z + t
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(slope > 0, hi / slope, np.where(slope < 0, lo / slope, np.inf))  # the farthest r
+            up = np.where((slope > 0) & (hi <= 0) | (slope < 0) & (lo >= 0) | (slope == 0) & ((lo > 0) | (hi < 0)),
+                          0.0, up)  # a channel that never reaches the slab
+        return float(min(self.range_m, up.max(axis=1).min()))
+
     def beam_angles_rad(self) -> np.ndarray:
         """Beam angles relative to the heading (rad)."""
         return np.radians(self.angle_min_deg + self.angle_increment_deg * np.arange(self.n_beams))
 
 
 LIDAR = Component("lidar", "sensor_sim", (LidarParams,), "the simulated LiDAR (paper Table 3) and its noise",
-                  field_readers=(("range_m", ("planner_local",)),))  # R_L of the local planner (Table 3)
+                  # R_L of the local planner (Table 3), and what sets how far it surely sees (LidarParams.sight_m)
+                  field_readers=tuple((f, ("planner_local",)) for f in ("range_m", "model", "min_obstacle_m")))

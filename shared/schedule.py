@@ -8,11 +8,14 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Trigger:
-    """When input `on` arrives (stamp t), call `method(t)`; at most once per `period_s` of sim time."""
+    """When input `on` arrives (stamp t), call `method(t)`; at most once per `period_s` of sim time. `then`: a
+    method the executor calls with the same t once `method`'s messages are published (work whose results no
+    other node waits for, kept off the path from input to output: a 3-D LiDAR's voxel map)."""
 
     on: str
     method: str
     period_s: float = 0.0
+    then: str = ""
 
 
 class Schedule:
@@ -23,6 +26,7 @@ class Schedule:
         self.triggers = tuple(getattr(node, "TRIGGERS", ()))
         self._next = [float("-inf")] * len(self.triggers)
         self._last = [None] * len(self.triggers)
+        self._then: list[tuple[str, float]] = []  # the `then` methods of the triggers that last ran
 
     def is_tick(self, name: str) -> bool:
         return any(trig.on == name for trig in self.triggers)
@@ -39,4 +43,14 @@ class Schedule:
                     continue
                 self._next[i] = t + trig.period_s  # (a clock that went back: due again at once)
             out += getattr(self.node, trig.method)(t) or []
+            if trig.then:
+                self._then.append((trig.then, t))
+        return out
+
+    def run_then(self) -> list:
+        """The messages of the `then` methods of the triggers that ran since the last call (publish `run`'s first)."""
+        todo, self._then = self._then, []
+        out = []
+        for method, t in todo:
+            out += getattr(self.node, method)(t) or []
         return out

@@ -17,13 +17,16 @@ and PX4 v1.14 defaults:
 - d_free, the arc length to the first of
   - a point closer than danger_m (vehicle radius + margin) to an obstacle of the observed map: the known map,
     this scan's returns and the remembered ones;
-  - a point farther than R_L - danger_m from where the scan was taken: beyond, an unknown obstacle may stand
-    unseen (so a stale scan slows the vehicle by itself, as it falls behind);
+  - a point farther than sight_m - danger_m from where the scan was taken: beyond, an unknown obstacle may stand
+    unseen (so a stale scan slows the vehicle by itself, as it falls behind). sight_m is R_L for the planar
+    LiDAR; for a 3-D LiDAR, the range within which it surely sees an obstacle lidar.min_obstacle_m thick in the
+    flight band (LidarParams.sight_m: its channels' spacing, at most R_L);
   - a point a moving obstacle's constant-velocity prediction comes within its radius + danger_m of, while the
     vehicle may be there (from arriving at the wished speed to t_d later);
   - the path's end: nothing is planned beyond it.
 
-With R_L = 5 m the envelope allows at most ~3.2 m/s in the open (`max_open_speed`); the local path is made
+With sight_m = R_L = 5 m the envelope allows at most ~3.2 m/s in the open (`max_open_speed`; a VLP-16's 2.86 m for
+0.1 m: ~2.0 m/s; an OS1-64 with lidar.range_m=10: 8.0 m, ~4.4 m/s); the local path is made
 long enough to stop within (`speed_scaled`). Near obstacles the speed is also limited to
 (clearance - vehicle radius) / near_time_s: the tracking error a turn at speed leaves must fit in the clearance.
 """
@@ -60,8 +63,9 @@ def delay_s(P: LocalParams, state_age_s: float = 0.0) -> float:
 
 
 def max_open_speed(P: LocalParams) -> float:
-    """The envelope's speed in open space: stopping within the observed disc, from where the scan was taken."""
-    return float(v_stop(P.lidar_range_m - P.danger_m - SCAN_LAG_M, P.envelope_brake_mps2, delay_s(P)))
+    """The envelope's speed in open space: stopping within what the LiDAR surely sees, from where the scan was
+    taken."""
+    return float(v_stop(P.sight_m - P.danger_m - SCAN_LAG_M, P.envelope_brake_mps2, delay_s(P)))
 
 
 def speed_scaled(P: LocalParams) -> LocalParams:
@@ -75,7 +79,7 @@ def speed_scaled(P: LocalParams) -> LocalParams:
     """
     v = min(P.cruise_mps, max_open_speed(P))
     extra = P.speed_margin_s * max(v - 1.0, 0.0)
-    length = min(stopping_distance(v, P.envelope_brake_mps2, delay_s(P)), P.lidar_range_m - P.danger_m - extra)
+    length = min(stopping_distance(v, P.envelope_brake_mps2, delay_s(P)), P.sight_m - P.danger_m - extra)
     return dataclasses.replace(
         P, cruise_mps=v, brake_mps2=max(P.brake_mps2, min(P.envelope_brake_mps2, P.brake_mps2 * v)),
         danger_m=P.danger_m + extra, inflate_m=P.inflate_m + extra,
@@ -127,7 +131,7 @@ class SpeedEnvelope:
         if len(deeper):
             free_m, why = float(s[deeper[0]]), "obstacle"
         if scan_xy is not None:
-            out = np.nonzero(np.hypot(*(pts - scan_xy).T) > P.lidar_range_m - P.danger_m)[0]
+            out = np.nonzero(np.hypot(*(pts - scan_xy).T) > P.sight_m - P.danger_m)[0]
             if len(out) and s[out[0]] < free_m:
                 free_m, why = float(s[out[0]]), "observed range"
         k = self._moving_conflict(pts, s, tracks, t_d)

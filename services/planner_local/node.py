@@ -61,6 +61,14 @@ HISTORY = 8  # recent messages kept per input: enough to pick the right one when
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
 
 
+def sight_reason(lidar, params) -> str:
+    """Why the envelope holds the speed in the open: the range the LiDAR surely sees (LidarParams.sight_m)."""
+    if params.sight_m >= params.lidar_range_m - 1e-9:
+        return f"stopping within the {params.lidar_range_m:g} m LiDAR range"
+    return (f"stopping within the {params.sight_m:.2f} m at which the {lidar.model} surely sees a "
+            f"{lidar.min_obstacle_m:g} m obstacle in the flight band (lidar.min_obstacle_m)")
+
+
 def ref(msg: dict | None) -> dict | None:
     """What identifies a received message: its stamp and its publisher's seq."""
     return None if msg is None else {"stamp": msg["stamp"], "seq": msg["seq"]}
@@ -96,7 +104,7 @@ class LocalNode:
     # state of t, whatever the order in which different keys arrive. Scans and global paths wait in bounded rings
     # until the tick (a flood cannot queue up work, a repeated message cannot push a new one out); a fleet's other
     # vehicles' states too (cooperative tracks, fleet.share_states)
-    TRIGGERS = (Trigger("state", "tick"),)
+    TRIGGERS = (Trigger("state", "tick", then="map_voxels"),)  # the voxel map once plan and setpoint are out
     BATCHED = {"scan": 8, "global": 4, "cloud": 4}
     PEERS = ("agpf/*/vehicle/state", "on_peer_state")
 
@@ -111,7 +119,7 @@ class LocalNode:
         perception_params = PERCEPTION.build(group(self.settings, "perception"))[0]
         self.voxel_params = (perception_params.voxel_m, perception_params.voxel_range_m)
         lidar = LIDAR.build(group(self.settings, "lidar"))[0]
-        self.params = flown_params(local, run, lidar.range_m)
+        self.params = flown_params(local, run, lidar)
         self.world = world
         self.known = known or KnownMap.build(world)
         self.core = local_planner(self.planner_kind, self.known.grid, world.bounds_min, world.bounds_max,
@@ -136,10 +144,9 @@ class LocalNode:
         wished, allowed = self.core.requested.cruise_mps, self.core.params.cruise_mps
         self._limited = None  # a cruise speed the envelope does not allow: said once, in an event and the log
         if allowed < wished - 1e-9:
-            self._limited = {"requested_mps": wished, "allowed_mps": allowed,
-                             "reason": f"stopping within the {self.core.params.lidar_range_m:g} m LiDAR range"}
-            log.warning("cruise_mps=%g is more than the vehicle can stop within its %g m LiDAR range: flying at "
-                        "most %.2f m/s", wished, self.core.params.lidar_range_m, allowed)
+            self._limited = {"requested_mps": wished, "allowed_mps": allowed, "reason": sight_reason(lidar, self.params)}
+            log.warning("cruise_mps=%g is more than the vehicle can stop within %s: flying at most %.2f m/s",
+                        wished, self._limited["reason"].removeprefix("stopping within "), allowed)
         self.scan = self.state = self.global_msg = None  # what the last cycle used
         self.peers = Peers()  # the other vehicles' states (a fleet, fleet.share_states): cooperative tracks
         self._peers_used: dict[str, dict] = {}
@@ -158,6 +165,7 @@ class LocalNode:
         self.voxels = None  # a 3-D LiDAR's map (shared.voxels.VoxelMap), made at its first cloud
         self._clouds: deque = deque(maxlen=HISTORY)  # clouds no cycle has taken yet, by stamp
         self._voxels_full_at = 0.0
+        self._unmapped: list[tuple[dict, np.ndarray]] = []  # clouds the cycles took, for map_voxels
 
     # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
     def on_scan(self, msg: dict) -> str | None:
@@ -325,8 +333,14 @@ class LocalNode:
             return ()
         return tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in self.approach_seen.moving())
 
+    def map_voxels(self, t: float) -> list[tuple[str, dict]]:
+        """After tick t's messages went out: its cycle's clouds into the voxel map (`_voxels_out`). Nothing the
+        plan depends on, so the plan and the setpoint do not wait for it (a VLP-16 cloud: p99 ~20 ms at 0.2 m)."""
+        taken, self._unmapped = self._unmapped, []
+        return self._voxels_out(t, taken)
+
     def _voxels_out(self, t: float, taken: list[tuple[dict, np.ndarray]]) -> list[tuple[str, dict]]:
-        """world/voxels: the cycle's clouds into the voxel map (in the world frame, at the pose each was stamped
+        """world/voxels: the clouds into the voxel map (in the world frame, at the pose each was stamped
         with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
         from shared.voxels import VoxelMap
 
@@ -400,7 +414,7 @@ class LocalNode:
         out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
         out += self._observed_out(t)
-        out += self._voxels_out(t, clouds)
+        self._unmapped += clouds  # into the voxel map by map_voxels, once this tick's messages are out
         out += self._route_blocked(t, plan, vs)
         if self._limited is not None:
             out.append((EVENT, {"stamp": t, "source": "planner_local", "kind": "SPEED_LIMITED",

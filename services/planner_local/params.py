@@ -11,7 +11,7 @@ from shared.errors import ParameterError
 from shared.lidar import LidarParams
 from shared.planning.params import PlannerParams
 from shared.settings import Component
-from shared.world.model import VEHICLE_RADIUS_M
+from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M
 
 
 class Mode(StrEnum):
@@ -54,6 +54,8 @@ class LocalParams:
     cell_m: float = 0.1  # local grid size (Table 4)
     map_size_m: float = 11.0  # l_m, side of the local grid (> 2 R_L, Eq. 16)
     lidar_range_m: float = LidarParams.range_m  # R_L: observed disc radius (Table 3; planner_local sets lidar.range_m)
+    sight_m: float = LidarParams.range_m  # how far the LiDAR surely sees into the flight band (<= R_L): the safety
+    # envelope's observed range (LidarParams.sight_m; planner_local sets it)
     inflate_m: float = 0.5  # protective zone for A* (vehicle radius 0.3 m + 0.2 m)
     danger_m: float = 0.4  # a rollout point closer than this to an obstacle is a collision (radius 0.3 + 0.1)
     local_path_length_m: float = 0.8  # length of each local path (Table 4)
@@ -107,7 +109,7 @@ class LocalParams:
             v = getattr(self, f.name)
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v}")
-        for name in ("cell_m", "map_size_m", "lidar_range_m", "local_path_length_m", "l_O", "d_O", "delta_m",
+        for name in ("cell_m", "map_size_m", "lidar_range_m", "sight_m", "local_path_length_m", "l_O", "d_O", "delta_m",
                      "d_m", "cruise_mps", "brake_mps2", "stale_brake_mps2", "lateral_acc_mps2", "global_spacing_m",
                      "goal_tol_m", "stale_s", "accel_mps2", "vehicle_radius_m", "envelope_brake_mps2",
                      "plan_period_s", "near_time_s"):
@@ -115,6 +117,8 @@ class LocalParams:
                 raise ParameterError(name, f"must be > 0, got {getattr(self, name)}")
         if not self.map_size_m > 2 * self.lidar_range_m:
             raise ParameterError("map_size_m", f"must exceed 2 R_L = {2 * self.lidar_range_m} m (Eq. 16)")
+        if not self.sight_m <= self.lidar_range_m + 1e-9:
+            raise ParameterError("sight_m", f"must not exceed R_L = {self.lidar_range_m} m")
         if not self.d_m <= self.lidar_range_m:
             raise ParameterError("d_m", "must not exceed R_L (Eq. 19)")
         if not 0 < self.c_deg <= 90:
@@ -147,16 +151,18 @@ class LocalRunParams:
         return self
 
 
-def flown_params(local: LocalParams, run: LocalRunParams, lidar_range_m: float) -> LocalParams:
-    """The coefficients as planner_local flies them: R_L is the LiDAR's range, the period 1 / plan_rate_hz."""
+def flown_params(local: LocalParams, run: LocalRunParams, lidar: LidarParams) -> LocalParams:
+    """The coefficients as planner_local flies them: R_L is the LiDAR's range, the envelope's observed range what
+    it surely sees of the flight band (LidarParams.sight_m), the period 1 / plan_rate_hz."""
     try:
-        return dataclasses.replace(local, plan_period_s=1.0 / run.plan_rate_hz, lidar_range_m=lidar_range_m).validate()
+        return dataclasses.replace(local, plan_period_s=1.0 / run.plan_rate_hz, lidar_range_m=lidar.range_m,
+                                   sight_m=lidar.sight_m(FLIGHT_BAND_M)).validate()
     except ParameterError as e:  # R_L came from lidar.range_m: the local map must still hold it (Eq. 16)
-        raise ParameterError(f"local.{e.field}", f"{e.problem} (with lidar.range_m={lidar_range_m:g})") from None
+        raise ParameterError(f"local.{e.field}", f"{e.problem} (with lidar.range_m={lidar.range_m:g})") from None
 
 
 # [decision] R_L and the body are not the planner's to set: R_L is the LiDAR's range (lidar.range_m), the body
 # the world's vehicle (VEHICLE_RADIUS_M), the period 1 / plan_rate_hz
 LOCAL = Component("local", "planner_local", (LocalParams, LocalRunParams),
                   "the local AGPF planner (paper Table 4) and its cycle",
-                  hidden=frozenset({"plan_period_s", "lidar_range_m", "vehicle_radius_m"}))
+                  hidden=frozenset({"plan_period_s", "lidar_range_m", "sight_m", "vehicle_radius_m"}))

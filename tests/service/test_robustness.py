@@ -283,8 +283,9 @@ def _middle_of_largest_chunk(data: bytes) -> int:
     return best[1]
 
 
-@pytest.mark.parametrize("command", [["inspect"], ["recover"], ["replay", "--check"], ["plot", "--out", "x.png"],
-                                     ["export", "--out", "x.mcap"]])
+@pytest.mark.parametrize("command", [["inspect"], ["recover"], ["replay", "--check"],  # plot, export: make test-heavy
+                                     pytest.param(["plot", "--out", "x.png"], marks=pytest.mark.slow),
+                                     pytest.param(["export", "--out", "x.mcap"], marks=pytest.mark.slow)])
 def test_broken_recordings_give_one_line_or_what_is_readable(bad_recordings, command, tmp_path):
     from tests.harness import run_cli
 

@@ -244,6 +244,7 @@ def test_the_latest_global_path_can_be_queried_and_a_new_goal_replans(lone_plann
         assert path is not None and path["success"] and path["path"][-1] == target
 
 
+@pytest.mark.slow  # make test-heavy: make test came to 300 s in CI
 def test_echo_shows_every_key_of_a_running_mission_and_inspect_reads_the_recording(tmp_path):
     import subprocess
     import sys

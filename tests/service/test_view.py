@@ -180,6 +180,7 @@ def test_view_started_before_the_system_keeps_serving_across_its_restart(tmp_pat
     _assert_valid(received)  # the bad state was not served: every message matches its schema
 
 
+@pytest.mark.slow  # make test-heavy: make test came to 300 s in CI
 def test_replay_view_serves_the_recording_at_its_timing(tmp_path):
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "replay", GOLDEN, "--view", "--port", str(port),

@@ -120,3 +120,44 @@ def test_a_node_that_fails_on_one_message_is_counted_and_goes_on():
     finally:
         stop.set()
         executor.thread.join(timeout=5)
+
+
+class Mapper(Ticker):
+    """A tick whose map work runs after its messages are out (Trigger.then)."""
+
+    TRIGGERS = (Trigger("clock", "tick", then="map"),)
+
+    def __init__(self, seen):
+        super().__init__()
+        self.seen = seen  # what a subscriber had received when map() began
+
+    def map(self, t):
+        self.seen.append(("map", t, len(self.seen)))
+        return [(EVENT, {"stamp": t, "source": "test", "kind": "MAPPED"})]
+
+
+def _kinds_in_order(make_executor):
+    bus = MemoryBus(keep_log=False)
+    seen = []
+    node = Mapper(seen)
+    bus.subscribe("agpf/uav0/event", lambda k, msg: seen.append((msg["kind"], msg["stamp"])))
+    stop = threading.Event()
+    executor = make_executor(bus, node, stop)
+    clock = bus.publisher(CLOCK)
+    try:
+        for k in range(3):
+            clock.put({"stamp": k / 10})
+            assert _until(lambda: len(seen) >= 3 * (k + 1))
+    finally:
+        stop.set()
+        if executor is not None:
+            executor.thread.join(5)
+    return [e[:2] for e in seen]
+
+
+def test_then_work_runs_after_the_ticks_messages_are_published_in_both_executors():
+    key = lambda t: t.format(vid="uav0")  # noqa: E731
+    expected = [x for k in range(3) for x in (("TICK", k / 10), ("map", k / 10), ("MAPPED", k / 10))]
+    sim = _kinds_in_order(lambda bus, node, stop: SimExecutor(bus).serve(node, key) and None)
+    live = _kinds_in_order(lambda bus, node, stop: LiveExecutor(bus, node, key, stop).start())
+    assert sim == expected and live == expected

@@ -39,6 +39,44 @@ def test_a_cruise_speed_beyond_what_the_lidar_range_allows_is_limited_and_report
     assert P1.cruise_mps == 1.0 and P1.local_path_length_m == pytest.approx(0.8, abs=0.01)
 
 
+def test_a_3d_lidar_sets_the_open_space_speed_by_how_far_it_surely_sees_into_the_flight_band():
+    from shared.lidar import LidarParams, SPINNING
+    from shared.world.model import FLIGHT_BAND_M
+
+    world = parse_world(OPEN)
+    # a VLP-16's channels nearest the horizontal are at +-1 deg: a 0.1 m slab at its height is crossed only within
+    # 0.05 / tan(1 deg) = 2.86 m; within R_L = 5 m it is the envelope's observed range, and slower than planar
+    node = LocalNode(world, ["local.cruise_mps=10", "lidar.model=vlp16"])
+    P = node.core.params
+    assert P.sight_m == pytest.approx(0.05 / np.tan(np.radians(1.0)), abs=0.01)
+    assert node._limited["allowed_mps"] == pytest.approx(max_open_speed(node.core.requested))
+    assert node._limited["allowed_mps"] < 2.1
+    assert "vlp16 surely sees a 0.1 m obstacle" in node._limited["reason"]
+    # an OS1-64 (0.71 deg apart) with a longer R_L flies faster than the planar LiDAR's 5 m allow
+    fast = LocalNode(world, ["local.cruise_mps=10", "lidar.model=os1-64", "lidar.range_m=10", "local.map_size_m=21"])
+    assert 7.9 < fast.core.params.sight_m < 8.1 and fast.core.params.cruise_mps > 4.0
+    # the rule itself: every slab of min_obstacle_m reaching into the band is crossed by a channel at some range
+    # between sight_m and R_L (seen as the vehicle closes in from there), and some slab only up to sight_m
+    for model in SPINNING:
+        lidar = LidarParams(model=model, range_m=40.0, min_obstacle_m=0.1)
+        r = lidar.sight_m(FLIGHT_BAND_M)
+        ranges = np.linspace(r, 40.0, 4000)[:, None]
+        heights = ranges * np.tan(SPINNING[model].elevations_rad())[None, :]
+        farthest = []
+        for z in np.linspace(-FLIGHT_BAND_M - 0.1, FLIGHT_BAND_M, 300):
+            crossed = np.any((heights >= z - 1e-6) & (heights <= z + 0.1 + 1e-6), axis=1)
+            assert crossed.any(), (model, z)
+            farthest.append(ranges[crossed, 0].max())
+        dz = (2 * FLIGHT_BAND_M + 0.1) / 299  # the slabs sampled this far apart: the worst lies between
+        assert min(farthest) < r + dz / np.abs(np.tan(SPINNING[model].elevations_rad())).min() + 0.02, model
+    # planner_local is given what sets it, in agpf sim and in agpf up alike
+    from services.settings import parse_tree
+    given = parse_tree(["lidar.model=os1-64", "lidar.min_obstacle_m=0.2", "lidar.noise_std_m=0.01"])
+    assert set(given.read_by("planner_local")) == {"lidar.model=os1-64", "lidar.min_obstacle_m=0.2"}
+    # and planar: R_L (it sees its plane; the band's blind part is warned of before a flight)
+    assert LidarParams().sight_m(FLIGHT_BAND_M) == 5.0
+
+
 def _envelope(doc):
     world = parse_world(doc)
     known = KnownMap.build(world)
