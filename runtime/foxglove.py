@@ -215,10 +215,14 @@ class FoxgloveDeriver:
             if what == "plan/local":
                 return [(f"foxglove/{vid}/local_path", "foxglove.PosesInFrame",
                          _poses(t, msg["local_path"], self.altitude_m, MAX_LOCAL_POSES)), *self._local(vid, msg, t)]
-            if what == "perception/tracks":
-                self.tracks[vid] = [Track(tr["id"], np.array(tr["position"], float), np.array(tr["velocity"], float),
-                                          float(tr["radius_m"]), moving=tr.get("moving", True))
-                                    for tr in msg["tracks"]]
+            if what == "perception/tracks":  # the band's tracks of a scan, or the movers off the band of a cloud
+                off_band = "cloud" in msg.get("inputs", {})
+                kept = [tr for tr in self.tracks.get(vid, []) if (tr.z_range_m is not None) != off_band]
+                self.tracks[vid] = kept + [
+                    Track(tr["id"], np.array(tr["position"], float), np.array(tr["velocity"], float),
+                          float(tr["radius_m"]), moving=tr.get("moving", True),
+                          z_range_m=tuple(map(float, tr["z_range_m"])) if off_band else None)
+                    for tr in msg["tracks"]]
                 return []  # drawn with the next plan/local (the cycle these tracks are planned with)
         except (KeyError, TypeError, ValueError, IndexError):
             return []  # not the message it claims to be: it has no Foxglove view
@@ -364,12 +368,15 @@ class FoxgloveDeriver:
         return _entity(t, "u_do", cubes=cubes)
 
     def _tracks(self, vid: str, t: dict) -> dict:
-        """Perception's tracks: a cylinder of each one's radius, an arrow of its velocity (1 s long)."""
-        z = self.altitude_m
+        """Perception's tracks: a cylinder of each one's radius, an arrow of its velocity (1 s long); a mover off
+        the flight band where its points are."""
         cylinders, arrows = [], []
         for tr in self.tracks[vid]:
             d = 2 * tr.radius_m
-            cylinders.append({"pose": _pose(tr.position[0], tr.position[1], z), "size": _vec(d, d, 0.6),
+            z, h = self.altitude_m, 0.6
+            if tr.z_range_m is not None:
+                z, h = 0.5 * (tr.z_range_m[0] + tr.z_range_m[1]), max(tr.z_range_m[1] - tr.z_range_m[0], 0.1)
+            cylinders.append({"pose": _pose(tr.position[0], tr.position[1], z), "size": _vec(d, d, h),
                               "bottom_scale": 1.0, "top_scale": 1.0, "color": TRACK_RGBA})
             speed = float(np.hypot(*tr.velocity))
             if speed > 0.05:

@@ -128,8 +128,15 @@ SCHEMAS: dict[str, dict] = {
             "properties": {"id": {"type": "string"}, "position": VEC2, "velocity": VEC2,
                            "radius_m": {"type": "number", "minimum": 0}, "moving": {"type": "boolean"},
                            "covariance": {"type": "array", "items": {"type": "number"}, "minItems": 16,
-                                          "maxItems": 16}}}},  # 4 x 4 of (x, y, vx, vy), row by row
-        "inputs": {"type": "object", "additionalProperties": False, "properties": {"scan": REF}}}, ["tracks"]),
+                                          "maxItems": 16},  # 4 x 4 of (x, y, vx, vy), row by row
+                           # a 3-D LiDAR's mover off the flight band: its points' lowest and highest z (m, ENU),
+                           # its vertical velocity when known, and whether it threatens the band (planner_local)
+                           "z_range_m": {"type": "array", "items": {"type": "number"}, "minItems": 2,
+                                         "maxItems": 2},
+                           "vz_mps": {"type": "number"}, "threat": {"type": "boolean"}}}},
+        # the scan the tracks are of, or the cloud (the movers off the band)
+        "inputs": {"type": "object", "additionalProperties": False, "properties": {"scan": REF, "cloud": REF}}},
+        ["tracks"]),
     "agpf.Event": _schema("agpf.Event", "Something happened: mode change, goal reached, collision, failsafe", {
         "source": {"type": "string"}, "kind": {"type": "string"}, "detail": {"type": "object"}},
         ["source", "kind"]),
@@ -433,15 +440,22 @@ def scan_from_payload(msg: dict):
                 float(msg.get("range_max_m", 5.0)))
 
 
-def tracks_payload(stamp: float, seq: int, tracks, scan_ref: dict | None = None) -> dict:
-    """perception/tracks: every confirmed track of the scan stamped `stamp` (`scan_ref`: that scan)."""
+def tracks_payload(stamp: float, seq: int, tracks, scan_ref: dict | None = None, cloud_ref: dict | None = None,
+                   threats: set | None = None) -> dict:
+    """perception/tracks: every confirmed track of the scan stamped `stamp` (`scan_ref`: that scan), or the moving
+    tracks off the flight band of a 3-D LiDAR's cloud (`cloud_ref`; `threats`: the ids that threaten the band)."""
     out = {"stamp": stamp, "seq": seq, "tracks": [
         {"id": t.id, "position": list(map(float, t.position)), "velocity": list(map(float, t.velocity)),
          "radius_m": float(t.radius_m), "moving": bool(t.moving),
-         **({} if t.covariance is None else {"covariance": [float(v) for v in np.ravel(t.covariance)]})}
+         **({} if t.covariance is None else {"covariance": [float(v) for v in np.ravel(t.covariance)]}),
+         **({} if t.z_range_m is None else {"z_range_m": [float(v) for v in t.z_range_m]}),
+         **({} if t.vz_mps is None else {"vz_mps": float(t.vz_mps)}),
+         **({} if threats is None else {"threat": t.id in threats})}
         for t in tracks]}
     if scan_ref is not None:
         out["inputs"] = {"scan": scan_ref}
+    if cloud_ref is not None:
+        out["inputs"] = {"cloud": cloud_ref}
     return out
 
 
@@ -449,7 +463,9 @@ def tracks_from_payload(msg: dict) -> tuple:
     return tuple(Track(t["id"], np.array(t["position"], dtype=float), np.array(t["velocity"], dtype=float),
                        float(t["radius_m"]),
                        None if "covariance" not in t else np.array(t["covariance"], dtype=float).reshape(4, 4),
-                       bool(t.get("moving", True))) for t in msg["tracks"])
+                       bool(t.get("moving", True)),
+                       None if "z_range_m" not in t else (float(t["z_range_m"][0]), float(t["z_range_m"][1])),
+                       None if "vz_mps" not in t else float(t["vz_mps"])) for t in msg["tracks"])
 
 
 def setpoint_payload(stamp: float, seq: int, sp, mode: str | None = None) -> dict:

@@ -48,6 +48,8 @@ class Track:
     radius_m: float  # radius of its cross-section
     covariance: np.ndarray | None = None  # (4, 4) of (x, y, vx, vy)
     moving: bool = True
+    z_range_m: tuple[float, float] | None = None  # a 3-D LiDAR's mover off the band: its points' lowest, highest z
+    vz_mps: float | None = None  # and its vertical velocity (None: not known yet)
 
     def std(self) -> tuple[float, float] | None:
         """(position, velocity) 1-sigma (m, m/s) along the larger axis of each, None without a covariance."""

@@ -265,12 +265,11 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     setpoint_segments = _segments([r for r in messages if r.key == m.key(SETPOINT, vid)])
     event_segments = _segments([r for r in messages if r.key == m.key(EVENT, vid)
                                 and r.msg.get("source") == "planner_local"])
-    # the tracks of the scans that recorded cycles took (a recording cut after a cycle's tracks, before its
-    # plan, holds tracks no replayed cycle makes)
-    perceived = {(r["stamp"], r["seq"]) for p in plans for r in p.msg.get("inputs", {}).get("perceived", [])}
-    tracks_segments = _segments([r for r in messages if r.key == m.key(TRACKS, vid)
-                                 and (r.msg.get("inputs", {}).get("scan") or {}).get("stamp") is not None
-                                 and (r.msg["inputs"]["scan"]["stamp"], r.msg["inputs"]["scan"]["seq"]) in perceived])
+    # the tracks of the scans (and a 3-D LiDAR's clouds) that recorded cycles took (a recording cut after a
+    # cycle's tracks, before its plan, holds tracks no replayed cycle makes)
+    perceived = {("scan", r["stamp"], r["seq"]) for p in plans for r in p.msg.get("inputs", {}).get("perceived", [])}
+    perceived |= {("cloud", r["stamp"], r["seq"]) for p in plans for r in p.msg.get("inputs", {}).get("clouds", [])}
+    tracks_segments = _segments([r for r in messages if r.key == m.key(TRACKS, vid) and _tracks_of(r.msg) in perceived])
     peer_index: dict[str, dict] = {}  # a fleet's: the other vehicles' states, by vid, as the cycles name them
     own_states = sorted((r.msg for r in messages if r.key == m.key("agpf/{vid}/vehicle/state", vid)),
                         key=lambda s: s["stamp"])
@@ -351,10 +350,9 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
         for rec, payload, log_ns in _pair(event_segments, n, events):
             result.comparisons.append(Comparison(_suffix(EVENT), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  payload, log_ns))
-        by_scan = {(p["inputs"]["scan"]["stamp"], p["inputs"]["scan"]["seq"]): (p, log_ns) for p, log_ns in tracks}
-        for rec in (tracks_segments[n] if n < len(tracks_segments) else []):  # paired by the scan they are of
-            payload, log_ns = by_scan.get((rec.msg["inputs"]["scan"]["stamp"], rec.msg["inputs"]["scan"]["seq"]),
-                                          (None, rec.log_ns))
+        by_input = {_tracks_of(p): (p, log_ns) for p, log_ns in tracks}
+        for rec in (tracks_segments[n] if n < len(tracks_segments) else []):  # paired by the scan or cloud of
+            payload, log_ns = by_input.get(_tracks_of(rec.msg), (None, rec.log_ns))
             result.comparisons.append(Comparison(_suffix(TRACKS), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  payload, log_ns))
         stamps = [t for t, _ in cycles]
@@ -370,6 +368,15 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
     result.inputs_used = len(used)
     result.comparisons.sort(key=lambda c: (c.stamp, c.log_ns))
     return result
+
+
+def _tracks_of(msg: dict):
+    """What a perception/tracks message is of: ("scan" or "cloud", stamp, seq), or None."""
+    for kind in ("scan", "cloud"):
+        r = msg.get("inputs", {}).get(kind) or {}
+        if r.get("stamp") is not None:
+            return kind, r["stamp"], r.get("seq")
+    return None
 
 
 def _pair(recorded_segments, n, replayed):

@@ -34,6 +34,7 @@ from collections import deque
 import numpy as np
 
 from services.planner_local.core import PlannerInputs, local_planner
+from services.planner_local.heights import TrackHeights
 from services.planner_local.hold import WAY_BLOCKED
 from services.planner_local.params import LOCAL, flown_params
 from services.planner_local.perception import PERCEPTION, Perception, PerceptionResult
@@ -59,6 +60,13 @@ APPROACH_RANGE = 2.0  # ... out to this times R_L (the vertical field of view re
 OBSERVED_FULL_S = 2.0  # the whole observed map this often (sim s), for late joiners; changes as they happen
 HISTORY = 8  # recent messages kept per input: enough to pick the right one when a newer one is already here
 FUTURE_S = 1.0  # a scan stamped further ahead of the vehicle's clock is refused
+
+
+def world_points(cloud: dict, p: np.ndarray) -> np.ndarray:
+    """A cloud's points (its sensor's level frame) in the world frame, at the pose it was stamped with."""
+    c, s = math.cos(cloud["yaw_rad"]), math.sin(cloud["yaw_rad"])
+    return np.column_stack([c * p[:, 0] - s * p[:, 1], s * p[:, 0] + c * p[:, 1], p[:, 2]]) + \
+        np.asarray(cloud["position"], dtype=float)
 
 
 def sight_reason(lidar, params) -> str:
@@ -134,6 +142,9 @@ class LocalNode:
         self._beam_angles = lidar.beam_angles_rad()
         self.approach = Perception(self.core.known, perception_params, self.params.known_margin_m)
         self.approach_seen: PerceptionResult | None = None
+        spacing = float(np.diff(sensor.elevations_rad()).max()) if sensor else 0.0
+        self.heights = TrackHeights(FLIGHT_BAND_M, spacing)  # their heights, from the clouds: which threaten the band
+        self._threats: tuple = ()  # the approach tracks the last cloud made threats (annotated, ids marked)
         self._clouds_now: list[dict] = []  # the clouds this cycle took (plan/local's inputs)
         self.perceived: PerceptionResult | None = None  # of the newest scan perception has taken
         self._perceived_msg: dict | None = None
@@ -195,6 +206,8 @@ class LocalNode:
             self._clouds.clear()
             self.approach.reset()
             self.approach_seen = None
+            self.heights.reset()
+            self._threats = ()
             self._held_since = self._blocked_asked = None
         why = self._keep(self._states, msg, lambda x: x)
         horizon = msg["stamp"] + FUTURE_S
@@ -309,29 +322,37 @@ class LocalNode:
             out.append((OBSERVED, {**head, "full": True, "added": observed.cells(), "removed": []}))
         return out
 
-    def _take_clouds(self, t: float, velocity) -> list[tuple[dict, np.ndarray]]:
-        """The clouds stamped before t, in stamp order, with their points (sensor frame), each turned into its
-        approach scan for perception (the points beyond the flight band by at most APPROACH_M, nearest per bin)."""
+    def _take_clouds(self, t: float, velocity) -> tuple[list[tuple[dict, np.ndarray]], list[tuple[str, dict]]]:
+        """The clouds stamped before t, in stamp order, with their points (sensor frame), and a perception/tracks
+        of each: its approach scan (the points beyond the flight band by at most APPROACH_M, nearest per bin)
+        tracked, each moving track's heights from its points, and which of them threaten the band."""
         from services.sensor_sim.lidar3d import band_scan
 
-        taken = []
+        taken, out = [], []
         while self._clouds and self._clouds[0]["stamp"] < t - 1e-9:
             msg = self._clouds.popleft()
             taken.append((msg, np.asarray(msg["points"], dtype=float).reshape(-1, 3)))
+        P = self.core.params
         for msg, p in taken:
             beyond = p[np.abs(p[:, 2]) > FLIGHT_BAND_M]
             ranges = band_scan(beyond, self._approach_params, FLIGHT_BAND_M + APPROACH_M)
-            scan = Scan(float(msg["stamp"]), ranges, self._beam_angles, np.asarray(msg["position"], dtype=float),
-                        float(msg["yaw_rad"]), self._approach_params.range_m)
+            stamp, position = float(msg["stamp"]), np.asarray(msg["position"], dtype=float)
+            scan = Scan(stamp, ranges, self._beam_angles, position, float(msg["yaw_rad"]), self._approach_params.range_m)
             self.approach_seen = self.approach.update(scan, velocity)
+            moving = self.approach_seen.moving()
+            self.heights.observe(stamp, moving, world_points(msg, beyond)[:, :2], beyond[:, 2], position[:2])
+            annotated = [self.heights.annotate(tr, float(position[2])) for tr in moving]
+            threats = {tr.id for tr in moving if not self.heights.clear_of_band(tr.id, P.dyn_horizon_s)}
+            self._threats = tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in annotated
+                                  if tr.id in threats)
+            out.append((TRACKS, m.tracks_payload(stamp, 0, annotated, cloud_ref=ref(msg), threats=threats)))
         self._clouds_now = [msg for msg, _ in taken]
-        return taken
+        return taken, out
 
     def _approach_tracks(self) -> tuple:
-        """The moving tracks above and below the band (their ids marked, apart from the band's own)."""
-        if self.approach_seen is None:
-            return ()
-        return tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in self.approach_seen.moving())
+        """The moving tracks above and below the band that threaten it (their ids marked, apart from the band's
+        own): a mover surely clear of the band over the dynamic horizon is no obstacle of the plan."""
+        return self._threats
 
     def map_voxels(self, t: float) -> list[tuple[str, dict]]:
         """After tick t's messages went out: its cycle's clouds into the voxel map (`_voxels_out`). Nothing the
@@ -354,10 +375,7 @@ class LocalNode:
             self.voxels.mark_known(self.world.known_static)
         added, removed = [], []
         for msg, p in taken:
-            c, s_ = math.cos(msg["yaw_rad"]), math.sin(msg["yaw_rad"])
-            world_pts = np.column_stack([c * p[:, 0] - s_ * p[:, 1], s_ * p[:, 0] + c * p[:, 1], p[:, 2]]) + \
-                np.asarray(msg["position"], dtype=float)
-            a, r = self.voxels.integrate(msg["position"], world_pts)
+            a, r = self.voxels.integrate(msg["position"], world_points(msg, p))
             added.append(a)
             removed.append(r)
         v = self.voxels
@@ -398,7 +416,8 @@ class LocalNode:
         self.state, vs = self._newest(self._states, t, strict=False)
         self.scan, scan = self._newest(self._scans, t, strict=True)
         out = self._perceive(t, vs["velocity"])
-        clouds = self._take_clouds(t, vs["velocity"])
+        clouds, cloud_tracks = self._take_clouds(t, vs["velocity"])
+        out += cloud_tracks
         seen = self.perceived if self.scan is not None and self._perceived_msg is self.scan else None
         # the other vehicles' newest states stamped before t (the same in replay, which feeds `peers`)
         self._peers_used = self.peers.newest(t, True, PEER_MAX_AGE_S) if self.share_states else {}

@@ -158,3 +158,23 @@ def test_a_sphere_coming_down_across_the_route_is_tracked_before_it_reaches_the_
     assert res["reached_goal"] and not res["collided"], res["reason"]
     monkeypatch.setattr(node.LocalNode, "_approach_tracks", lambda self: ())
     assert run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result["collided"]
+
+
+ABOVE = {"name": "above", "bounds": {"min": [0, 0], "max": [20, 8]}, "altitude": 3.0, "start": [2, 4, 3],
+         "goal": [18, 4, 3], "obstacles": [  # a sphere crossing the route 0.6 m above the flight band
+             {"id": "bird", "shape": "sphere", "radius": 0.4, "center": [10, 7.5, 4.45], "known": False,
+              "motion": {"waypoints": [[10, 7.5], [10, 0.5]], "speed": 1.0, "start_s": 5.0, "loop": False}}]}
+
+
+def test_a_mover_tracked_clear_above_the_band_is_flown_under(monkeypatch):
+    """The movers off the band are tracked in 3-D (their points' heights, the gap's closing rate): one that
+    stays clear of the band over the dynamic horizon is no threat (a Mid-360 sees it up to 52 deg)."""
+    import services.planner_local.heights as heights
+
+    res = run_sim(parse_world(ABOVE), None, parse_tree(["lidar.model=mid360"])).result
+    assert res["reached_goal"] and not res["collided"] and res["min_clearance_m"] > 0.9
+    # 16 m start to goal, flown straight on (a new track is a threat for its first 0.3 s: a brief swerve at most)
+    assert res["path_length_m"] < 16.3
+    monkeypatch.setattr(heights.TrackHeights, "clear_of_band", lambda self, track_id, horizon_s: False)
+    res = run_sim(parse_world(ABOVE), None, parse_tree(["lidar.model=mid360"])).result
+    assert res["path_length_m"] > 17.0  # every mover off the band a threat: it evades what passes overhead
