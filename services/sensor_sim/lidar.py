@@ -62,25 +62,26 @@ class LidarSim:
         """`probe_m`: how far the broad phase looks (default the scan's range; a 3-D sensor's own range)."""
         self.world = world
         self.params = (params or LidarParams()).validate()
-        self._obstacles = world.obstacles
-        self._objects = [fcl_object(o, 0.0) for o in self._obstacles]
+        self.obstacles = world.obstacles  # with their centres at the last time posed and the moving ones' indices:
+        # what CloudSim casts its rays against (read them after candidates(t), which poses them)
+        self._objects = [fcl_object(o, 0.0) for o in self.obstacles]
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         if self._objects:
             self._manager.registerObjects(self._objects)
         self._manager.setup()
-        self._moving = [i for i, o in enumerate(self._obstacles) if o.is_moving]
+        self.moving_ids = [i for i, o in enumerate(self.obstacles) if o.is_moving]
         self._probe = fcl.CollisionObject(fcl.Sphere(probe_m or self.params.range_m), fcl.Transform())
-        self._centres = np.array([o.center_at(0.0) for o in self._obstacles]).reshape(-1, 3)
+        self.centres = np.array([o.center_at(0.0) for o in self.obstacles]).reshape(-1, 3)
         self._t_posed = 0.0
         self._index = None  # (the time of the poses, centre -> indices)
         self._angles = self.params.beam_angles_rad()
 
     def _pose_at(self, t_s: float) -> None:
-        if t_s == self._t_posed or not self._moving:
+        if t_s == self._t_posed or not self.moving_ids:
             return
-        for i in self._moving:
-            self._centres[i] = self._obstacles[i].center_at(t_s)
-            self._objects[i].setTranslation(self._centres[i])
+        for i in self.moving_ids:
+            self.centres[i] = self.obstacles[i].center_at(t_s)
+            self._objects[i].setTranslation(self.centres[i])
             self._manager.update(self._objects[i])
         self._t_posed = t_s
 
@@ -109,7 +110,7 @@ class LidarSim:
         """centre (x, y, z) -> indices of the obstacles there, for the poses set last."""
         if self._index is None or self._index[0] != self._t_posed:
             index: dict = {}
-            for i, c in enumerate(self._centres.tolist()):
+            for i, c in enumerate(self.centres.tolist()):
                 index.setdefault(tuple(c), []).append(i)
             self._index = (self._t_posed, index)
         return self._index[1]
@@ -123,8 +124,8 @@ class LidarSim:
         dx, dy = np.cos(world_angles), np.sin(world_angles)
         ranges = np.full(self.params.n_beams, np.inf)
         for i in self.candidates(t_s, (x, y, z)):
-            o = self._obstacles[i]
-            c = self._centres[i]
+            o = self.obstacles[i]
+            c = self.centres[i]
             if not c[2] - o.half_height <= z <= c[2] + o.half_height:  # its height at t (a mover may climb)
                 continue
             if o.shape == "box":

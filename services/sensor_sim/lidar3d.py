@@ -190,7 +190,7 @@ class CloudSim:
         self.daz = 2.0 * math.pi / self.n_az
         self.scans = 0  # scans cast so far (the pattern's shift)
         b = self.broad
-        self._rows = obstacle_rows(b._obstacles, b._centres, range(len(b._obstacles)))  # every obstacle's, posed
+        self._rows = obstacle_rows(b.obstacles, b.centres, range(len(b.obstacles)))  # every obstacle's, posed
         self._rows_t = 0.0
 
     def true_ranges(self, t_s: float, position, yaw_rad: float = 0.0, peers=()) -> tuple[np.ndarray, float]:
@@ -200,8 +200,8 @@ class CloudSim:
         origin = np.asarray(position, dtype=float)
         b = self.broad
         found = b.candidates(t_s, origin)  # poses the world at t_s
-        if b._moving and self._rows_t != t_s:
-            self._rows[b._moving] = obstacle_rows(b._obstacles, b._centres, b._moving)
+        if b.moving_ids and self._rows_t != t_s:
+            self._rows[b.moving_ids] = obstacle_rows(b.obstacles, b.centres, b.moving_ids)
             self._rows_t = t_s
         rows = self._rows[found]
         if len(peers):
