@@ -58,7 +58,10 @@ def run_warm_ups() -> None:
     from services.vehicle_sim.autopilot import InternalAutopilot
     from shared.world.model import load_world
 
+    from shared.planning.astar3d import astar3d
+
     warm_up_closed_loop()
+    astar3d(np.zeros((2, 2, 2), bool), (0, 0, 0), (1, 1, 1))  # the 3-D search (agpf bench 3d)
     world = load_world("map3")
     node = LocalNode(world)
     warm_up_planner_local(node.known, world, node.params, node.planner_kind)

@@ -1,0 +1,207 @@
+"""A* on a 26-connected voxel grid (the 3-D global search; docs/algorithm.md §1.4), compiled with numba.
+
+A move steps one voxel along any of x, y, z at once: its cost is its length (1, sqrt 2 or sqrt 3 voxels) plus
+`climb_cost` per voxel of height changed (climbing and descending cost more than level flight; 0: pure
+length). A move may not cut a blocked edge or corner: every voxel of the unit cube it spans must be free. The
+heuristic is the exact free-space cost of the 26-connected grid, a + (sqrt 2 - 1) b + (sqrt 3 - sqrt 2) c for the
+sorted |steps| a >= b >= c, plus climb_cost |dz|: admissible and consistent (each term bounds its own part of
+the step cost), so the path is optimal. Ties in f go to the node nearer the goal.
+
+The workspace (flat arrays with a one-voxel border, a generation stamp for what this search wrote) is that of
+the 2-D search (astar.py), in 3-D: one search of 400 x 400 x 120 voxels holds ~420 MB.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from shared.errors import NoPath
+from shared.planning.astar import _sift_down, _sift_up
+
+SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
+_TIE = 1e-9
+
+
+def _moves() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 26 moves (dx, dy, dz), their lengths, and for each the other corners of the cube it spans (up to 6,
+    padded with the move itself)."""
+    moves = [(dx, dy, dz) for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dx, dy, dz) != (0, 0, 0)]
+    corners = np.zeros((26, 6, 3), np.int64)
+    for k, m in enumerate(moves):
+        axes = [i for i in range(3) if m[i]]
+        sub = []
+        for mask in range(1, 2 ** len(axes) - 1):  # proper, non-empty subsets of the move's axes
+            c = [0, 0, 0]
+            for j, axis in enumerate(axes):
+                if mask >> j & 1:
+                    c[axis] = m[axis]
+            sub.append(c)
+        sub += [list(m)] * (6 - len(sub))
+        corners[k] = sub
+    arr = np.array(moves, np.int64)
+    return arr, np.sqrt(np.abs(arr).sum(axis=1)).astype(np.float64), corners
+
+
+MOVES, LENGTHS, CORNERS = _moves()
+
+
+@njit(cache=True, inline="always")
+def _h(x, y, z, gx, gy, gz, climb):
+    a, b, c = abs(x - gx), abs(y - gy), abs(z - gz)
+    dz = c
+    if a < b:
+        a, b = b, a
+    if b < c:
+        b, c = c, b
+    if a < b:
+        a, b = b, a
+    return a + (SQRT2 - 1.0) * b + (SQRT3 - SQRT2) * c + climb * dz
+
+
+@njit(cache=True)
+def _search(blocked, start, goal, climb, moves, lengths, corners, state, g, parent, mark, pos, gen, keys, nodes):
+    """A* over `blocked[iz, iy, ix] == False` (the workspace as astar._search's, flat with a border).
+    Returns (voxels (N, 3) of (ix, iy, iz), cost, expanded, the heap arrays)."""
+    nz, ny, nx = blocked.shape
+    wx, wy = nx + 2, ny + 2
+    plane = wx * wy
+    for z in range(nz):
+        for y in range(ny):
+            row = (z + 1) * plane + (y + 1) * wx + 1
+            for x in range(nx):
+                state[row + x] = 0 if blocked[z, y, x] else 1
+    offsets = moves[:, 0] + moves[:, 1] * wx + moves[:, 2] * plane
+    corner_off = corners[:, :, 0] + corners[:, :, 1] * wx + corners[:, :, 2] * plane
+    climbs = np.abs(moves[:, 2]) * climb
+    cap = keys.shape[0]
+    s = (start[2] + 1) * plane + (start[1] + 1) * wx + start[0] + 1
+    t = (goal[2] + 1) * plane + (goal[1] + 1) * wx + goal[0] + 1
+    gx, gy, gz = goal[0] + 1, goal[1] + 1, goal[2] + 1
+    opened, done = 2 * gen, 2 * gen + 1
+    g[s] = 0.0
+    mark[s] = opened
+    parent[s] = -1
+    keys[0] = 0.0
+    nodes[0] = s
+    pos[s] = 0
+    size = 1
+    expanded = 0
+    while size > 0:
+        node = nodes[0]
+        size -= 1
+        if size > 0:
+            keys[0] = keys[size]
+            nodes[0] = nodes[size]
+            _sift_down(keys, nodes, pos, size)
+        mark[node] = done
+        expanded += 1
+        if node == t:
+            break
+        g_node = g[node]
+        for k in range(26):
+            nb = node + offsets[k]
+            m = mark[nb]
+            if state[nb] == 0 or m == done:
+                continue
+            cut = False
+            for j in range(6):
+                if state[node + corner_off[k, j]] == 0:
+                    cut = True
+                    break
+            if cut:
+                continue
+            cand = g_node + lengths[k] + climbs[k]
+            if m != opened or cand < g[nb]:
+                z = nb // plane
+                y = (nb - z * plane) // wx
+                x = nb - z * plane - y * wx
+                key = cand + _h(x, y, z, gx, gy, gz, climb) * (1.0 + _TIE)
+                g[nb] = cand
+                parent[nb] = node
+                if m != opened:
+                    mark[nb] = opened
+                    if size == cap:
+                        cap *= 2
+                        keys2 = np.empty(cap)
+                        nodes2 = np.empty(cap, nodes.dtype)
+                        keys2[:size] = keys[:size]
+                        nodes2[:size] = nodes[:size]
+                        keys = keys2
+                        nodes = nodes2
+                    keys[size] = key
+                    nodes[size] = nb
+                    _sift_up(keys, nodes, pos, size)
+                    size += 1
+                else:  # open already: up the heap from where it is
+                    i = pos[nb]
+                    keys[i] = key
+                    _sift_up(keys, nodes, pos, i)
+    if mark[t] != done:
+        return np.empty((0, 3), np.int64), np.inf, expanded, keys, nodes
+    count = 1
+    node = t
+    while node != s:
+        node = parent[node]
+        count += 1
+    out = np.empty((count, 3), np.int64)
+    node = t
+    for i in range(count - 1, -1, -1):
+        z = node // plane
+        y = (node - z * plane) // wx
+        out[i, 0] = node - z * plane - y * wx - 1
+        out[i, 1] = y - 1
+        out[i, 2] = z - 1
+        node = parent[node]
+    return out, g[t], expanded, keys, nodes
+
+
+class Workspace3d:
+    """The search arrays of one voxel-grid shape (kept between searches: filling them is most of a small one)."""
+
+    def __init__(self):
+        self.shape: tuple = ()
+        self.gen = 0
+
+    def get(self, shape: tuple[int, int, int]) -> "Workspace3d":
+        if self.shape != shape or self.gen >= 2**30 - 2:
+            n = (shape[0] + 2) * (shape[1] + 2) * (shape[2] + 2)
+            self.shape = shape
+            self.state = np.zeros(n, np.uint8)
+            self.g = np.empty(n)
+            self.parent = np.empty(n, np.int32)
+            self.mark = np.zeros(n, np.int32)
+            self.pos = np.empty(n, np.int32)
+            self.keys, self.nodes = np.empty(1 << 16), np.empty(1 << 16, np.int32)
+            self.gen = 0
+        self.gen += 1
+        return self
+
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.state, self.g, self.parent, self.mark, self.pos, self.keys, self.nodes))
+
+
+_WORKSPACE = Workspace3d()
+
+
+def astar3d(blocked: np.ndarray, start, goal, climb_cost: float = 0.0,
+            workspace: Workspace3d | None = None) -> tuple[np.ndarray, float, int]:
+    """Optimal 26-connected path over `blocked[iz, iy, ix] == False` from voxel start (ix, iy, iz) to goal;
+    returns (voxels (N, 3) of (ix, iy, iz), cost in voxels, expansions). Raises NoPath."""
+    if not climb_cost >= 0:
+        raise ValueError(f"climb_cost must be >= 0, got {climb_cost}")
+    blocked = np.ascontiguousarray(blocked, dtype=np.bool_)
+    for name, v in (("start", start), ("goal", goal)):
+        if not all(0 <= int(v[i]) < blocked.shape[2 - i] for i in range(3)):
+            raise NoPath(f"the {name} voxel {tuple(int(c) for c in v)} is outside the grid")
+        if blocked[int(v[2]), int(v[1]), int(v[0])]:
+            raise NoPath(f"the {name} voxel {tuple(int(c) for c in v)} is blocked")
+    w = (workspace or _WORKSPACE).get(blocked.shape)
+    cells, cost, expanded, w.keys, w.nodes = _search(
+        blocked, np.asarray(start, np.int64), np.asarray(goal, np.int64), float(climb_cost), MOVES, LENGTHS,
+        CORNERS, w.state, w.g, w.parent, w.mark, w.pos, w.gen, w.keys, w.nodes)
+    if len(cells) == 0:
+        raise NoPath(f"no path from voxel {tuple(start)} to voxel {tuple(goal)} ({expanded} voxels searched)")
+    return cells, float(cost), int(expanded)

@@ -1,0 +1,69 @@
+"""The 3-D A* (shared/planning/astar3d.py): optimal against Dijkstra on the same 26-connected graph, never
+through a blocked edge or corner, climbing priced."""
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from shared.errors import NoPath
+from shared.planning.astar3d import astar3d
+
+
+def _dijkstra_cost(blocked, start, goal, climb):
+    """The cheapest cost by Dijkstra over every allowed move (all voxels of the cube it spans free)."""
+    nz, ny, nx = blocked.shape
+    idx = lambda x, y, z: (z * ny + y) * nx + x  # noqa: E731
+    rows, cols, w = [], [], []
+    for z, y, x in itertools.product(range(nz), range(ny), range(nx)):
+        if blocked[z, y, x]:
+            continue
+        for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3):
+            if (dx, dy, dz) == (0, 0, 0):
+                continue
+            cube = [(x + a, y + b, z + c) for a in {0, dx} for b in {0, dy} for c in {0, dz}]
+            if all(0 <= cx < nx and 0 <= cy < ny and 0 <= cz < nz and not blocked[cz, cy, cx] for cx, cy, cz in cube):
+                rows.append(idx(x, y, z))
+                cols.append(idx(x + dx, y + dy, z + dz))
+                w.append(np.sqrt(abs(dx) + abs(dy) + abs(dz)) + climb * abs(dz))
+    graph = coo_matrix((w, (rows, cols)), shape=(nx * ny * nz,) * 2).tocsr()
+    return dijkstra(graph, indices=idx(*start))[idx(*goal)]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_path_is_optimal_and_every_step_is_an_allowed_move(seed):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((5, 7, 8)) < 0.3
+    start, goal = (0, 0, 0), (7, 6, 4)
+    blocked[0, 0, 0] = blocked[4, 6, 7] = False
+    climb = [0.0, 0.5, 2.0][seed % 3]
+    best = _dijkstra_cost(blocked, start, goal, climb)
+    if not np.isfinite(best):
+        with pytest.raises(NoPath):
+            astar3d(blocked, start, goal, climb)
+        return
+    cells, cost, _ = astar3d(blocked, start, goal, climb)
+    assert cost == pytest.approx(best)
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    steps = np.diff(cells, axis=0)
+    assert np.abs(steps).max() == 1 and np.all(np.abs(steps).sum(axis=1) > 0)
+    walked = sum(np.sqrt(np.abs(s).sum()) + climb * abs(s[2]) for s in steps)
+    assert walked == pytest.approx(cost)
+    for (x, y, z), (dx, dy, dz) in zip(cells[:-1], steps):  # no blocked voxel of any step's cube
+        assert not any(blocked[z + c, y + b, x + a] for a in {0, dx} for b in {0, dy} for c in {0, dz})
+
+
+def test_a_wall_is_flown_over_and_climbing_is_priced():
+    blocked = np.zeros((10, 20, 30), bool)
+    blocked[:9, :, 15] = True  # a wall across the grid, open above its top layer
+    cells, level_cost, _ = astar3d(blocked, (2, 10, 2), (28, 10, 2))
+    assert cells[:, 2].max() == 9  # over the top
+    _, priced, _ = astar3d(blocked, (2, 10, 2), (28, 10, 2), climb_cost=1.0)
+    assert priced == pytest.approx(level_cost + 14.0)  # 7 voxels up and 7 down, 1 each
+    blocked[9, :, 15] = True
+    with pytest.raises(NoPath):
+        astar3d(blocked, (2, 10, 2), (28, 10, 2))
+    with pytest.raises(NoPath, match="blocked"):
+        astar3d(blocked, (15, 10, 2), (28, 10, 2))
