@@ -80,6 +80,38 @@ def _sift_down(keys, nodes, pos, size):
     pos[n] = i
 
 
+@njit(cache=True, inline="always")
+def _pop(keys, nodes, pos, size):
+    """The 4-ary heap's root node, and the heap's new size."""
+    node = nodes[0]
+    size -= 1
+    if size > 0:
+        keys[0] = keys[size]
+        nodes[0] = nodes[size]
+        _sift_down(keys, nodes, pos, size)
+    return node, size
+
+
+@njit(cache=True, inline="always")
+def _push(keys, nodes, pos, size, key, node):
+    """Node into the heap at key (the caller has room for it: `_grown`); returns the heap's new size."""
+    keys[size] = key
+    nodes[size] = node
+    _sift_up(keys, nodes, pos, size)
+    return size + 1
+
+
+@njit(cache=True)
+def _grown(keys, nodes):
+    """The heap's arrays, twice as long."""
+    size = keys.shape[0]
+    keys2 = np.empty(2 * size)
+    nodes2 = np.empty(2 * size, nodes.dtype)
+    keys2[:size] = keys
+    nodes2[:size] = nodes
+    return keys2, nodes2
+
+
 @njit(cache=True)
 def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, mark, pos, gen, keys, nodes):
     """A* over `blocked[iy, ix] == False` in the caller's workspace (all flat, with a one-cell border):
@@ -100,7 +132,6 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, mark, pos, gen, k
         row = (y + 1) * width + 1
         for x in range(nx):
             state[row + x] = 0 if blocked[y, x] else 1
-    cap = keys.shape[0]
     start = (sy + 1) * width + sx + 1
     goal = (gy + 1) * width + gx + 1
     opened, done = 2 * gen, 2 * gen + 1
@@ -115,7 +146,7 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, mark, pos, gen, k
     offsets = np.array([1, -1, width, -width, width + 1, -width + 1, width - 1, -width - 1])
     x_part = np.array([0, 0, 0, 0, 1, 1, -1, -1])  # the x step of each diagonal move
     gxb, gyb = gx + 1, gy + 1
-    while size > 0:
+    while size > 0:  # (the heap's pop and push written out here: as _pop and _push, 2-D searches took 7 % longer)
         node = nodes[0]
         size -= 1
         if size > 0:
@@ -143,14 +174,8 @@ def _search(blocked, sx, sy, gx, gy, octile, state, g, parent, mark, pos, gen, k
                 mark[nb] = opened
                 parent[nb] = node
                 y = nb // width
-                if size == cap:
-                    cap *= 2
-                    keys2 = np.empty(cap)
-                    nodes2 = np.empty(cap, nodes.dtype)
-                    keys2[:size] = keys[:size]
-                    nodes2[:size] = nodes[:size]
-                    keys = keys2
-                    nodes = nodes2
+                if size == keys.shape[0]:
+                    keys, nodes = _grown(keys, nodes)
                 keys[size] = cand + _h(nb - y * width, y, gxb, gyb, octile) * (1.0 + _TIE)
                 nodes[size] = nb
                 _sift_up(keys, nodes, pos, size)

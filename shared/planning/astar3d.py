@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from shared.errors import NoPath
-from shared.planning.astar import _sift_down, _sift_up
+from shared.planning.astar import _grown, _pop, _push, _sift_up
 
 SQRT2, SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
 _TIE = 1e-9
@@ -76,7 +76,6 @@ def _search(blocked, start, goal, climb, moves, lengths, corners, state, g, pare
     offsets = moves[:, 0] + moves[:, 1] * wx + moves[:, 2] * plane
     corner_off = corners[:, :, 0] + corners[:, :, 1] * wx + corners[:, :, 2] * plane
     climbs = np.abs(moves[:, 2]) * climb
-    cap = keys.shape[0]
     s = (start[2] + 1) * plane + (start[1] + 1) * wx + start[0] + 1
     t = (goal[2] + 1) * plane + (goal[1] + 1) * wx + goal[0] + 1
     gx, gy, gz = goal[0] + 1, goal[1] + 1, goal[2] + 1
@@ -90,12 +89,7 @@ def _search(blocked, start, goal, climb, moves, lengths, corners, state, g, pare
     size = 1
     expanded = 0
     while size > 0:
-        node = nodes[0]
-        size -= 1
-        if size > 0:
-            keys[0] = keys[size]
-            nodes[0] = nodes[size]
-            _sift_down(keys, nodes, pos, size)
+        node, size = _pop(keys, nodes, pos, size)
         mark[node] = done
         expanded += 1
         if node == t:
@@ -123,18 +117,9 @@ def _search(blocked, start, goal, climb, moves, lengths, corners, state, g, pare
                 parent[nb] = node
                 if m != opened:
                     mark[nb] = opened
-                    if size == cap:
-                        cap *= 2
-                        keys2 = np.empty(cap)
-                        nodes2 = np.empty(cap, nodes.dtype)
-                        keys2[:size] = keys[:size]
-                        nodes2[:size] = nodes[:size]
-                        keys = keys2
-                        nodes = nodes2
-                    keys[size] = key
-                    nodes[size] = nb
-                    _sift_up(keys, nodes, pos, size)
-                    size += 1
+                    if size == keys.shape[0]:
+                        keys, nodes = _grown(keys, nodes)
+                    size = _push(keys, nodes, pos, size, key, nb)
                 else:  # open already: up the heap from where it is
                     i = pos[nb]
                     keys[i] = key
