@@ -45,6 +45,7 @@ test-heavy: setup
 RESULTS ?= docs/results
 bench: setup
 	$(BIN)/agpf bench global --results $(RESULTS)
+	$(BIN)/agpf bench 3d --seed 0 --results $(RESULTS)
 	$(BIN)/agpf bench local --results $(RESULTS)
 	$(BIN)/agpf bench pipeline --results $(RESULTS)
 	$(BIN)/agpf bench messages --results $(RESULTS)

@@ -70,6 +70,9 @@ def run_bench(args) -> dict:
         return {"bench": "pipeline", **results}
     elif args.what == "global":
         return bench_global(runs=args.runs, seed=args.seed)
+    elif args.what == "3d":
+        from agpf.bench.volume import bench_3d
+        return bench_3d(seed=args.seed)
     elif args.what == "local":
         return bench_local(runs=args.runs, seed=args.seed)
     elif args.what == "view":
@@ -117,9 +120,10 @@ def run_bench(args) -> dict:
 def register(sub) -> None:
     """Add this group's commands to the `agpf` parser."""
     p = sub.add_parser("bench", help="benchmarks that print figures")
-    p.add_argument("what", choices=["global", "local", "scenarios", "speed", "perception", "replan", "pipeline",
+    p.add_argument("what", choices=["global", "3d", "local", "scenarios", "speed", "perception", "replan", "pipeline",
                                      "view", "fleet", "messages", "report"],
-                   help="global: planning speed; local: planner cycle, scan and sim speed; "
+                   help="global: planning speed; 3d: the 3-D global search on a 100 x 100 x 30 m city at 0.5 and "
+                        "0.25 m voxels (time, expansions, memory); local: planner cycle, scan and sim speed; "
                         "scenarios: AGPF vs APF on random closed-loop worlds; "
                         "speed: the random worlds flown at cruise 1, 2, 3 and 5 m/s; "
                         "perception: the tracker against truth, ideal and realistic noise; "

@@ -67,3 +67,18 @@ def test_a_wall_is_flown_over_and_climbing_is_priced():
         astar3d(blocked, (2, 10, 2), (28, 10, 2))
     with pytest.raises(NoPath, match="blocked"):
         astar3d(blocked, (15, 10, 2), (28, 10, 2))
+
+
+def test_the_bench_city_is_a_valid_world_whose_route_and_rooftop_the_search_reaches():
+    from agpf.bench.volume import city_doc
+    from shared.planning.grid3d import voxelize
+    from shared.world.model import parse_world
+
+    world = parse_world(city_doc(3))
+    kinds = {o.id.rstrip("0123456789") for o in world.obstacles}
+    assert kinds == {"bldg", "t", "c", "beam"}
+    grid = voxelize(world.obstacles, [0, 0, 0], [100, 100, 30], 1.0, 0.5)  # coarse: a quick look
+    cells, _, _ = astar3d(grid.inflated, grid.voxel_of(world.start), grid.voxel_of(world.goal), 0.5)
+    pts = grid.centres(cells)
+    assert np.linalg.norm(pts[-1] - world.goal) < 1.0
+    assert not grid.occupied[cells[:, 2], cells[:, 1], cells[:, 0]].any()

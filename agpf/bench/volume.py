@@ -1,0 +1,112 @@
+"""`agpf bench 3d`: the 3-D global search on a 100 x 100 x 30 m city (issue 28's figures, so far the search's).
+
+A random city (seed): buildings of 3-28 m, trees (a trunk and a canopy), and beams between 2 and 10 m, in
+100 x 100 m up to 30 m. At 0.5 m and 0.25 m voxels (inflated 0.5 m): the time to voxelize the world, the 3-D
+A*'s first search (its workspace allocated) and its median of three more, the voxels it expanded, the path's
+length against the straight line, and the memory of the grid and the search. Two goals: across the city at
+2 m above the ground, and onto the tallest building's roof.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from shared.planning.astar3d import Workspace3d, astar3d
+from shared.planning.grid3d import voxelize
+from shared.world.model import parse_world
+
+SIZE_M, CEILING_M = 100.0, 30.0
+CELLS_M = (0.5, 0.25)
+
+
+def city_doc(seed: int) -> dict:
+    """A random city of buildings, trees and beams (deterministic in seed)."""
+    rng = np.random.default_rng([seed, 28])
+    obstacles = []
+
+    def clear(x, y, r):
+        return min(np.hypot(x - 2, y - 2), np.hypot(x - 98, y - 98)) > r + 4
+
+    while len([o for o in obstacles if o["id"].startswith("bldg")]) < 60:
+        x, y = rng.uniform(8, 92, 2)
+        w, d, h = rng.uniform(4, 12), rng.uniform(4, 12), rng.uniform(3, 28)
+        if clear(x, y, max(w, d)):
+            obstacles.append({"id": f"bldg{len(obstacles)}", "shape": "box", "center": [x, y, h / 2],
+                              "size": [w, d, h], "yaw_deg": float(rng.uniform(0, 90))})
+    for k in range(80):
+        x, y = rng.uniform(4, 96, 2)
+        trunk, r = rng.uniform(2, 6), rng.uniform(1.5, 3)
+        if clear(x, y, r):
+            obstacles += [{"id": f"t{k}", "shape": "cylinder", "center": [x, y, trunk / 2],
+                           "radius": float(rng.uniform(0.2, 0.4)), "height": trunk},
+                          {"id": f"c{k}", "shape": "sphere", "center": [x, y, trunk + r * 0.8], "radius": r}]
+    for k in range(20):
+        x, y = rng.uniform(10, 90, 2)
+        z, length = rng.uniform(2, 10), rng.uniform(10, 30)
+        obstacles.append({"id": f"beam{k}", "shape": "box", "center": [x, y, z], "size": [length, 0.3, 0.3],
+                          "yaw_deg": float(rng.uniform(0, 180))})
+    for o in obstacles:  # plain floats for the schema
+        o["center"] = [float(v) for v in o["center"]]
+        if "size" in o:
+            o["size"] = [float(v) for v in o["size"]]
+        for f in ("radius", "height", "yaw_deg"):
+            if f in o:
+                o[f] = float(o[f])
+    return {"name": f"city{seed}", "bounds": {"min": [0, 0], "max": [SIZE_M, SIZE_M]}, "altitude": 2.0,
+            "start": [2.0, 2.0, 2.0], "goal": [98.0, 98.0, 2.0], "obstacles": obstacles,
+            "description": f"agpf bench 3d city {seed}: 60 buildings, 80 trees, 20 beams"}
+
+
+def _timed(fn, runs: int) -> tuple[object, list[float]]:
+    times, out = [], None
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, times
+
+
+def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
+    world = parse_world(city_doc(seed))
+    tallest = max((o for o in world.obstacles if o.id.startswith("bldg")), key=lambda o: o.z_range[1])
+    roof = np.array([tallest.center[0], tallest.center[1], tallest.z_range[1] + 1.0])
+    astar3d(np.zeros((2, 2, 2), bool), (0, 0, 0), (1, 1, 1))  # compiled (numba's cache), not timed
+    cases = []
+    for cell in CELLS_M:
+        t0 = time.perf_counter()
+        grid = voxelize(world.obstacles, [0, 0, 0], [SIZE_M, SIZE_M, CEILING_M], cell, 0.5)
+        t_map = time.perf_counter() - t0
+        start = grid.voxel_of(world.start)
+        for name, goal in (("across", world.goal), ("rooftop", roof)):
+            g = grid.voxel_of(goal)
+            w = Workspace3d()
+            (cells, cost, expanded), cold = _timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 1)
+            _, warm = _timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 3)
+            pts = grid.centres(cells)
+            length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            cases.append({"cell_m": cell, "goal": name, "voxels": int(np.prod(grid.shape)),
+                          "voxelize_s": t_map, "first_s": cold[0], "median_s": statistics.median(warm),
+                          "expanded": expanded, "length_m": length,
+                          "straight_m": float(np.linalg.norm(np.asarray(goal) - world.start)),
+                          "climb_m": float(np.clip(np.diff(pts[:, 2]), 0, None).sum()),
+                          "grid_mb": grid.nbytes() / 1e6, "search_mb": w.nbytes() / 1e6})
+    _print(cases, seed, climb_cost)
+    return {"bench": "3d", "seed": seed, "climb_cost": climb_cost, "world": world.name, "cases": cases,
+            "not_yet": ["the 3-D AGPF rollout", "3-D D* Lite replans", "the 3-D local cycle"]}
+
+
+def _print(cases: list[dict], seed: int, climb_cost: float) -> None:
+    out = sys.stderr
+    print(f"\nagpf bench 3d — city {seed}, 100 x 100 x 30 m, inflated 0.5 m, climb_cost {climb_cost}: 3-D A*",
+          file=out)
+    print(f"{'voxel':>6} {'goal':>8} {'voxels':>11} {'voxelize':>9} {'first':>8} {'median':>8} {'expanded':>10}"
+          f" {'length / straight':>18} {'climb':>6} {'grid+search':>12}", file=out)
+    for c in cases:
+        print(f"{c['cell_m']:5.2f}m {c['goal']:>8} {c['voxels']:11,d} {c['voxelize_s']:8.2f}s {c['first_s']:7.2f}s"
+              f" {c['median_s']:7.2f}s {c['expanded']:10,d} {c['length_m']:8.1f} / {c['straight_m']:5.1f} m"
+              f" {c['climb_m']:5.1f}m {c['grid_mb'] + c['search_mb']:9.0f} MB", file=out)
+    print("not yet: the 3-D AGPF rollout, 3-D D* Lite replans, the 3-D local cycle (issue 28)", file=out)
