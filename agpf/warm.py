@@ -59,9 +59,14 @@ def run_warm_ups() -> None:
     from shared.world.model import load_world
 
     from shared.planning.astar3d import astar3d
+    from shared.planning.grid3d import voxelize
+    from shared.planning.params import PlannerParams
+    from shared.planning.rollout3d import rollout3d, surface_cloud
 
     warm_up_closed_loop()
-    astar3d(np.zeros((2, 2, 2), bool), (0, 0, 0), (1, 1, 1))  # the 3-D search (agpf bench 3d)
+    grid = voxelize([], [0, 0, 0], [2, 2, 2], 0.5, 0.0)  # the 3-D plan (agpf bench 3d): search and rollout
+    cells, _, _ = astar3d(grid.inflated, (0, 0, 0), (3, 3, 3))
+    rollout3d([0.25] * 3, [1.75] * 3, grid.centres(cells), surface_cloud(grid, 1.5), grid, PlannerParams(), 500)
     world = load_world("map3")
     node = LocalNode(world)
     warm_up_planner_local(node.known, world, node.params, node.planner_kind)

@@ -1,9 +1,11 @@
-"""`agpf bench 3d`: the 3-D global search on a 100 x 100 x 30 m city (issue 28's figures, so far the search's).
+"""`agpf bench 3d`: the 3-D global plan on a 100 x 100 x 30 m city (issue 28's figures, so far A* and rollout).
 
 A random city (seed): buildings of 3-28 m, trees (a trunk and a canopy), and beams between 2 and 10 m, in
 100 x 100 m up to 30 m. At 0.5 m and 0.25 m voxels (inflated 0.5 m): the time to voxelize the world, the 3-D
 A*'s first search (its workspace allocated) and its median of three more, the voxels it expanded, the path's
-length against the straight line, and the memory of the grid and the search. Two goals: across the city at
+length against the straight line, the memory of the grid and the search; then the 3-D AGPF rollout along the
+A* waypoints (the surface cloud's extraction and the rollout, its second run: the first compiles), and the
+plan's total (voxelize + first search + surface + rollout). Two goals: across the city at
 2 m above the ground, and onto the tallest building's roof.
 """
 
@@ -17,6 +19,8 @@ import numpy as np
 
 from shared.planning.astar3d import Workspace3d, astar3d
 from shared.planning.grid3d import voxelize
+from shared.planning.params import PlannerParams
+from shared.planning.rollout3d import rollout3d, surface_cloud
 from shared.world.model import parse_world
 
 SIZE_M, CEILING_M = 100.0, 30.0
@@ -75,6 +79,7 @@ def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
     tallest = max((o for o in world.obstacles if o.id.startswith("bldg")), key=lambda o: o.z_range[1])
     roof = np.array([tallest.center[0], tallest.center[1], tallest.z_range[1] + 1.0])
     astar3d(np.zeros((2, 2, 2), bool), (0, 0, 0), (1, 1, 1))  # compiled (numba's cache), not timed
+    params = PlannerParams()
     cases = []
     for cell in CELLS_M:
         t0 = time.perf_counter()
@@ -88,15 +93,22 @@ def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
             _, warm = _timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 3)
             pts = grid.centres(cells)
             length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            cloud, t_surface = _timed(lambda: surface_cloud(grid, params.d_O, params.cloud_spacing_m), 1)
+            steps = int(params.max_steps_factor * length / params.delta_m)
+            (path, reason), t_roll = _timed(lambda: rollout3d(world.start, goal, pts, cloud, grid, params, steps), 2)
             cases.append({"cell_m": cell, "goal": name, "voxels": int(np.prod(grid.shape)),
                           "voxelize_s": t_map, "first_s": cold[0], "median_s": statistics.median(warm),
                           "expanded": expanded, "length_m": length,
                           "straight_m": float(np.linalg.norm(np.asarray(goal) - world.start)),
                           "climb_m": float(np.clip(np.diff(pts[:, 2]), 0, None).sum()),
-                          "grid_mb": grid.nbytes() / 1e6, "search_mb": w.nbytes() / 1e6})
+                          "grid_mb": grid.nbytes() / 1e6, "search_mb": w.nbytes() / 1e6,
+                          "surface_s": t_surface[0], "surface_points": len(cloud.points), "rollout_s": t_roll[1],
+                          "rollout": reason, "rollout_length_m": float(np.linalg.norm(np.diff(path, axis=0),
+                                                                                      axis=1).sum()),
+                          "plan_s": t_map + cold[0] + t_surface[0] + t_roll[1]})
     _print(cases, seed, climb_cost)
     return {"bench": "3d", "seed": seed, "climb_cost": climb_cost, "world": world.name, "cases": cases,
-            "not_yet": ["the 3-D AGPF rollout", "3-D D* Lite replans", "the 3-D local cycle"]}
+            "not_yet": ["3-D D* Lite replans", "the 3-D local cycle"]}
 
 
 def _print(cases: list[dict], seed: int, climb_cost: float) -> None:
@@ -109,4 +121,9 @@ def _print(cases: list[dict], seed: int, climb_cost: float) -> None:
         print(f"{c['cell_m']:5.2f}m {c['goal']:>8} {c['voxels']:11,d} {c['voxelize_s']:8.2f}s {c['first_s']:7.2f}s"
               f" {c['median_s']:7.2f}s {c['expanded']:10,d} {c['length_m']:8.1f} / {c['straight_m']:5.1f} m"
               f" {c['climb_m']:5.1f}m {c['grid_mb'] + c['search_mb']:9.0f} MB", file=out)
-    print("not yet: the 3-D AGPF rollout, 3-D D* Lite replans, the 3-D local cycle (issue 28)", file=out)
+    print(f"\n{'voxel':>6} {'goal':>8} {'surface':>9} {'points':>9} {'rollout':>8} {'ends':>9} {'length':>8}"
+          f" {'plan (voxelize + first search + surface + rollout)':>52}", file=out)
+    for c in cases:
+        print(f"{c['cell_m']:5.2f}m {c['goal']:>8} {c['surface_s']:8.2f}s {c['surface_points']:9,d} {c['rollout_s']:7.2f}s"
+              f" {c['rollout']:>9} {c['rollout_length_m']:6.1f} m {c['plan_s']:51.2f}s", file=out)
+    print("not yet: 3-D D* Lite replans, the 3-D local cycle (issue 28)", file=out)
