@@ -122,7 +122,7 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks that print figures")
     p.add_argument("what", choices=["global", "3d", "local", "scenarios", "speed", "perception", "replan", "pipeline",
                                      "view", "fleet", "messages", "report"],
-                   help="global: planning speed; 3d: the 3-D global search on a 100 x 100 x 30 m city at 0.5 and "
+                   help="global: planning speed; 3d: the 3-D global plan (A* and rollout) on a 100 x 100 x 30 m city at 0.5 and "
                         "0.25 m voxels (time, expansions, memory); local: planner cycle, scan and sim speed; "
                         "scenarios: AGPF vs APF on random closed-loop worlds; "
                         "speed: the random worlds flown at cruise 1, 2, 3 and 5 m/s; "
