@@ -486,8 +486,13 @@ def _voxel_figures(world, spots) -> dict:
     return out
 
 
-def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
+def bench_pipeline(cycles: int = 1000, topology: str = "client", lidar_model: str = "planar") -> dict:
     """Latency from a scan's publication to the setpoint it causes, through Zenoh and a planner_local process.
+
+    `lidar_model` a 3-D LiDAR: each cycle the driver publishes its cloud first, then the band scan cut from it
+    (as sensor_sim does), and planner_local tracks the cloud beside the band and maps it into voxels; cycles then
+    come at the sensor's 10 Hz, as in flight (back to back, the next cycle would wait for the last one's voxel
+    map, which runs after its setpoint is out).
 
     A driver plays vehicle_sim and sensor_sim: the vehicle moves along the route once over the run (it never
     reaches the goal, where cycles are trivial); per cycle it publishes a scan,
@@ -533,6 +538,13 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
     world = load_world("map3")
     known = KnownMap.build(world)
     gplan = plan("agpf", known)
+    from shared.lidar import LidarParams
+
+    params = LidarParams(model=lidar_model).validate()
+    if params.spinning is not None:
+        from services.sensor_sim.lidar3d import CloudSim, band_scan
+        cloud_sim = CloudSim(world, params)
+        extra += ["--set", f"lidar.model={lidar_model}"]
     proc = subprocess.Popen([sys.executable, "-m", "services.planner_local", "--world", "map3", "--connect", endpoint,
                              *extra], stderr=subprocess.DEVNULL)
     got = threading.Event()
@@ -551,7 +563,8 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
         cycle_ms[msg["stamp"]] = msg.get("cycle_ms")
         modes[msg["mode"]] = modes.get(msg["mode"], 0) + 1
     bus.subscribe("agpf/uav0/plan/local", on_plan)
-    pubs = {k: bus.publisher(f"agpf/uav0/{k}") for k in ("vehicle/state", "sensor/scan", "plan/global")}
+    pubs = {k: bus.publisher(f"agpf/uav0/{k}") for k in ("vehicle/state", "sensor/scan", "sensor/cloud",
+                                                          "plan/global")}
     clock = bus.publisher("agpf/sim/clock")
     lidar = LidarSim(world)
     latencies, lost, stamps = [], 0, []
@@ -565,7 +578,10 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
         time.sleep(0.5)
         s_along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
         speed = 0.9 * s_along[-1] / (0.1 * (cycles + 20))
+        paced = params.spinning is not None
         for k in range(cycles + 20):
+            if paced and k:
+                time.sleep(max(0.1 - (time.perf_counter() - t0), 0.0))
             t = 0.1 * (k + 1)
             # one pass along the route over the whole run, ending short of the goal: every cycle is a real one
             # (at the goal the planner only holds: 0.05 ms, which a bench of planning must not count)
@@ -575,10 +591,18 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
             vel = speed * ahead / max(float(np.hypot(*ahead)), 1e-9)  # along the route, as the vehicle flies it
             state = VehicleState(pos, np.array([vel[0], vel[1], 0.0]), 0.0, 0.0, 0.0, False)
             t_scan = t - 0.01  # a cycle at t takes the newest scan stamped before t
-            ranges = lidar.scan(t_scan, pos)
+            cloud = None
+            if params.spinning is None:
+                ranges = lidar.scan(t_scan, pos)
+            else:
+                points = cloud_sim.cloud(t_scan, pos)
+                ranges = band_scan(points, params)
+                cloud = m.cloud_payload(t_scan, 0, points, pos, 0.0, params.spinning.range_m)
             got.clear()
             arrived["want"] = t
             t0 = time.perf_counter()
+            if cloud is not None:
+                pubs["sensor/cloud"].put(cloud)
             pubs["sensor/scan"].put(m.scan_payload(t_scan, 0, ranges, -np.pi, np.pi / 180, pos, 0.0, 5.0))
             pubs["vehicle/state"].put(m.vehicle_state_payload(t, 0, state, True, "OFFBOARD"))  # the tick
             clock.put({"stamp": t, "rate": 1.0})
@@ -596,17 +620,18 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client") -> dict:
     ms = np.asarray(latencies) * 1e3
     planner = np.array([cycle_ms.get(t) if cycle_ms.get(t) is not None else np.nan for t in stamps], dtype=float)
     rest = ms - planner
-    out = {"bench": "pipeline", "topology": topology, "cycles": int(len(ms)), "lost": lost,
+    out = {"bench": "pipeline", "topology": topology, "lidar_model": lidar_model, "cycles": int(len(ms)), "lost": lost,
            "scan_to_setpoint_ms": latency_summary(ms) if len(ms) else None, "target_p99_ms": 5.0,
            "planner_cycle_ms": latency_summary(planner[np.isfinite(planner)]) if np.isfinite(planner).any() else None,
            "modes": modes, "transport_and_waits_ms": latency_summary(rest[np.isfinite(rest)]) if np.isfinite(rest).any() else None}
     if len(ms):
-        print(f"[{topology}] scan -> planner_local (its own process) -> setpoint, over Zenoh on loopback: "
+        print(f"[{topology}{'' if lidar_model == 'planar' else ', ' + lidar_model}] scan -> planner_local (its own "
+              "process) -> setpoint, over Zenoh on loopback: "
               f"p50 {out['scan_to_setpoint_ms']['p50']:.2f} ms, p99 {out['scan_to_setpoint_ms']['p99']:.2f} ms, "
               f"max {out['scan_to_setpoint_ms']['max']:.2f} ms over {len(ms)} cycles ({lost} lost; "
               "target p99 <= 5 ms)", file=sys.stderr)
         for what, label in (("planner_cycle_ms", "the planner's cycle"), ("transport_and_waits_ms", "the rest")):
             if out[what]:
-                print(f"[{topology}]   of which {label}: p50 {out[what]['p50']:.2f} ms, p99 {out[what]['p99']:.2f} ms",
+                print(f"[{topology}{'' if lidar_model == 'planar' else ', ' + lidar_model}]   of which {label}: p50 {out[what]['p50']:.2f} ms, p99 {out[what]['p99']:.2f} ms",
                       file=sys.stderr)
     return out

@@ -35,7 +35,7 @@ def cmd_bench(args) -> int:
         lines = [ln for ln in table.getvalue().splitlines() if not re.match(r"^[\w-]+ *\| |^(INFO|DEBUG|WARNING) ", ln)]
         result = {**result, "stamp": stamp(), "table": lines}
         name = args.what if args.what != "scenarios" else f"scenarios-{args.kind or args.suite}"
-        if args.what == "scenarios" and given:  # a suite under other settings is another result
+        if args.what in ("scenarios", "pipeline") and given:  # under other settings: another result
             name += "".join("-" + item.replace("=", "_") for item in given)
         write_result(Path(args.results), name + ("-suite" if args.what == "fleet" and args.suite_fleet else ""),
                      result)
@@ -66,6 +66,10 @@ def run_bench(args) -> dict:
         from agpf.bench.messages import bench_messages
         return bench_messages()
     elif args.what == "pipeline":
+        from services.settings import parse_tree
+        model = parse_tree(args.set).get("lidar").model  # --set lidar.model=vlp16: the cloud too, client only
+        if model != "planar":
+            return {"bench": "pipeline", model: bench_pipeline(cycles=args.cycles, topology="client", lidar_model=model)}
         results = {t: bench_pipeline(cycles=args.cycles, topology=t) for t in ("client", "peer")}
         return {"bench": "pipeline", **results}
     elif args.what == "global":
