@@ -126,6 +126,18 @@ def test_core_objects_convert_both_ways():
     tr = (Track("d", np.array([1.0, 2.0]), np.array([0.0, -1.0]), 0.4),)
     (got,) = m.tracks_from_payload(m.decode("agpf.Tracks", m.encode("agpf.Tracks", m.tracks_payload(1, 2, tr))))
     assert got.id == "d" and np.array_equal(got.velocity, [0, -1])
+    # a mover off the flight band, of a 3-D LiDAR's cloud: its heights, vertical velocity and verdict
+    off = (Track("o", np.array([1.0, 2.0]), np.array([0.5, 0.0]), 0.3, z_range_m=(3.6, 4.2), vz_mps=-0.4),)
+    cloud = {"stamp": 0.9, "seq": 4}
+    payload = m.decode("agpf.Tracks", m.encode("agpf.Tracks", m.tracks_payload(1, 2, off, cloud_ref=cloud,
+                                                                               threats={"o"})))
+    assert payload["inputs"] == {"cloud": cloud} and payload["tracks"][0]["threat"] is True
+    (got,) = m.tracks_from_payload(payload)
+    assert got.z_range_m == (3.6, 4.2) and got.vz_mps == -0.4
+    import pytest
+
+    with pytest.raises(m.MessageError):  # a height range of three numbers is no track
+        m.encode("agpf.Tracks", {**payload, "tracks": [{**payload["tracks"][0], "z_range_m": [1, 2, 3]}]})
 
 
 def test_type_of_key():
