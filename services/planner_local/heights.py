@@ -23,18 +23,14 @@ MIN_SAMPLES, MIN_SPAN_S = 4, 0.3  # fewer, or over less time: the rate is unknow
 CLEAR_MARGIN_M = 0.3  # the gap that must stay over the horizon for a track not to be a threat
 
 
-@dataclasses.dataclass
-class _Heights:
-    samples: deque  # (stamp, z_lo, z_hi, gap): heights relative to the sensor; gap: to the band (< 0: in it)
-
-
 class TrackHeights:
     """The vertical extent, vertical velocity and band gap of each moving approach track, from the clouds."""
 
     def __init__(self, band_m: float, spacing_rad: float = 0.0):
         """`spacing_rad`: the largest angle between the sensor's adjacent channels."""
         self.band_m, self.spacing = band_m, float(np.tan(spacing_rad))
-        self._by_id: dict[str, _Heights] = {}
+        # per track id: (stamp, z_lo, z_hi, gap), heights relative to the sensor, gap to the band (< 0: in it)
+        self._by_id: dict[str, deque] = {}
 
     def reset(self) -> None:
         self._by_id.clear()
@@ -56,8 +52,7 @@ class TrackHeights:
             else:
                 gap = -self.band_m  # points above and below: it spans the band
             gap -= self.spacing * max(float(np.hypot(*(np.asarray(tr.position, float)[:2] - sensor_xy))), 0.0)
-            h = self._by_id.setdefault(tr.id, _Heights(deque(maxlen=32)))
-            h.samples.append((stamp, lo, hi, gap))
+            self._by_id.setdefault(tr.id, deque(maxlen=32)).append((stamp, lo, hi, gap))
             seen.add(tr.id)
         for gone in set(self._by_id) - seen:
             del self._by_id[gone]
@@ -65,11 +60,11 @@ class TrackHeights:
     def rates(self, track_id: str):
         """(z_lo, z_hi, vz, gap, closing) of a track's newest sample and last WINDOW_S, or None; vz and closing
         are None while too few samples say them."""
-        h = self._by_id.get(track_id)
-        if h is None:
+        samples = self._by_id.get(track_id)
+        if samples is None:
             return None
-        stamp, lo, hi, gap = h.samples[-1]
-        recent = np.array([s for s in h.samples if s[0] >= stamp - WINDOW_S])
+        stamp, lo, hi, gap = samples[-1]
+        recent = np.array([s for s in samples if s[0] >= stamp - WINDOW_S])
         if len(recent) < MIN_SAMPLES or recent[-1, 0] - recent[0, 0] < MIN_SPAN_S:
             return lo, hi, None, gap, None
         t = recent[:, 0] - recent[:, 0].mean()
