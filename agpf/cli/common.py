@@ -41,7 +41,14 @@ def warn_unseen(world, settings) -> list[str]:
     band without crossing the scan plane (docs/algorithm.md §3.1). Returns their ids (none with a 3-D LiDAR)."""
     from shared.world.model import FLIGHT_BAND_M
 
-    if settings.get("lidar").model != "planar":
+    lidar = settings.get("lidar")
+    if lidar.model != "planar":
+        thin = world.thinner_than(lidar.min_obstacle_m)
+        if thin:
+            log.warning("%s of %s %s thinner than the %g m the safety envelope counts on seeing in the flight "
+                        "band (lidar.min_obstacle_m): its speed in the open is set for thicker obstacles; set "
+                        "lidar.min_obstacle_m lower", ", ".join(thin), world.name, "is" if len(thin) == 1 else "are",
+                        lidar.min_obstacle_m)
         return []
     unseen = world.off_plane()
     if unseen:

@@ -244,6 +244,21 @@ class World:
         return [o.id for o in self.obstacles
                 if (known or not o.known) and o.hidden_from_plane_m(self.altitude_m, band_m) > tolerance_m]
 
+    def thinner_than(self, thickness_m: float, band_m: float | None = None) -> list[str]:
+        """Ids of the unknown obstacles that reach into the flight band and are thinner, top to bottom, than
+        thickness_m (at their thinnest height, for a mover): a 3-D LiDAR's envelope counts on seeing nothing
+        thinner (lidar.min_obstacle_m), so `agpf sim` warns of them."""
+        band_m = FLIGHT_BAND_M if band_m is None else band_m
+        out = []
+        for o in self.obstacles:
+            if o.known:
+                continue
+            heights = [o.z_range] if not o.is_moving else [o.z_range_at(t) for t in np.linspace(0, 120, 241)]
+            if any(lo <= self.altitude_m + band_m and hi >= self.altitude_m - band_m and hi - lo < thickness_m
+                   for lo, hi in heights):
+                out.append(o.id)
+        return out
+
     @property
     def known_static(self) -> tuple[Obstacle, ...]:
         """The global map: known obstacles that do not move."""

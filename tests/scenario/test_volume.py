@@ -178,3 +178,17 @@ def test_a_mover_tracked_clear_above_the_band_is_flown_under(monkeypatch):
     monkeypatch.setattr(heights.TrackHeights, "clear_of_band", lambda self, track_id, horizon_s: False)
     res = run_sim(parse_world(ABOVE), None, parse_tree(["lidar.model=mid360"])).result
     assert res["path_length_m"] > 17.0  # every mover off the band a threat: it evades what passes overhead
+
+
+def test_an_obstacle_thinner_than_the_envelope_counts_on_is_warned_of(caplog):
+    from agpf.cli.common import warn_unseen
+
+    world = load_world("beam")  # its pipe is 0.15 m thick
+    assert world.thinner_than(0.1) == [] and world.thinner_than(0.2) == ["pipe"]
+    with caplog.at_level("WARNING"):
+        assert warn_unseen(world, parse_tree(["lidar.model=vlp16", "lidar.min_obstacle_m=0.2"])) == []
+    assert "pipe of beam is thinner than the 0.2 m" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        warn_unseen(world, parse_tree(["lidar.model=vlp16"]))
+    assert "thinner" not in caplog.text
