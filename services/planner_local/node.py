@@ -340,7 +340,8 @@ class LocalNode:
             scan = Scan(stamp, ranges, self._beam_angles, position, float(msg["yaw_rad"]), self._approach_params.range_m)
             self.approach_seen = self.approach.update(scan, velocity)
             moving = self.approach_seen.moving()
-            self.heights.observe(stamp, moving, world_points(msg, beyond)[:, :2], beyond[:, 2], position[:2])
+            near = world_points(msg, beyond)[:, :2] if moving else np.zeros((0, 2))  # (no mover: no heights)
+            self.heights.observe(stamp, moving, near, beyond[:, 2], position[:2])
             annotated = [self.heights.annotate(tr, float(position[2])) for tr in moving]
             threats = {tr.id for tr in moving if not self.heights.clear_of_band(tr.id, P.dyn_horizon_s)}
             self._threats = tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in annotated
