@@ -277,6 +277,7 @@ def test_goal_from_the_command_line_replans(lone_planner_global):
     assert code == 2 and result["field"] == "position"
 
 
+@pytest.mark.slow  # make test-heavy: make test came to 291 s on a fresh clone
 def test_tools_without_a_router_fail_with_one_line():
     code, result, err = run_cli("goal", "1,1", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert code == 2 and result["field"] == "--connect" and "Traceback" not in err
