@@ -1,4 +1,4 @@
-"""The AGPF rollout in 3-D (docs/algorithm.md §2.1; Eq. 9-15 with vectors in x, y, z), compiled.
+"""The AGPF rollout in 3-D (docs/algorithm.md §1.4 and §2; Eq. 9-15 with vectors in x, y, z), compiled.
 
 `x_{k+1} = x_k + delta F / |F|`, F the attraction to the A* waypoints within d_A not yet passed (Eq. 9 and the
 progress rule of §2) plus only the part of the repulsion perpendicular to it (Eq. 11-13). The repulsion is that
