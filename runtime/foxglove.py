@@ -153,7 +153,8 @@ class FoxgloveDeriver:
         self.altitude_m = 0.0
         self.world = world
         self.states: dict[str, dict] = {}  # vid -> its latest vehicle/state
-        self.tracks: dict[str, list[Track]] = {}  # vid -> its latest tracks
+        self.tracks: dict[str, list[Track]] = {}  # vid -> its latest tracks (of its scan and of its cloud)
+        self._tracks_by: dict[tuple[str, str], list[Track]] = {}  # (vid, "scan" or "cloud") -> that message's
         self.u_do_shown: set[str] = set()  # vids whose U_DO grid is drawn
         self._clearance = None  # (WorldClearance, against) once there is a world
         self._known: dict | None = None  # the latest world/known's world file (without the simulated world)
@@ -216,13 +217,13 @@ class FoxgloveDeriver:
                 return [(f"foxglove/{vid}/local_path", "foxglove.PosesInFrame",
                          _poses(t, msg["local_path"], self.altitude_m, MAX_LOCAL_POSES)), *self._local(vid, msg, t)]
             if what == "perception/tracks":  # the band's tracks of a scan, or the movers off the band of a cloud
-                off_band = "cloud" in msg.get("inputs", {})
-                kept = [tr for tr in self.tracks.get(vid, []) if (tr.z_range_m is not None) != off_band]
-                self.tracks[vid] = kept + [
+                source = "cloud" if "cloud" in msg.get("inputs", {}) else "scan"
+                self._tracks_by[(vid, source)] = [
                     Track(tr["id"], np.array(tr["position"], float), np.array(tr["velocity"], float),
                           float(tr["radius_m"]), moving=tr.get("moving", True),
-                          z_range_m=tuple(map(float, tr["z_range_m"])) if off_band else None)
+                          z_range_m=tuple(map(float, tr["z_range_m"])) if "z_range_m" in tr else None)
                     for tr in msg["tracks"]]
+                self.tracks[vid] = self._tracks_by.get((vid, "scan"), []) + self._tracks_by.get((vid, "cloud"), [])
                 return []  # drawn with the next plan/local (the cycle these tracks are planned with)
         except (KeyError, TypeError, ValueError, IndexError):
             return []  # not the message it claims to be: it has no Foxglove view

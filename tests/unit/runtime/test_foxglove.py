@@ -271,6 +271,25 @@ def test_markers_show_the_vehicle_target_mode_tracks_and_u_do_while_avoiding(exp
     assert all(0.05 < a["shaft_length"] + a["head_length"] < 3.0 for a in moving)
 
 
+def test_the_band_tracks_and_the_off_band_movers_are_both_drawn_one_message_not_replacing_the_other():
+    from runtime.foxglove import FoxgloveDeriver
+
+    d = FoxgloveDeriver()
+    band = {"stamp": 1.0, "seq": 1, "inputs": {"scan": {"stamp": 1.0, "seq": 1}},
+            "tracks": [{"id": "p1", "position": [1, 2], "velocity": [0, 1], "radius_m": 0.3}]}
+    above = {"stamp": 1.0, "seq": 2, "inputs": {"cloud": {"stamp": 1.0, "seq": 1}}, "tracks": [
+        {"id": "a1", "position": [3, 2], "velocity": [1, 0], "radius_m": 0.3, "z_range_m": [4.0, 4.6]},
+        {"id": "a2", "position": [5, 2], "velocity": [1, 0], "radius_m": 0.3}]}  # no points seen of its height yet
+    assert d.derive("agpf/uav0/perception/tracks", band, 0) == []
+    assert d.derive("agpf/uav0/perception/tracks", above, 0) == []
+    assert d.derive("agpf/uav0/perception/tracks", {**band, "seq": 3}, 0) == []  # the next scan's
+    plan = {"mode": "FOLLOW_GLOBAL", "local_path": [[0, 0], [1, 0]], "local_target": [1, 0]}
+    [(_, _, markers)] = [o for o in d.derive("agpf/uav0/plan/local", plan, 0) if o[0] == "foxglove/uav0/markers"]
+    [tracks] = [e for e in markers["entities"] if e["id"] == "tracks"]
+    heights = sorted(round(c["pose"]["position"]["z"], 2) for c in tracks["cylinders"])
+    assert heights == [d.altitude_m, d.altitude_m, 4.3]  # p1 and a2 at the altitude, a1 where its points are
+
+
 def test_a_malformed_state_does_not_hide_the_local_plan():
     from runtime.foxglove import FoxgloveDeriver
 
