@@ -141,7 +141,6 @@ class LocalNode:
                                                                        sensor.range_m if sensor else lidar.range_m))
         self._beam_angles = lidar.beam_angles_rad()
         self.approach = Perception(self.core.known, perception_params, self.params.known_margin_m)
-        self.approach_seen: PerceptionResult | None = None
         spacing = float(np.diff(sensor.elevations_rad()).max()) if sensor else 0.0
         self.heights = TrackHeights(FLIGHT_BAND_M, spacing)  # their heights, from the clouds: which threaten the band
         self._threats: tuple = ()  # the approach tracks the last cloud made threats (annotated, ids marked)
@@ -205,7 +204,6 @@ class LocalNode:
             self._voxels_full_at = 0.0
             self._clouds.clear()
             self.approach.reset()
-            self.approach_seen = None
             self.heights.reset()
             self._threats = ()
             self._held_since = self._blocked_asked = None
@@ -338,8 +336,7 @@ class LocalNode:
             ranges = band_scan(beyond, self._approach_params, FLIGHT_BAND_M + APPROACH_M)
             stamp, position = float(msg["stamp"]), np.asarray(msg["position"], dtype=float)
             scan = Scan(stamp, ranges, self._beam_angles, position, float(msg["yaw_rad"]), self._approach_params.range_m)
-            self.approach_seen = self.approach.update(scan, velocity)
-            moving = self.approach_seen.moving()
+            moving = self.approach.update(scan, velocity).moving()
             near = world_points(msg, beyond)[:, :2] if moving else np.zeros((0, 2))  # (no mover: no heights)
             self.heights.observe(stamp, moving, near, beyond[:, 2], position[:2])
             annotated = [self.heights.annotate(tr, float(position[2])) for tr in moving]
@@ -356,15 +353,13 @@ class LocalNode:
         return self._threats
 
     def map_voxels(self, t: float) -> list[tuple[str, dict]]:
-        """After tick t's messages went out: its cycle's clouds into the voxel map (`_voxels_out`). Nothing the
-        plan depends on, so the plan and the setpoint do not wait for it (a VLP-16 cloud: p99 ~20 ms at 0.2 m)."""
-        taken, self._unmapped = self._unmapped, []
-        return self._voxels_out(t, taken)
-
-    def _voxels_out(self, t: float, taken: list[tuple[dict, np.ndarray]]) -> list[tuple[str, dict]]:
-        """world/voxels: the clouds into the voxel map (in the world frame, at the pose each was stamped
-        with), the voxels that changed, and every OBSERVED_FULL_S all the occupied ones."""
+        """world/voxels, after tick t's messages went out: its cycle's clouds into the voxel map (in the world
+        frame, at the pose each was stamped with), the voxels that changed, and every OBSERVED_FULL_S all the
+        occupied ones. Nothing the plan depends on, so the plan and the setpoint do not wait for it (a VLP-16
+        cloud: p99 ~20 ms at 0.2 m)."""
         from shared.voxels import VoxelMap
+
+        taken, self._unmapped = self._unmapped, []
 
         if self.voxels is None and not taken:
             return []
