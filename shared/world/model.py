@@ -246,16 +246,15 @@ class World:
 
     def thinner_than(self, thickness_m: float, band_m: float | None = None) -> list[str]:
         """Ids of the unknown obstacles that reach into the flight band and are thinner, top to bottom, than
-        thickness_m (at their thinnest height, for a mover): a 3-D LiDAR's envelope counts on seeing nothing
+        thickness_m (a mover: at any height of its motion): a 3-D LiDAR's envelope counts on seeing nothing
         thinner (lidar.min_obstacle_m), so `agpf sim` warns of them."""
         band_m = FLIGHT_BAND_M if band_m is None else band_m
         out = []
         for o in self.obstacles:
-            if o.known:
-                continue
-            heights = [o.z_range] if not o.is_moving else [o.z_range_at(t) for t in np.linspace(0, 120, 241)]
-            if any(lo <= self.altitude_m + band_m and hi >= self.altitude_m - band_m and hi - lo < thickness_m
-                   for lo, hi in heights):
+            heights = [float(o.center[2])] + ([] if o.motion is None else [float(v) for v in o.motion.waypoints[:, 2]])
+            lo, hi = min(heights) - o.half_height, max(heights) + o.half_height  # what its motion sweeps
+            if not o.known and 2 * o.half_height < thickness_m and lo <= self.altitude_m + band_m \
+                    and hi >= self.altitude_m - band_m:
                 out.append(o.id)
         return out
 
