@@ -18,9 +18,7 @@ import numpy as np
 from numba import njit
 
 from shared.planning.grid3d import VoxelGrid
-from shared.planning.rollout import REASONS
-
-REACHED, LOCAL_MINIMUM, COLLISION, MAX_STEPS = range(4)
+from shared.planning.rollout import COLLISION, LOCAL_MINIMUM, MAX_STEPS, REACHED, REASONS
 
 
 @dataclass(frozen=True)
