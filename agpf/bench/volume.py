@@ -11,12 +11,11 @@ plan's total (voxelize + first search + surface + rollout). Two goals: across th
 
 from __future__ import annotations
 
-import statistics
 import sys
-import time
 
 import numpy as np
 
+from agpf.bench.timing import timed
 from shared.planning.astar3d import Workspace3d, astar3d
 from shared.planning.grid3d import voxelize
 from shared.planning.params import PlannerParams
@@ -65,15 +64,6 @@ def city_doc(seed: int) -> dict:
             "description": f"agpf bench 3d city {seed}: 60 buildings, 80 trees, 20 beams"}
 
 
-def _timed(fn, runs: int) -> tuple[object, list[float]]:
-    times, out = [], None
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return out, times
-
-
 def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
     world = parse_world(city_doc(seed))
     tallest = max((o for o in world.obstacles if o.id.startswith("bldg")), key=lambda o: o.z_range[1])
@@ -82,30 +72,30 @@ def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
     params = PlannerParams()
     cases = []
     for cell in CELLS_M:
-        t0 = time.perf_counter()
-        grid = voxelize(world.obstacles, [0, 0, 0], [SIZE_M, SIZE_M, CEILING_M], cell, 0.5)
-        t_map = time.perf_counter() - t0
+        grid, t_map = timed(lambda: voxelize(world.obstacles, [0, 0, 0], [SIZE_M, SIZE_M, CEILING_M], cell, 0.5), 1)
         start = grid.voxel_of(world.start)
         for name, goal in (("across", world.goal), ("rooftop", roof)):
             g = grid.voxel_of(goal)
             w = Workspace3d()
-            (cells, cost, expanded), cold = _timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 1)
-            _, warm = _timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 3)
+            (cells, cost, expanded), cold = timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 1)
+            _, warm = timed(lambda: astar3d(grid.inflated, start, g, climb_cost, w), 3)
             pts = grid.centres(cells)
             length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-            cloud, t_surface = _timed(lambda: surface_cloud(grid, params.d_O, params.cloud_spacing_m), 1)
+            cloud, t_surface = timed(lambda: surface_cloud(grid, params.d_O, params.cloud_spacing_m), 1)
             steps = int(params.max_steps_factor * length / params.delta_m)
-            (path, reason), t_roll = _timed(lambda: rollout3d(world.start, goal, pts, cloud, grid, params, steps), 2)
+            rollout3d(world.start, goal, pts, cloud, grid, params, steps)  # the first run loads the kernel
+            (path, reason), t_roll = timed(lambda: rollout3d(world.start, goal, pts, cloud, grid, params, steps), 1)
             cases.append({"cell_m": cell, "goal": name, "voxels": int(np.prod(grid.shape)),
-                          "voxelize_s": t_map, "first_s": cold[0], "median_s": statistics.median(warm),
+                          "voxelize_s": t_map["median_s"], "first_s": cold["median_s"], "median_s": warm["median_s"],
                           "expanded": expanded, "length_m": length,
                           "straight_m": float(np.linalg.norm(np.asarray(goal) - world.start)),
                           "climb_m": float(np.clip(np.diff(pts[:, 2]), 0, None).sum()),
                           "grid_mb": grid.nbytes() / 1e6, "search_mb": w.nbytes() / 1e6,
-                          "surface_s": t_surface[0], "surface_points": len(cloud.points), "rollout_s": t_roll[1],
+                          "surface_s": t_surface["median_s"], "surface_points": len(cloud.points),
+                          "rollout_s": t_roll["median_s"],
                           "rollout": reason, "rollout_length_m": float(np.linalg.norm(np.diff(path, axis=0),
                                                                                       axis=1).sum()),
-                          "plan_s": t_map + cold[0] + t_surface[0] + t_roll[1]})
+                          "plan_s": sum(t["median_s"] for t in (t_map, cold, t_surface, t_roll))})
     _print(cases, seed, climb_cost)
     return {"bench": "3d", "seed": seed, "climb_cost": climb_cost, "world": world.name, "cases": cases,
             "not_yet": ["3-D D* Lite replans", "the 3-D local cycle"]}
