@@ -87,6 +87,9 @@ def cmd_up(args) -> int:
         raise InputError("--rate", f"must be > 0, got {args.rate}")
     if args.autopilot != "internal" and not re.fullmatch(r"udp:[\w.\-]+:\d+", args.autopilot):
         raise InputError("--autopilot", f"expected internal or udp:HOST:PORT, got {args.autopilot!r}")
+    if args.gcs is not None and (args.autopilot != "internal" or not 1 <= args.gcs <= 65535):
+        raise InputError("--gcs", "a port 1-65535, with the internal autopilot (PX4 SITL has its own ground-station "
+                                  f"link), got {args.gcs} with --autopilot {args.autopilot}")
     if args.view is not None and not 0 <= args.view <= 65535:
         raise InputError("--view", f"must be a port 0-65535, got {args.view}")
     if args.view is not None:
@@ -102,7 +105,7 @@ def cmd_up(args) -> int:
     unseen = warn_unseen(world, settings)
     res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
                  settings=settings.items(), secure=args.secure, view_port=args.view, workers=args.local_workers,
-                 elsewhere=elsewhere)
+                 elsewhere=elsewhere, gcs_port=args.gcs)
     log.info("%s: %s; %s, min clearance %s m, %.0f s wall", world.name, res["reason"],
              ("every vehicle reached its goal" if res["reached_goal"] else "NOT every vehicle reached its goal")
              if "vehicles" in res else "reached the goal" if res["reached_goal"] else "did NOT reach the goal",
@@ -127,7 +130,7 @@ def cmd_autopilot(args) -> int:
         raise InputError("--rate", f"must be > 0, got {args.rate}")
     home = (float(world.start[0]), float(world.start[1]), 0.0)
     ap = InternalAutopilot(home_enu=home, local_port=args.listen_port, remote_port=args.send_port,
-                           ground=world.ground_at, geo=world.geo)
+                           ground=world.ground_at, geo=world.geo, fence=world.geofence)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -138,6 +141,19 @@ def cmd_autopilot(args) -> int:
     finally:
         ap.close()
     emit({"sim_time_s": ap.time_s, "events": [[t, e] for t, e in ap.events], "bad_packets": ap.link.bad_packets})
+    return EXIT_OK
+
+
+def cmd_px4_home(args) -> int:
+    """PX4 SITL's home for a world: its vehicle's start on WGS-84 (the world's `origin`), so that PX4's GPS, home
+    and the ground station's geofence sit where the world says."""
+    from shared.world.model import load_world
+
+    world = load_world(args.world)
+    lat, lon, alt = world.geo.to_global((float(world.start[0]), float(world.start[1]), 0.0))
+    env = {"PX4_HOME_LAT": round(lat, 8), "PX4_HOME_LON": round(lon, 8), "PX4_HOME_ALT": round(alt, 3)}
+    log.info("before PX4 SITL starts: export %s", " ".join(f"{k}={v}" for k, v in env.items()))
+    emit({"world": world.name, "start_enu": [float(v) for v in world.start[:2]], **env})
     return EXIT_OK
 
 
@@ -169,6 +185,9 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor of simulated time (default 1)")
     p.add_argument("--record", help="record every message to this MCAP file")
     p.add_argument("--autopilot", default="internal", help="internal (default) or udp:HOST:PORT (PX4 SITL)")
+    p.add_argument("--gcs", type=int, metavar="PORT",
+                   help="the internal autopilot's ground-station link, as PX4 SITL's: vehicle i on 127.0.0.1:18570+i "
+                        "sends to 127.0.0.1:PORT (QGroundControl: 14550); a geofence uploaded there binds the planners")
     p.add_argument("--timeout", type=float, default=300.0, help="give up after this many wall seconds")
     p.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"the router's endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
@@ -190,6 +209,10 @@ def register(sub) -> None:
     p.add_argument("--listen-port", type=int, default=14580, help="UDP port it listens on (PX4 SITL: 14580)")
     p.add_argument("--send-port", type=int, default=14540, help="UDP port it sends to (PX4 SITL: 14540)")
     p.set_defaults(func=cmd_autopilot)
+
+    p = sub.add_parser("px4-home", help="PX4 SITL's PX4_HOME_LAT/LON/ALT for a world (its start on WGS-84)")
+    p.add_argument("--world", required=True, help="world file path or built-in name")
+    p.set_defaults(func=cmd_px4_home)
 
     p = sub.add_parser("secure-config", help="write Zenoh configs with logins and key ownership (ACL)")
     p.add_argument("--out", required=True, help="directory to write (made private: mode 0700)")

@@ -70,7 +70,7 @@ class SimVehicle:
         autopilot_end, companion_end = MemoryMavlink.pair((sysid, 1), (255, 190))
         self.autopilot = InternalAutopilot(home_enu=origin, quad_params=S.get("quad"), link=autopilot_end,
                                            params=AutopilotParams(system_id=sysid), ground=world.ground_at,
-                                           geo=world.geo)
+                                           geo=world.geo, fence=world.geofence)
         self.client = OffboardClient(origin_enu=origin, link=companion_end, target_system=sysid)
         doc = world.document if world.document is not None else {}
         lidar, state = S.get("lidar"), S.get("state")

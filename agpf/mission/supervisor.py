@@ -174,7 +174,7 @@ def local_workers(vids: list[str], workers: int | None) -> list[list[str]]:
 def run_up(world: World, world_arg: str, rate: float, record: str | None, autopilot: str, timeout_s: float,
            listen: str, vid: str = "uav0", log_dir: Path | None = None, settings: list[str] | None = None,
            secure: bool = False, view_port: int | None = None, workers: int | None = None,
-           observers=(), elsewhere: list[str] | None = None) -> dict:
+           observers=(), elsewhere: list[str] | None = None, gcs_port: int | None = None) -> dict:
     """Run the mission with every service as its own process; returns the result.
 
     A fleet world flies every vehicle: one process per service serves them all (`--vid uav0,uav1,...`), but
@@ -187,6 +187,9 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
     by its owner (runtime/security.py); the configs live in a private temporary directory for the run.
 
     `observers`: objects whose `subscribe(bus)` listens on the supervisor's session too (agpf bench fleet).
+
+    `gcs_port`: the internal autopilots also serve a ground-station link (PX4 SITL's: 127.0.0.1:18570 + instance,
+    sending to 127.0.0.1:gcs_port); a geofence uploaded there binds the planners.
 
     `elsewhere`: vehicles whose planners (planner_global, planner_local) run on another host, attached to a
     router linked to this one; the supervisor starts none for them and waits for their health tokens as for
@@ -233,7 +236,7 @@ def run_up(world: World, world_arg: str, rate: float, record: str | None, autopi
             if name == "recorder":
                 argv += ["--out", str(Path(record).resolve())]
             if name == "vehicle_sim":
-                argv += ["--autopilot", autopilot]
+                argv += ["--autopilot", autopilot] + (["--gcs", str(gcs_port)] if gcs_port else [])
             argv += [a for s in tree.read_by(name) for a in ("--set", s)]
             child = f"{name}-{k}" if len(groups) > 1 else name
             children.append(Child(child, argv, log_dir / f"{child}.log", service=name))

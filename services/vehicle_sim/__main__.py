@@ -26,6 +26,7 @@ import numpy as np
 from runtime.service import run_service
 from services.settings import service_settings
 from services.vehicle_sim.autopilot import AutopilotParams, InternalAutopilot, run_together
+from services.vehicle_sim.mavlink_link import PX4_GCS_LOCAL_PORT, LinkSet, UdpMavlink
 from services.vehicle_sim.estimate import StateEstimate
 from services.vehicle_sim.node import CLOCK, EVENT, VehicleNode
 from services.vehicle_sim.offboard import OffboardClient
@@ -50,9 +51,12 @@ def main(ctx) -> int:
         origin = np.array([world.start[0], world.start[1], 0.0])
         if spec == "internal":
             client = OffboardClient(local_port=0, origin_enu=origin, target_system=sysid)
-            autopilots.append(InternalAutopilot(home_enu=origin, local_port=0, remote_port=client.link.local_port,
-                                                params=AutopilotParams(system_id=sysid), quad_params=quad,
-                                                ground=world.ground_at, geo=world.geo))
+            link = UdpMavlink(0, client.link.local_port, sysid, 1)
+            if ctx.args.gcs:  # PX4 SITL's ground-station link too: a fence uploaded there binds the planners
+                link = LinkSet([link, UdpMavlink(PX4_GCS_LOCAL_PORT + vctx.instance, ctx.args.gcs, sysid, 1)])
+            autopilots.append(InternalAutopilot(home_enu=origin, link=link, params=AutopilotParams(system_id=sysid),
+                                                quad_params=quad, ground=world.ground_at, geo=world.geo,
+                                                fence=world.geofence))
         else:
             client = OffboardClient(local_port=int(port) + vctx.instance, origin_enu=origin, target_system=sysid)
         estimate = StateEstimate(dataclasses.replace(noise, seed=instance_seed(noise.seed, vctx.instance)))
@@ -105,10 +109,16 @@ def main(ctx) -> int:
     return 0
 
 
+def _arguments(p) -> None:
+    p.add_argument("--autopilot", default="internal", help="internal (default) or udp:HOST:PORT for PX4 SITL")
+    p.add_argument("--gcs", type=int, metavar="PORT",
+                   help="the internal autopilot's ground-station link, as PX4 SITL's: bound on 127.0.0.1:18570 + "
+                        "instance, sending to 127.0.0.1:PORT (QGroundControl listens on 14550)")
+
+
 def cli(argv=None) -> int:
     return run_service("vehicle_sim", argv, main, __doc__,
-                       lambda p: p.add_argument("--autopilot", default="internal",
-                                                help="internal (default) or udp:HOST:PORT for PX4 SITL"),
+                       _arguments,
                        fleet_main=True, settings_of=service_settings)
 
 

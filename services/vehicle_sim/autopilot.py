@@ -59,10 +59,11 @@ from services.vehicle_sim.mavlink_link import (PX4_LOCAL_PORT, PX4_MAIN, PX4_OFF
                                                yaw_ned_to_enu)
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.legs import Battery, StraightLeg
-from services.vehicle_sim.missions import Fence, MissionStore
+from services.vehicle_sim.missions import MissionStore, fence_from_items, fence_plan
 from services.vehicle_sim.px4_params import (HASH_CHECK, UINT32, ParameterStore, TABLE, decode_value,
                                              encode_value, gradual)
 from services.vehicle_sim.quad import QuadParams, Quadrotor
+from shared.fence import Fence
 from shared.geo import GeoFrame
 from shared.types import Setpoint
 
@@ -111,10 +112,11 @@ class InternalAutopilot:
     def __init__(self, home_enu=(0.0, 0.0, 0.0), quad_params: QuadParams | None = None,
                  params: AutopilotParams | None = None, local_port: int = PX4_LOCAL_PORT,
                  remote_port: int = PX4_OFFBOARD_PORT, px4_params: dict[str, float] | None = None, link=None,
-                 ground=None, geo: GeoFrame | None = None):
+                 ground=None, geo: GeoFrame | None = None, fence: Fence | None = None):
         """`home_enu`: where it boots (the local frame's origin, in the world's ENU); `ground(x, y, z)`: the height
         of the surface under the vehicle (World.ground_at: a roof it lands on), None: flat ground at 0; `geo`:
-        the world's ENU on WGS-84 (World.geo)."""
+        the world's ENU on WGS-84 (World.geo); `fence`: the fence plan it boots with (World.geofence), as if a
+        ground station had uploaded it."""
         self.params = params or AutopilotParams()
         base = quad_params or QuadParams()
         self.px4 = ParameterStore({**{n: getattr(base, n) for n in TABLE if hasattr(base, n)},
@@ -132,6 +134,8 @@ class InternalAutopilot:
         self._yaw_rate: float | None = None  # offboard: the latest setpoint's yaw rate (rad/s, ENU), if any
         self._velocity_only = False  # ... and whether it gave no position (velocity control)
         self.missions = MissionStore()  # the mission, fence and rally plans (missions.py)
+        if fence is not None and not fence.empty:
+            self.missions.plans[mavlink.MAV_MISSION_TYPE_FENCE] = fence_plan(fence, self.geo)
         self._mission_seq = 0  # the current mission item
         self._mission_version = -1  # the plan it belongs to
         self._mission_step: dict | None = None  # how the current item is being flown
@@ -143,6 +147,7 @@ class InternalAutopilot:
         self._breached = False
         self.ground = ground
         self.link = link or UdpMavlink(local_port, remote_port, self.params.system_id, self.params.component_id)
+        self._requester = (0, 0)  # the system and component of the message being handled
         self.armed = False
         self.mode = ("AUTO", "LOITER")  # PX4 boots into hold
         self.time_s = 0.0
@@ -177,7 +182,8 @@ class InternalAutopilot:
     # ---------------------------------------------------------------- commands
 
     def _ack(self, command: int, result: int) -> None:
-        self.link.send(self.link.mav.command_ack_encode(command, result))
+        # addressed to whoever asked, as PX4's acks are (a ground station's link and the companion's apart)
+        self.link.send(self.link.mav.command_ack_encode(command, result, 0, 0, *self._requester))
 
     def _handle_command(self, msg) -> None:
         c = msg.command
@@ -475,6 +481,7 @@ class InternalAutopilot:
     def handle_incoming(self) -> None:
         for msg in self.link.receive():
             kind = msg.get_type()
+            self._requester = (msg.get_srcSystem(), msg.get_srcComponent())
             if kind == "COMMAND_LONG":
                 if msg.target_system in (0, self.params.system_id):
                     self._handle_command(msg)
@@ -697,7 +704,8 @@ class InternalAutopilot:
             return False
         if self._fence is None or self._fence[0] != self.missions.version:
             items = self.missions.plans[mavlink.MAV_MISSION_TYPE_FENCE]
-            self._fence = (self.missions.version, Fence(items, lambda lat, lon: self.geo.to_enu(lat, lon, 0.0)[:2]))
+            to_enu = lambda lat, lon: self.geo.to_enu(lat, lon, 0.0)[:2]  # noqa: E731
+            self._fence = (self.missions.version, fence_from_items(items, to_enu))
         return self._fence[1].allows(float(p[0]), float(p[1]))
 
     def _detect_landing(self) -> None:

@@ -16,6 +16,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 PX4_OFFBOARD_PORT = 14540  # where PX4 SITL sends its onboard-link telemetry
 PX4_LOCAL_PORT = 14580  # where PX4 SITL listens for that link
+PX4_GCS_LOCAL_PORT = 18570  # where PX4 SITL instance 0 listens for its ground-station link (18570 + instance)
+QGC_PORT = 14550  # where PX4 SITL sends that link's telemetry (QGroundControl listens there)
 
 # PX4's main modes (custom_mode bits 16-23) and AUTO sub-modes (bits 24-31)
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
@@ -149,3 +151,48 @@ class MemoryMavlink:
 
     def close(self) -> None:
         self.peer = None
+
+
+class LinkSet:
+    """Several MAVLink links of one autopilot as one (PX4 runs a MAVLink instance per link: the onboard one of
+    the companion, the ground station's). A message with a target (MISSION_*, COMMAND_ACK, PARAM_VALUE of a
+    request) goes to the links its target was heard on; everything else (telemetry, heartbeats) to all."""
+
+    def __init__(self, links: list):
+        self.links = list(links)
+        self.mav = self.links[0].mav  # for encoding only: each link packs with its own sequence
+        self._heard: list[set] = [set() for _ in self.links]
+
+    @property
+    def local_port(self) -> int:
+        return self.links[0].local_port
+
+    @property
+    def bad_packets(self) -> int:
+        return sum(link.bad_packets for link in self.links)
+
+    def send(self, msg) -> None:
+        target = (getattr(msg, "target_system", 0), getattr(msg, "target_component", 0))
+        chosen = [link for link, heard in zip(self.links, self._heard) if target[0] and
+                  any(s == target[0] and (target[1] in (0, c)) for s, c in heard)]
+        for link in chosen or self.links:
+            link.send(msg)
+
+    def receive(self) -> list:
+        out = []
+        for link, heard in zip(self.links, self._heard):
+            for msg in link.receive():
+                heard.add((msg.get_srcSystem(), msg.get_srcComponent()))
+                out.append(msg)
+        return out
+
+    def wait(self, timeout_s: float) -> bool:
+        socks = [getattr(link, "sock", None) for link in self.links]
+        if all(s is not None for s in socks):
+            ready, _, _ = select.select(socks, [], [], max(timeout_s, 0.0))
+            return bool(ready)
+        return any(link.wait(timeout_s if k == 0 else 0.0) for k, link in enumerate(self.links))
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as M
 
+from shared.fence import Area, Fence
+
 RETRY_S = 0.25  # an item not received within this is asked for again
 RETRIES = 20
 TYPES = (M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY)
@@ -117,52 +119,54 @@ class MissionStore:
         return [mav.mission_request_int_encode(*up["target"], len(up["items"]), up["type"])]
 
 
+
 FENCE_POLYGON_IN, FENCE_POLYGON_OUT = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, \
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 FENCE_CIRCLE_IN, FENCE_CIRCLE_OUT = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 
 
-class Fence:
-    """The fence plan's areas in the world's ENU (x, y): polygons (vertex items, param1 = the vertex count) and
-    circles (param1 = radius), each inclusion or exclusion. As PX4's Geofence.cpp: the vehicle is inside when
-    it is in at least one inclusion area (if there is any) and in no exclusion area."""
+def fence_from_items(items, to_enu) -> Fence:
+    """The fence plan's areas (PX4's Geofence.cpp): polygons (one vertex item each, param1 = the vertex count)
+    and circles (param1 = the radius), each position mapped by to_enu(lat_deg, lon_deg) -> (x, y). Items of
+    other commands, and a polygon cut short, are skipped."""
+    areas = []
+    i = 0
+    while i < len(items):
+        it = items[i]
+        if it.command in (FENCE_CIRCLE_IN, FENCE_CIRCLE_OUT):
+            x, y = to_enu(it.x * 1e-7, it.y * 1e-7)
+            if it.params[0] > 0:
+                areas.append(Area(it.command == FENCE_CIRCLE_IN, center=(float(x), float(y)),
+                                  radius_m=float(it.params[0])))
+            i += 1
+        elif it.command in (FENCE_POLYGON_IN, FENCE_POLYGON_OUT):
+            n = max(int(it.params[0]), 1)
+            group = [v for v in items[i:i + n] if v.command == it.command]
+            if len(group) == n and n >= 3:
+                areas.append(Area(it.command == FENCE_POLYGON_IN, polygon=tuple(
+                    tuple(float(c) for c in to_enu(v.x * 1e-7, v.y * 1e-7)) for v in group)))
+            i += max(len(group), 1)
+        else:
+            i += 1
+    return Fence(tuple(areas))
 
-    def __init__(self, items: list[Item], to_enu):
-        self.include: list = []
-        self.exclude: list = []
-        i = 0
-        while i < len(items):
-            it = items[i]
-            xy = to_enu(it.x * 1e-7, it.y * 1e-7)
-            if it.command in (FENCE_CIRCLE_IN, FENCE_CIRCLE_OUT):
-                (self.include if it.command == FENCE_CIRCLE_IN else self.exclude).append(("circle", xy, it.params[0]))
-                i += 1
-            elif it.command in (FENCE_POLYGON_IN, FENCE_POLYGON_OUT):
-                n = max(int(it.params[0]), 1)
-                vertices = [to_enu(v.x * 1e-7, v.y * 1e-7) for v in items[i:i + n]]
-                (self.include if it.command == FENCE_POLYGON_IN else self.exclude).append(("polygon", vertices, 0.0))
-                i += n
-            else:
-                i += 1
 
-    @property
-    def empty(self) -> bool:
-        return not self.include and not self.exclude
+def fence_plan(fence: Fence, geo) -> list[Item]:
+    """A fence (world ENU) as the fence plan's items a ground station uploads: a polygon's vertices one item each
+    (param1 = their count), a circle one item (param1 = its radius), MAV_FRAME_GLOBAL."""
 
-    @staticmethod
-    def _inside(area, x: float, y: float) -> bool:
-        kind, geometry, radius = area
-        if kind == "circle":
-            return (x - geometry[0]) ** 2 + (y - geometry[1]) ** 2 <= radius * radius
-        inside = False
-        n = len(geometry)
-        for k in range(n):  # ray casting
-            (x1, y1), (x2, y2) = geometry[k], geometry[(k + 1) % n]
-            if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
-                inside = not inside
-        return inside
+    def point(x, y):
+        lat, lon, _ = geo.to_global((x, y, 0.0))
+        return int(round(lat * 1e7)), int(round(lon * 1e7))
 
-    def allows(self, x: float, y: float) -> bool:
-        if self.include and not any(self._inside(a, x, y) for a in self.include):
-            return False
-        return not any(self._inside(a, x, y) for a in self.exclude)
+    items: list[Item] = []
+    for a in fence.areas:
+        if a.center is not None:
+            items.append(Item(len(items), M.MAV_FRAME_GLOBAL, FENCE_CIRCLE_IN if a.inclusion else FENCE_CIRCLE_OUT,
+                              1, (a.radius_m, 0.0, 0.0, 0.0), *point(*a.center), 0.0))
+        else:
+            command = FENCE_POLYGON_IN if a.inclusion else FENCE_POLYGON_OUT
+            for x, y in a.polygon:
+                items.append(Item(len(items), M.MAV_FRAME_GLOBAL, command, 1, (float(len(a.polygon)), 0.0, 0.0, 0.0),
+                                  *point(x, y), 0.0))
+    return items

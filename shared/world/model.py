@@ -22,6 +22,7 @@ import jsonschema
 import numpy as np
 
 from shared.errors import WorldError
+from shared.fence import Fence
 from shared.geo import GeoFrame, geo_frame
 
 SHAPES = ("box", "cylinder", "sphere")
@@ -222,6 +223,7 @@ class World:
     floor_m: float = DEFAULT_FLOOR_M  # 3-D flight: the body's centre at least this high, but to take off and land
     ceiling_m: float | None = None  # 3-D flight: the body's top at most this high (None: altitude + 4 m)
     geo: GeoFrame = GeoFrame()  # WGS-84 of the ENU origin (the world's `origin`; PX4 SITL's home without one)
+    geofence: Fence = Fence()  # the fence plan the internal autopilot boots with (the world's `geofence`)
 
     @property
     def top_m(self) -> float:
@@ -401,7 +403,8 @@ def parse_world(doc: Any, source: str = "world") -> World:
                   description=doc.get("description", ""), document=doc,
                   vehicles=tuple(specs) if "vehicles" in doc else (),
                   floor_m=float(doc.get("floor", DEFAULT_FLOOR_M)),
-                  ceiling_m=None if "ceiling" not in doc else float(doc["ceiling"]), geo=geo_frame(doc))
+                  ceiling_m=None if "ceiling" not in doc else float(doc["ceiling"]), geo=geo_frame(doc),
+                  geofence=Fence.from_payload({"areas": doc.get("geofence", [])}))
     if world.ceiling_m is not None and world.top_m <= world.floor_m + 2 * VEHICLE_RADIUS_M:
         raise WorldError("world.ceiling", f"{world.top_m:g} m leaves no room above the floor ({world.floor_m:g} m) "
                                           f"for the vehicle's {2 * VEHICLE_RADIUS_M:g} m body")
@@ -411,6 +414,8 @@ def parse_world(doc: Any, source: str = "world") -> World:
             if not world.contains_xy(getattr(spec, name)):
                 raise WorldError(where, f"{getattr(spec, name).tolist()} lies outside the bounds "
                                         f"{list(doc['bounds']['min'])}..{list(doc['bounds']['max'])}")
+            if not world.geofence.allows(*getattr(spec, name)[:2]):
+                raise WorldError(where, f"{getattr(spec, name).tolist()} lies outside the world's geofence")
     for name in ("start", "goal"):  # two bodies cannot start (or end) in one place
         for i, a in enumerate(specs):
             for b in specs[i + 1:]:

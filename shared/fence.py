@@ -1,0 +1,118 @@
+"""A geofence in the world's ENU: the areas a ground station uploads as the fence plan, and where they allow flight.
+
+As PX4's Geofence.cpp: polygons and circles, each inclusion or exclusion (the plan's MAVLink items:
+services/vehicle_sim/missions.py). A point is inside when it lies in at least one inclusion area (if there is
+any) and in no exclusion area. The fence is 2-D: it holds at every height.
+
+Who uses it: the internal autopilot enforces it (GF_ACTION); vehicle_sim downloads it from the autopilot and
+publishes it on `agpf/<vid>/mission/fence`, where the planners take it as a boundary (`outside_cells`) and the
+setpoint guard refuses a setpoint beyond it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Area:
+    """One fence area: a polygon ((x, y) vertices) or a circle (centre, radius), inclusion or exclusion."""
+
+    inclusion: bool
+    polygon: tuple[tuple[float, float], ...] = ()
+    center: tuple[float, float] | None = None
+    radius_m: float = 0.0
+
+    def contains(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Whether each point (xs[i], ys[i]) lies in the area (any shape of arrays; even-odd rule for polygons)."""
+        if self.center is not None:
+            return (xs - self.center[0]) ** 2 + (ys - self.center[1]) ** 2 <= self.radius_m ** 2
+        inside = np.zeros(np.broadcast(xs, ys).shape, dtype=bool)
+        n = len(self.polygon)
+        for k in range(n):  # ray casting towards +x, one edge at a time
+            (x1, y1), (x2, y2) = self.polygon[k], self.polygon[(k + 1) % n]
+            if y1 == y2:
+                continue
+            crosses = (y1 > ys) != (y2 > ys)
+            inside ^= crosses & (xs < x1 + (ys - y1) * (x2 - x1) / (y2 - y1))
+        return inside
+
+    def payload(self) -> dict:
+        d: dict = {"kind": "inclusion" if self.inclusion else "exclusion"}
+        if self.center is not None:
+            d.update(center=list(self.center), radius_m=self.radius_m)
+        else:
+            d["polygon"] = [list(v) for v in self.polygon]
+        return d
+
+
+@dataclass(frozen=True)
+class Fence:
+    areas: tuple[Area, ...] = ()
+
+    @property
+    def empty(self) -> bool:
+        return not self.areas
+
+    def allows_points(self, xs, ys) -> np.ndarray:
+        """Whether each point may be flown: in an inclusion area (when there is one) and in no exclusion area."""
+        xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+        shape = np.broadcast(xs, ys).shape
+        include = [a for a in self.areas if a.inclusion]
+        ok = np.zeros(shape, dtype=bool) if include else np.ones(shape, dtype=bool)
+        for a in include:
+            ok |= a.contains(xs, ys)
+        for a in self.areas:
+            if not a.inclusion:
+                ok &= ~a.contains(xs, ys)
+        return ok
+
+    def allows(self, x: float, y: float) -> bool:
+        return bool(self.allows_points(np.float64(x), np.float64(y)))
+
+    def outside_cells(self, origin, cell_m: float, shape: tuple[int, int]) -> np.ndarray:
+        """(ny, nx) bool: the cells of a grid (its corner `origin`) that the fence does not allow, judged at
+        each cell's centre and corners (a cell the boundary cuts counts as outside)."""
+        ny, nx = shape
+        xs = origin[0] + np.arange(nx + 1) * cell_m
+        ys = origin[1] + np.arange(ny + 1) * cell_m
+        corners = self.allows_points(xs[None, :], ys[:, None])
+        centres = self.allows_points(xs[None, :-1] + 0.5 * cell_m, ys[:-1, None] + 0.5 * cell_m)
+        ok = centres & corners[:-1, :-1] & corners[1:, :-1] & corners[:-1, 1:] & corners[1:, 1:]
+        return ~ok
+
+    def payload(self, stamp: float, source: str, version: int) -> dict:
+        """The agpf.Fence message (agpf/<vid>/mission/fence)."""
+        return {"stamp": stamp, "seq": 0, "source": source, "version": version,
+                "areas": [a.payload() for a in self.areas]}
+
+    @classmethod
+    def from_payload(cls, msg: dict) -> "Fence":
+        areas = []
+        for a in msg["areas"]:
+            inclusion = a["kind"] == "inclusion"
+            if "center" in a:
+                areas.append(Area(inclusion, center=(float(a["center"][0]), float(a["center"][1])),
+                                  radius_m=float(a["radius_m"])))
+            else:
+                areas.append(Area(inclusion, polygon=tuple((float(x), float(y)) for x, y in a["polygon"])))
+        return cls(tuple(areas))
+
+    def describe(self) -> str:
+        if self.empty:
+            return "no geofence"
+        kinds = [("inclusion " if a.inclusion else "exclusion ") + ("circle" if a.center else "polygon")
+                 for a in self.areas]
+        return ", ".join(kinds)
+
+
+def distance_to_outside(outside: np.ndarray, cell_m: float) -> np.ndarray:
+    """Distance (m) from each cell's centre to the nearest cell the fence does not allow (inf without one)."""
+    from scipy.ndimage import distance_transform_edt
+
+    if not outside.any():
+        return np.full(outside.shape, math.inf)
+    return distance_transform_edt(~outside) * cell_m
