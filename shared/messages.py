@@ -75,13 +75,24 @@ SCHEMAS: dict[str, dict] = {
             "type": "object", "additionalProperties": False, "required": ["id", "position", "velocity"],
             "properties": {"id": {"type": "string"}, "position": VEC3, "velocity": VEC3}}}}, ["obstacles"]),
     "agpf.Goal": _schema("agpf.Goal", "A mission goal (ENU, m)", {"position": VEC23}, ["position"]),
+    "agpf.Fence": _schema("agpf.Fence", "The autopilot's geofence in the world's ENU (m): fly inside an inclusion "
+                          "area (if any) and outside every exclusion area, at any height", {
+        "source": {"type": "string"}, "version": {"type": "integer", "minimum": 0},
+        "areas": {"type": "array", "maxItems": 256, "items": {"oneOf": [
+            {"type": "object", "additionalProperties": False, "required": ["kind", "polygon"], "properties": {
+                "kind": {"enum": ["inclusion", "exclusion"]},
+                "polygon": {"type": "array", "items": VEC2, "minItems": 3, "maxItems": 1024}}},
+            {"type": "object", "additionalProperties": False, "required": ["kind", "center", "radius_m"],
+             "properties": {"kind": {"enum": ["inclusion", "exclusion"]}, "center": VEC2,
+                            "radius_m": {"type": "number", "exclusiveMinimum": 0}}}]}}},
+        ["source", "version", "areas"]),
     "agpf.KnownWorld": _schema("agpf.KnownWorld", "The world the planners use (a world file, docs/design.md §3)", {
         "world": {"type": "object"}}, ["world"]),
     "agpf.GlobalPath": _schema("agpf.GlobalPath", "The AGPF global path and the A* waypoints it follows", {
         "goal": VEC23, "path": ROUTE, "astar": ROUTE, "success": {"type": "boolean"},
         "reason": {"type": "string"}, "length_m": {"type": "number", "minimum": 0},
         "inputs": {"type": "object", "additionalProperties": False,
-                   "properties": {"goal": REF, "state": REF, "observed": REF, "voxels": REF}},
+                   "properties": {"goal": REF, "state": REF, "observed": REF, "voxels": REF, "fence": REF}},
         "settings": SETTINGS, "trigger": {"type": "string"},  # a replan's: why (absent for a goal's first plan)
         "observed_cells": {"type": "integer", "minimum": 0}, "expanded": {"type": "integer", "minimum": 0}},
         ["goal", "path", "success", "reason"]),
@@ -96,7 +107,7 @@ SCHEMAS: dict[str, dict] = {
         "height_m": VEC2,  # a 3-D flight: the setpoint's height at the plan, and the height it climbs or sinks to
         "cycle_ms": {"type": "number", "minimum": 0},
         "inputs": {"type": "object", "additionalProperties": False,
-                   "properties": {**{k: REF for k in ("scan", "tracks", "state", "global")},
+                   "properties": {**{k: REF for k in ("scan", "tracks", "state", "global", "fence")},
                                   "perceived": {"type": "array", "maxItems": 100, "items": REF},
                                   "clouds": {"type": "array", "maxItems": 100, "items": REF},
                                   "peers": {"type": "array", "maxItems": 64, "items": PEER_REF}}},
@@ -194,6 +205,7 @@ KEYS: dict[str, str] = {
     "agpf/sim/truth": "agpf.Truth",
     "agpf/sim/truth/{vid}": "agpf.VehicleState",
     "agpf/{vid}/mission/goal": "agpf.Goal",
+    "agpf/{vid}/mission/fence": "agpf.Fence",
     "agpf/{vid}/world/known": "agpf.KnownWorld",
     "agpf/{vid}/plan/global": "agpf.GlobalPath",
     "agpf/{vid}/plan/local": "agpf.LocalPlan",

@@ -9,13 +9,18 @@ from hypothesis import strategies as st
 from shared.messages import KEYS
 from tests.harness import ROOT
 
-# every key a mission with the planar LiDAR (the default) sends: all but the 3-D LiDAR's cloud and voxel map
-PLANAR_KEYS = [k for k in KEYS if k not in ("agpf/{vid}/sensor/cloud", "agpf/{vid}/world/voxels")]
+# every key a mission with the planar LiDAR (the default) sends: all but the 3-D LiDAR's cloud and voxel map, and
+# the geofence (only an autopilot with a fence plan has one)
+PLANAR_KEYS = [k for k in KEYS if k not in ("agpf/{vid}/sensor/cloud", "agpf/{vid}/world/voxels",
+                                            "agpf/{vid}/mission/fence")]
 
 SAMPLES = {
     "agpf.Clock": {"stamp": 1.5, "seq": 3, "rate": 10.0},
     "agpf.Truth": {"stamp": 0.0, "seq": 0, "obstacles": [{"id": "d1", "position": [1, 2, 3], "velocity": [0, -1, 0]}]},
     "agpf.Goal": {"stamp": 0.0, "seq": 1, "position": [10, 10]},
+    "agpf.Fence": {"stamp": 2.0, "seq": 1, "source": "vehicle_sim", "version": 1, "areas": [
+        {"kind": "inclusion", "polygon": [[0, 0], [20, 0], [20, 12], [0, 12]]},
+        {"kind": "exclusion", "center": [10, 2], "radius_m": 1.5}]},
     "agpf.KnownWorld": {"stamp": 0.0, "seq": 0, "world": {"name": "map1"}},
     "agpf.GlobalPath": {"stamp": 0.1, "seq": 0, "goal": [10, 10], "path": [[0, 0], [10, 10]], "astar": [[0, 0]],
                         "success": True, "reason": "reached", "length_m": 14.1},

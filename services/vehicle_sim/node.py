@@ -8,7 +8,8 @@ link is an interface (`AutopilotLink`): the MAVLink client of offboard.py in
 the service, anything that answers the same in a test.
 
 - Take-off only when the system can fly the vehicle: planner_local's first
-  fresh setpoint (it streams them only once it has a global path).
+  fresh setpoint (it streams them only once it has a global path), and the
+  first download of the autopilot's geofence is over.
 - The planner's setpoints pass the guard (guard.py) and, while the autopilot
   flies them, go on to it as they come; older than STALE_S they are replaced by
   a braking hold (hold.py).
@@ -18,6 +19,9 @@ the service, anything that answers the same in a test.
   autopilot leaves OFFBOARD on its own.
 - Each state names the mission start (`mission_start_s`, world time 0: the
   vehicle at its altitude), so a restarted service knows it too.
+- The autopilot's geofence (downloaded by offboard.FenceSync) goes on mission/fence in the world's ENU, when
+  it changes and every FENCE_REPUBLISH_S after the first one (for late joiners): the planners take it as a
+  boundary, and a planner setpoint beyond it never reaches the autopilot (the guard's last word).
 - vehicle/state is the estimate (estimate.py: the truth plus the `state.*`
   noise of the profile); the truth goes on agpf/sim/truth/<vid>, first, for
   sensor_sim's ray-cast and the mission's evaluation only.
@@ -33,13 +37,17 @@ import numpy as np
 from services.vehicle_sim.estimate import StateEstimate
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
+from services.vehicle_sim.missions import fence_from_items
 from services.vehicle_sim.offboard import MissionSequencer
 from shared import messages as m
+from shared.fence import Fence
 from shared.planning.params import within_landing_tolerance
 from shared.types import Setpoint, VehicleState
 
 log = logging.getLogger("agpf.vehicle_sim")
 STATE, CLOCK, EVENT = "agpf/{vid}/vehicle/state", "agpf/sim/clock", "agpf/{vid}/event"
+FENCE = "agpf/{vid}/mission/fence"
+FENCE_REPUBLISH_S = 2.0
 TRUTH = "agpf/sim/truth/{vid}"  # the vehicle's true state: the simulator's, never a planner input
 STALE_S = 0.3  # ~10 missed setpoints: the vehicle stops within the 0.8 m the last local path was checked for
 HOLD_BRAKE_MPS2 = 3.0  # braking deceleration (PX4's MPC_ACC_HOR default)
@@ -72,7 +80,7 @@ def at_goal(setpoint_mode: str | None, setpoint_position, position) -> bool:
 class VehicleNode:
     # what the node reads (key template -> name, handler) and writes; its shell subscribes and publishes from this
     INPUTS = {"agpf/{vid}/cmd/setpoint": ("setpoint", "on_setpoint"), "agpf/{vid}/event": ("event", "on_event")}
-    OUTPUTS = (TRUTH, STATE, CLOCK, EVENT)
+    OUTPUTS = (TRUTH, STATE, CLOCK, EVENT, FENCE)
 
     def __init__(self, world, link: AutopilotLink, rate: float = 1.0, estimator: StateEstimate | None = None):
         self.world = world
@@ -89,10 +97,15 @@ class VehicleNode:
         self._forwarded = False  # the planner's latest setpoint went out on arrival, since the last tick
         self._phase: str | None = None
         self._last_mode: str | None = None
+        self.fence = Fence()  # the autopilot's, in the world's ENU
+        self._fence_version = 0  # the download it came from (offboard.FenceSync.version)
+        self._fence_next_s: float | None = None  # when to publish it again (None: never published)
 
     def on_setpoint(self, msg: dict) -> str | None:
         """Take a planner setpoint (None) or say why it never reaches the autopilot."""
         why = setpoint_problem(msg, self.t, self.world)
+        if not why and not self.fence.allows(*msg["position"][:2]):
+            why = f"position ({msg['position'][0]:.1f}, {msg['position'][1]:.1f}) outside the geofence"
         if why:
             return why  # the vehicle keeps the last good one, then holds
         self.setpoint, self.setpoint_stamp = m.setpoint_from_payload(msg), float(msg["stamp"])
@@ -110,6 +123,22 @@ class VehicleNode:
                 and not self.seq.land_requested:
             self.seq.land_requested = True
             log.warning("t=%.2f planner_global: %s; landing here", self.t, (msg.get("detail") or {}).get("reason"))
+
+    def _fence_messages(self, t: float) -> list[tuple[str, dict]]:
+        """mission/fence when the downloaded fence changed, and again every FENCE_REPUBLISH_S once there was one."""
+        sync = getattr(self.link, "fence_sync", None)
+        changed = sync is not None and sync.version != self._fence_version
+        if changed:
+            self._fence_version = sync.version
+            geo = self.world.geo
+            self.fence = fence_from_items(sync.items, lambda lat, lon: geo.to_enu(lat, lon, 0.0)[:2])
+            if self.fence.empty and self._fence_next_s is None:
+                return []  # no fence, and none ever: nothing to say
+            log.info("t=%.2f the autopilot's geofence: %s", t, self.fence.describe())
+        if not changed and (self._fence_next_s is None or t + 1e-9 < self._fence_next_s):
+            return []
+        self._fence_next_s = t + FENCE_REPUBLISH_S
+        return [(FENCE, self.fence.payload(t, "vehicle_sim", self._fence_version))]
 
     def _flying_planner(self) -> bool:
         """Whether the autopilot flies planner_local's setpoints now (OFFBOARD, in the FLY phase, no landing)."""
@@ -131,7 +160,9 @@ class VehicleNode:
                 and at_goal(self.setpoint_mode, planner_sp.position, link.position):
             seq.land_requested = True
             log.info("t=%.2f planner_local holds the goal and the vehicle is there: landing", t)
-        if not seq.ready and planner_sp is not None:  # planner_local streams only with a global path
+        sync = getattr(link, "fence_sync", None)
+        if not seq.ready and planner_sp is not None and (sync is None or sync.settled):
+            # planner_local streams only with a global path; and the planners have had the fence, if any
             seq.ready = True
             log.info("t=%.2f planner_local flies a global path: taking off", t)
         if seq.phase == "FLY" and planner_sp is None:
@@ -152,6 +183,7 @@ class VehicleNode:
             out.append((EVENT, {"stamp": t, "source": "vehicle_sim", "kind": "FAILSAFE",
                                 "detail": {"mode": link.mode, "position": link.position.tolist()}}))
         self._last_mode = link.mode
+        out += self._fence_messages(t)
         if seq.phase == "FLY" and self.mission_start is None:
             self.mission_start = t  # world time 0: the vehicle at its altitude (docs/design.md §8)
         if seq.phase != self._phase:

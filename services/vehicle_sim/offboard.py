@@ -7,6 +7,8 @@ the only place NED exists) and sends commands and setpoints.
 for the heartbeat, stream setpoints, switch to OFFBOARD, arm, climb to the
 flight altitude (an offboard takeoff: the setpoint rises from the ground), fly
 the planner's setpoints, land when told. Commands are retried until acked.
+`FenceSync` downloads the autopilot's fence plan as a ground station does, again every few seconds: the
+planners take a fence a ground station uploaded as a boundary (vehicle_sim publishes it).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from services.vehicle_sim.mavlink_link import (PX4_MAIN, PX4_OFFBOARD_PORT, UdpMavlink, enu_to_ned, ned_to_enu,
                                                px4_mode_name, yaw_enu_to_ned, yaw_ned_to_enu)
+from services.vehicle_sim.missions import Item
 from shared.types import Setpoint
 
 IGNORE_ACC = 0b111000000
@@ -47,6 +50,7 @@ class OffboardClient:
         self.acks: dict[int, int] = {}
         self._pending: dict[int, tuple[str, object]] = {}  # command -> (attribute, value) once it is accepted
         self.autopilot_version = None
+        self.fence_sync = FenceSync()
 
     @property
     def connected(self) -> bool:
@@ -79,7 +83,16 @@ class OffboardClient:
                     setattr(self, *effect)
             elif kind == "AUTOPILOT_VERSION":
                 self.autopilot_version = msg
+            elif kind in FenceSync.KINDS:
+                self.fence_sync.on_message(msg, self)
+        if self.connected:
+            self.fence_sync.step(self.time_boot_s, self)
         return len(msgs)
+
+    def ours(self, msg) -> bool:
+        """Whether a targeted message (MISSION_*) is addressed to this client."""
+        return msg.target_system == self.link.mav.srcSystem and \
+            msg.target_component in (0, self.link.mav.srcComponent)
 
     def command(self, command: int, *params: float, effect: tuple[str, object] | None = None) -> None:
         """COMMAND_LONG (up to 7 params); the answer lands in `acks[command]`. `effect`: (attribute, value)
@@ -134,6 +147,80 @@ class OffboardClient:
 
     def close(self) -> None:
         self.link.close()
+
+
+class FenceSync:
+    """The autopilot's fence plan, downloaded as a ground station downloads it (MISSION_REQUEST_LIST of type
+    FENCE -> MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT -> MISSION_ACK): at connection
+    and again every POLL_S of the autopilot's clock, since this dialect's MISSION_CURRENT carries no fence_id
+    to say it changed. A request not answered within RETRY_S is sent again, RETRIES times, then the download
+    starts over at the next poll. `items`: the last whole plan (None before the first); `version` counts its
+    changes."""
+
+    KINDS = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
+    POLL_S = 2.0
+    RETRY_S = 0.5
+    RETRIES = 6
+    TYPE = mavlink.MAV_MISSION_TYPE_FENCE
+
+    def __init__(self):
+        self.items: list[Item] | None = None
+        self.version = 0
+        self._count: int | None = None  # the plan's size, once MISSION_COUNT came (None: asking for it)
+        self._got: list[Item] = []
+        self._busy = False
+        self._next_s = 0.0  # the next poll, or while busy the next retry
+        self._tries = 0
+        self._now = 0.0
+        self.settled = False  # the first download is over (done, or given up: an autopilot without fences)
+
+    def _ask(self, client) -> None:
+        mav, target = client.link.mav, client.target
+        if self._count is None:
+            client.link.send(mav.mission_request_list_encode(*target, self.TYPE))
+        else:
+            client.link.send(mav.mission_request_int_encode(*target, len(self._got), self.TYPE))
+        self._next_s = self._now + self.RETRY_S
+
+    def step(self, now_s: float, client) -> None:
+        self._now = now_s
+        if now_s < self._next_s:
+            return
+        if not self._busy:
+            self._busy, self._count, self._got, self._tries = True, None, [], 0
+        else:
+            self._tries += 1
+            if self._tries > self.RETRIES:
+                self._busy, self._next_s, self.settled = False, now_s + self.POLL_S, True
+                return
+        self._ask(client)
+
+    def on_message(self, msg, client) -> None:
+        if not self._busy or getattr(msg, "mission_type", 0) != self.TYPE or not client.ours(msg):
+            return
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT" and self._count is None:
+            self._count, self._tries = int(msg.count), 0
+            if self._count == 0:
+                return self._finish(client)
+            self._ask(client)
+        elif kind == "MISSION_ITEM_INT" and self._count is not None and msg.seq == len(self._got):
+            self._got.append(Item.from_message(msg))
+            self._tries = 0
+            if len(self._got) == self._count:
+                return self._finish(client)
+            self._ask(client)
+        elif kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
+            # the plan changed under the download (a sequence past its end): start again at once
+            self._busy, self._next_s = False, self._now
+
+    def _finish(self, client) -> None:
+        if self._count:
+            client.link.send(client.link.mav.mission_ack_encode(*client.target, mavlink.MAV_MISSION_ACCEPTED,
+                                                                self.TYPE))
+        if self.items is None or self._got != self.items:
+            self.items, self.version = list(self._got), self.version + 1
+        self._busy, self._next_s, self.settled = False, self._now + self.POLL_S, True
 
 
 # what the companion asks of the autopilot's streams: ATTITUDE at the rate of LOCAL_POSITION_NED (PX4 sends it at
