@@ -303,7 +303,7 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
         settings = _merge(segment[0].msg.get("settings", []), overrides, "planner_local")
         node = LocalNode(world, settings, known)
         known = node.known  # the known map does not depend on the local planner's settings
-        cycles: list[tuple[float, object]] = []
+        cycles: list[tuple[float, object, object]] = []
         events: list[dict] = []
         tracks: list[dict] = []
         scan_key = m.key("agpf/{vid}/sensor/scan", vid)
@@ -336,7 +336,7 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                 continue
             out = node.cycle(rec.msg["stamp"])
             node.map_voxels(rec.msg["stamp"])  # as live, after the cycle: a 3-D flight's next cycles read the map
-            cycles.append((rec.msg["stamp"], node.plan))
+            cycles.append((rec.msg["stamp"], node.plan, node.fence))
             plan = next(payload for key, payload in out if key == PLAN)
             result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  plan, rec.log_ns))
@@ -356,13 +356,13 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
             payload, log_ns = by_input.get(_tracks_of(rec.msg), (None, rec.log_ns))
             result.comparisons.append(Comparison(_suffix(TRACKS), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,
                                                  payload, log_ns))
-        stamps = [t for t, _ in cycles]
+        stamps = [c[0] for c in cycles]
         for rec in (setpoint_segments[n] if n < len(setpoint_segments) else []):
             t = rec.msg["stamp"]
             i = int(np.searchsorted(stamps, t + 1e-12, side="right")) - 1
             payload = None
             if i >= 0:  # as the node makes it, the hold where the vehicle is included (its state at t)
-                payload, _ = safe_setpoint(cycles[i][1], t, world, lambda: state_at(t)["position"])
+                payload, _ = safe_setpoint(cycles[i][1], t, world, lambda: state_at(t)["position"], cycles[i][2])
             result.comparisons.append(Comparison(_suffix(SETPOINT), t, rec.msg.get("seq"), rec.msg, payload,
                                                  rec.log_ns))
         result.segments += 1
@@ -410,6 +410,7 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
     goals = _index(messages, base + "mission/goal")  # (stamp, seq) -> goal
     observed = [r.msg for r in messages if r.key == base + "world/observed"]  # in the order they came
     voxels = [r.msg for r in messages if r.key == base + "world/voxels"]  # a 3-D flight replans on them
+    fences = _index(messages, base + "mission/fence")  # (stamp, seq) -> the autopilot's geofence
     settings = (paths[0].msg if paths else {}).get("settings", [])
     result = ReplayResult("planner_global", settings, overrides)
     nodes: dict[tuple, list] = {}  # settings -> [GlobalNode, observed messages fed, voxel messages fed]
@@ -419,9 +420,9 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
         rec_settings = tuple(_merge(rec.msg.get("settings", settings), overrides, "planner_global"))
         goal_ref, state_ref, observed_ref = inputs.get("goal"), inputs.get("state"), inputs.get("observed")
         trigger = rec.msg.get("trigger")
-        voxels_ref = inputs.get("voxels")
+        voxels_ref, fence_ref = inputs.get("voxels"), inputs.get("fence")
         ident = (rec_settings, _ref_key(goal_ref), _ref_key(state_ref), _ref_key(observed_ref), _ref_key(voxels_ref),
-                 trigger)
+                 _ref_key(fence_ref), trigger)
         if ident not in replayed:
             goal = goals.get(_ref_key(goal_ref)) if goal_ref else None
             state = states.get(_ref_key(state_ref)) if state_ref else None
@@ -443,6 +444,10 @@ def _replay_global(messages, world, vid, overrides) -> ReplayResult:
                         node.on_voxels(voxels[entry[2]])
                         entry[2] += 1
                         result.inputs_used += 1
+                fence = fences.get(_ref_key(fence_ref)) if fence_ref else None
+                if fence is not None:  # the geofence the plan was made within
+                    node.on_fence(fence)
+                    result.inputs_used += 1
                 node.state = state
                 # the clock when the goal came is an input like the others: the answer's stamp is not checked
                 node.t = rec.msg["stamp"]

@@ -15,6 +15,9 @@ A replan's `plan/global` says why (`trigger`) and on which observed map (`inputs
 route at all: a NO_ROUTE event with the reason, the last path kept (planner_local holds still before what
 blocks it), a new try at every change of the observed map, and after no_route_land_s a LAND event: the vehicle
 lands where it holds, as PX4 lands when offboard control ends with no way to return (COM_OBL_RC_ACT = Land).
+
+The autopilot's geofence (`mission/fence`, from vehicle_sim) is a boundary of every plan: a goal outside it is
+rejected (GOAL_REJECTED), and a new or changed fence replans at once (trigger "geofence changed").
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 from services.planner_global.route import RouteMap
 from services.planner_local.node import ref
 from shared.errors import ParameterError
+from shared.fence import Fence
 from shared.planning.params import PlannerParams
 from shared.schedule import Trigger
 from shared.settings import Component, group
@@ -75,7 +79,8 @@ class GlobalNode:
     # subscribes from this (goals through a bounded ring, planned at the planner's pace), `agpf replay` too
     INPUTS = {"agpf/sim/clock": ("clock", "on_clock"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
               "agpf/{vid}/mission/goal": ("goal", "on_new_goal"), "agpf/{vid}/world/observed": ("observed", "on_observed"),
-              "agpf/{vid}/world/voxels": ("voxels", "on_voxels"), "agpf/{vid}/event": ("event", "on_event")}
+              "agpf/{vid}/world/voxels": ("voxels", "on_voxels"), "agpf/{vid}/event": ("event", "on_event"),
+              "agpf/{vid}/mission/fence": ("fence", "on_fence")}
     OUTPUTS = (PATH, WORLD, EVENT)
     # the executor's schedule (runtime/executor.py): on each clock tick a new route when one is due, and once a second
     # of sim time the known world and the latest path again, for late joiners; goals are planned as they come, the
@@ -94,6 +99,9 @@ class GlobalNode:
         self.volume = VolumeMap(world, self.params, volume, self.replan.observed_margin_m,
                                 self.replan.replan_engine) if volume.flies_volume(world) else None
         self._voxels = None  # the last world/voxels message applied
+        self.fence = Fence()  # the autopilot's geofence (mission/fence)
+        self._fence_msg = None  # the last mission/fence message applied
+        self._fence_changed = False  # ... and it changed the map since the last (re)plan
         self.t = 0.0
         self.timeline = Timeline()
         self.state = None
@@ -137,6 +145,21 @@ class GlobalNode:
             self._changed = True
         self._voxels = msg
 
+    def on_fence(self, msg: dict) -> None:
+        """The autopilot's geofence: a boundary of the plans from now on (replanned at once when it changed)."""
+        fence = Fence.from_payload(msg)
+        changed = self.route.set_fence(fence)
+        if self.volume is not None:
+            changed = self.volume.set_fence(fence) or changed
+        if changed or self._fence_msg is None:
+            self._fence_msg = msg  # the message a plan names: the first of the fence it was planned with
+        self.fence = fence
+        self._fence_changed = self._fence_changed or changed
+
+    def _inputs(self, **refs) -> dict:
+        """A plan's `inputs`, with the fence's message when there is one."""
+        return {**refs, "fence": ref(self._fence_msg)} if self._fence_msg is not None else refs
+
     def _goal_of(self, msg: dict) -> np.ndarray:
         """A goal's position as planned: (x, y) in the plane; in 3-D flight (x, y, z), z the altitude when the
         goal names none."""
@@ -176,8 +199,10 @@ class GlobalNode:
     def on_goal(self, msg: dict) -> list[tuple[str, dict]]:
         """Plan from the vehicle's latest position (the world's start before any state) to the goal."""
         goal = self._goal_of(msg)
-        inputs = {"goal": ref(msg), "state": ref(self.state)}
+        inputs = self._inputs(goal=ref(msg), state=ref(self.state))
         why = "outside the map" if not self.world.contains_xy(goal) else None
+        if why is None and not self.fence.allows(goal[0], goal[1]):
+            why = "outside the geofence"
         if why is None and len(goal) == 3 and goal[2] > self.world.top_m - VEHICLE_RADIUS_M:
             why = (f"its height {goal[2]:g} m is above the flight's ceiling ({self.world.top_m:g} m) less the "
                    f"body ({VEHICLE_RADIUS_M:g} m)")
@@ -186,8 +211,9 @@ class GlobalNode:
                              "detail": {"goal": goal.tolist(), "why": why, "inputs": inputs}})]
         self.goal_msg = msg
         self._no_route_since, self._landing_asked, self._blocked = None, False, None
-        if self.route.count or (self.volume is not None and self.volume.count):
-            return self.replan_now("new goal")  # what the vehicle found counts for a new goal too
+        self._fence_changed = False
+        if self.route.count or (self.volume is not None and self.volume.count) or not self.fence.empty:
+            return self.replan_now("new goal")  # what the vehicle found (and the fence) counts for a new goal too
         result = plan("agpf", self.known, self._here(), goal, self.params) if self.volume is None \
             else self.volume.plan(self._here(), goal)
         self._planned_t = self.t
@@ -217,7 +243,9 @@ class GlobalNode:
             out.append((EVENT, {"stamp": self.t, "source": "planner_global", "kind": "LAND", "detail": {
                 "reason": f"no route to the goal for {R.no_route_land_s:g} s"}}))
         why = None
-        if self._blocked is not None:
+        if self._fence_changed:
+            why = "geofence changed"
+        elif self._blocked is not None:
             why = f"route blocked: {self._blocked.get('reason', '')}"
         elif self._changed and self.t - self._tried_t >= R.retry_s:
             here = self._here()
@@ -235,10 +263,11 @@ class GlobalNode:
         """Plan the route again from where the vehicle is, on the known and observed map; `why` is the trigger
         (`agpf replay` calls it with the recorded one)."""
         self._blocked, self._changed, self._tried_t = None, False, self.t
+        self._fence_changed = False
         goal = self._goal_of(self.goal_msg)
         here = self._here()
         result = self._plan(here, goal)
-        inputs = {"goal": ref(self.goal_msg), "state": ref(self.state), "observed": ref(self._observed)}
+        inputs = self._inputs(goal=ref(self.goal_msg), state=ref(self.state), observed=ref(self._observed))
         if self.volume is not None:
             inputs["voxels"] = ref(self._voxels)
         if not result.success:
@@ -255,7 +284,7 @@ class GlobalNode:
                 out.append((PATH, self.latest_path))
             return out
         self._no_route_since, self._landing_asked = None, False
-        if why == "periodic":
+        if why == "periodic" and self.latest_path is not None:
             old = np.asarray(self.latest_path["path"], dtype=float)[:, :len(here)]
             k = int(np.argmin(np.linalg.norm(old - here, axis=1)))
             rest = path_length(old[k:]) + float(np.linalg.norm(old[k] - here))

@@ -4,7 +4,8 @@
 inflated by the known map's protective zone like a known obstacle, and one D* Lite search (dstar_lite.py) per
 goal, repaired on every change of the map and every move of the vehicle instead of redone. A plan is AGPF's
 (paper section 3.1): the rollout attracted to the D* Lite waypoints, repelled by the known obstacles, its
-collision check on the known and observed cells.
+collision check on the known and observed cells. A geofence (`set_fence`: the cells it does not allow) is a
+boundary like an obstacle: its cells are never entered and its protective zone reaches as an observed one's.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import math
 import numpy as np
 
 from shared.errors import NoPath
+from shared.fence import Fence, distance_to_outside
 from shared.planning.astar import astar
 from shared.planning.dstar_lite import DStarLite
 from shared.planning.planners import KnownMap, Result, clearing_disc, search_mask, step_budget
@@ -39,6 +41,8 @@ class RouteMap:
         self._disc = (xx * xx + yy * yy < r * r).astype(np.uint16)
         self._n = n
         self._goal = None  # (goal cell, its base mask, its D* Lite, its zone: cells an observed zone leaves free)
+        self.fence_out = np.zeros(g.shape, dtype=bool)  # cells the geofence does not allow
+        self._fence_zone = np.zeros(g.shape, dtype=bool)  # ... and those within reach_m of one
         self.expanded = 0  # by the last plan's search
 
     @property
@@ -78,10 +82,22 @@ class RouteMap:
             self._repair(touched)
         return len(touched)
 
+    def set_fence(self, fence: Fence) -> bool:
+        """The geofence as a boundary; returns whether the cells it leaves out changed (the search starts over)."""
+        g = self.known.grid
+        out = fence.outside_cells(g.origin, g.cell_m, g.shape) if not fence.empty else np.zeros(g.shape, dtype=bool)
+        if np.array_equal(out, self.fence_out):
+            return False
+        self.fence_out = out
+        self._fence_zone = distance_to_outside(out, g.cell_m) <= self.reach_m
+        self._goal = None
+        return True
+
     def _mask_window(self, x0, x1, y0, y1) -> np.ndarray:
         _, base, _, zone = self._goal
         w = np.s_[y0:y1, x0:x1]
-        return base[w] | ((self._cover[w] > 0) & ~(zone[w] & ~self.on[w]))
+        return base[w] | ((self._cover[w] > 0) & ~(zone[w] & ~self.on[w])) | \
+            (self._fence_zone[w] & ~(zone[w] & ~self.fence_out[w]))
 
     def _repair(self, windows) -> None:
         """The goal's D* Lite told of the cells whose blocked value the change may have changed."""
@@ -100,7 +116,7 @@ class RouteMap:
         return self._mask_window(0, nx, 0, ny)
 
     def occupied(self) -> np.ndarray:
-        return self.known.grid.occupied | self.on
+        return self.known.grid.occupied | self.on | self.fence_out
 
     def crosses(self, path_xy: np.ndarray, from_xy=None, skip_m: float = 0.0) -> bool:
         """Whether an observed obstacle's protective zone covers the path (ahead of the point nearest `from_xy`,
@@ -158,6 +174,8 @@ class RouteMap:
         gx, gy = goal_cell
         if self.on[gy, gx]:
             raise NoPath("the goal lies in an observed obstacle")
+        if self.fence_out[gy, gx]:
+            raise NoPath("the goal lies outside the geofence")
         blocked = self.blocked()
         s = self._start_cell(blocked, start_xy)
         if self.engine == "astar":

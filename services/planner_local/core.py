@@ -29,7 +29,7 @@ import numpy as np
 from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
 from services.planner_local.envelope import SpeedEnvelope, delay_s, speed_scaled, v_stop
 from services.planner_local.hold import NO_WAY_BACK, NO_WAY_PAST, PATH_BLOCKED, Hold
-from services.planner_local.local_grid import KnownLayers, LocalGrid, build_local_grid
+from services.planner_local.local_grid import FenceLayers, KnownLayers, LocalGrid, build_local_grid
 from services.planner_local.memory import ObstacleMemory, off_moving_tracks
 from services.planner_local.observed import ObservedMap
 from services.planner_local.params import MODES, PLANNERS, Case, LocalParams, Mode, Scenario
@@ -73,6 +73,7 @@ class _LocalPlannerBase:
         self.profile: HeightProfile | None = None  # the 3-D global path's heights (None: the plane's altitude)
         self._z_ref = self.altitude_m  # this cycle's setpoint height (3-D flight)
         self._slice = None  # the known layers' key (3-D flight: those of the heights flown)
+        self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
     def global_wps(self) -> np.ndarray | None:
@@ -170,7 +171,7 @@ class _LocalPlannerBase:
         P = self.params
         self._obstacles = points if envelope_points is None else envelope_points
         self.last_grid = build_local_grid(self.known, xy, points, P.map_size_m, P.lidar_range_m, P.inflate_m,
-                                          P.danger_m, self.bounds_min, self.bounds_max)
+                                          P.danger_m, self.bounds_min, self.bounds_max, self.fence)
         return self.last_grid
 
     def _finish(self, inputs: PlannerInputs, d: Decision, u_here: float | None = None) -> LocalPlan:

@@ -118,9 +118,29 @@ def stamp_discs(mask, cells, radius_cells):
                     mask[y, x] = True
 
 
+@dataclass(frozen=True)
+class FenceLayers:
+    """A geofence on the known map's lattice, as an obstacle's cells would be: `blocked` within inflate_m of a
+    cell it does not allow, `danger` within danger_m."""
+
+    blocked: np.ndarray
+    danger: np.ndarray
+
+    @classmethod
+    def build(cls, fence, grid: Grid, inflate_m: float, danger_m: float) -> "FenceLayers | None":
+        from shared.fence import distance_to_outside
+
+        if fence.empty:
+            return None
+        dist = distance_to_outside(fence.outside_cells(grid.origin, grid.cell_m, grid.shape), grid.cell_m)
+        return cls(dist <= inflate_m, dist <= danger_m)
+
+
 def build_local_grid(known: KnownLayers, center_xy, hits_xy: np.ndarray, size_m: float, observed_radius_m: float,
-                     inflate_m: float, danger_m: float, bounds_min, bounds_max) -> LocalGrid:
-    """The local grid around `center_xy` with the LiDAR returns `hits_xy` (world frame)."""
+                     inflate_m: float, danger_m: float, bounds_min, bounds_max,
+                     fence: FenceLayers | None = None) -> LocalGrid:
+    """The local grid around `center_xy` with the LiDAR returns `hits_xy` (world frame); a geofence's layers
+    block and endanger as the world's bounds do."""
     g = known.grid
     cell = g.cell_m
     n = int(math.ceil(size_m / cell - 1e-9))
@@ -140,6 +160,9 @@ def build_local_grid(known: KnownLayers, center_xy, hits_xy: np.ndarray, size_m:
     outside = out_y[:, None] | out_x[None, :]
     blocked |= outside
     danger |= outside
+    if fence is not None:
+        blocked |= _window(fence.blocked, ix0, iy0, n, False)
+        danger |= _window(fence.danger, ix0, iy0, n, False)
     if len(hits_xy):
         cells = np.floor((hits_xy - origin) / cell).astype(np.int64)
         keep = np.all((cells >= 0) & (cells < n), axis=1)

@@ -39,7 +39,9 @@ from services.planner_local.hold import WAY_BLOCKED
 from services.planner_local.params import LOCAL, flown_params
 from services.planner_local.perception import PERCEPTION, Perception, PerceptionResult
 from services.planner_local.vertical import Vertical
+from services.planner_local.local_grid import FenceLayers
 from shared import messages as m
+from shared.fence import Fence
 from shared.fleet import FLEET, PEER_MAX_AGE_S, Peers, peer_tracks
 from shared.lidar import LIDAR
 from shared.schedule import Trigger
@@ -88,14 +90,16 @@ def global_path_id(msg: dict) -> tuple:
     return tuple(msg["goal"]), len(msg["path"]), tuple(msg["path"][0]), msg.get("length_m")
 
 
-def safe_setpoint(plan, t: float, world, here) -> tuple[dict, bool]:
+def safe_setpoint(plan, t: float, world, here, fence: Fence | None = None) -> tuple[dict, bool]:
     """The plan's setpoint at t, and whether it was replaced: a hold where the vehicle is (`here()`: its newest
-    state's position at t) should it ever be non-finite or off the map. `agpf replay` computes it the same."""
+    state's position at t) should it ever be non-finite, off the map or beyond the geofence. `agpf replay`
+    computes it the same."""
     sp = plan.setpoint_at(t)
     p = np.asarray(sp.position, dtype=float)
     parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
     lo, hi = world.bounds_min, world.bounds_max
-    if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]:
+    if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] \
+            and (fence is None or fence.allows(p[0], p[1])):
         return m.setpoint_payload(t, 0, sp, plan.mode), False
     position = np.array(here(), dtype=float)
     position[:2] = np.clip(position[:2], lo, hi)
@@ -106,7 +110,8 @@ class LocalNode:
     # what the node reads (key template -> its name in plan/local's `inputs`, its handler) and writes: the service
     # shell subscribes from this, `agpf replay` feeds and republishes from it; nothing restates it
     INPUTS = {"agpf/{vid}/sensor/scan": ("scan", "on_scan"), "agpf/{vid}/vehicle/state": ("state", "on_state"),
-              "agpf/{vid}/plan/global": ("global", "on_global"), "agpf/{vid}/sensor/cloud": ("cloud", "on_cloud")}
+              "agpf/{vid}/plan/global": ("global", "on_global"), "agpf/{vid}/sensor/cloud": ("cloud", "on_cloud"),
+              "agpf/{vid}/mission/fence": ("fence", "on_fence")}
     OUTPUTS = (TRACKS, PLAN, OBSERVED, VOXELS, SETPOINT, EVENT)
     # the executor's schedule (runtime/executor.py): each vehicle state is a tick of the sim clock (vehicle_sim sends
     # one per clock tick): acting on the state itself, not on agpf/sim/clock, means the cycle of t always holds the
@@ -153,6 +158,8 @@ class LocalNode:
         self._perceived_msg: dict | None = None
         self.perception_ms: list[float] = []  # the cost of each scan's perception (wall ms)
         self._perceived_now: list[dict] = []  # the scans perception took in this cycle (plan/local's inputs)
+        self.fence = Fence()  # the autopilot's geofence (mission/fence)
+        self._fence_msg: dict | None = None  # the message of the fence in force, as plan/local's inputs name it
         self.period = 1.0 / self.rate_hz
         self.phase_s = phase * self.period
         wished, allowed = self.core.requested.cruise_mps, self.core.params.cruise_mps
@@ -248,6 +255,17 @@ class LocalNode:
         if self.share_states:
             self.peers.add(vid, msg)
 
+    def on_fence(self, msg: dict) -> None:
+        """The autopilot's geofence (mission/fence): a boundary of the local grid, as the world's bounds are, and
+        of the setpoints (one beyond it is replaced by a hold)."""
+        fence = Fence.from_payload(msg)
+        if fence != self.fence:
+            self.fence, self._fence_msg = fence, msg
+            P = self.core.params
+            self.core.fence = FenceLayers.build(fence, self.known.grid, P.inflate_m, P.danger_m)
+        elif self._fence_msg is None:
+            self._fence_msg = msg
+
     def on_global(self, msg: dict) -> bool:
         """Take a new global path (True), ignore a republished or failed one (False)."""
         if not msg["success"] or len(msg["path"]) < 2 or global_path_id(msg) == self._path_id:
@@ -271,6 +289,8 @@ class LocalNode:
             refs["clouds"] = [ref(msg) for msg in self._clouds_now]
         if self._peers_used:  # a fleet's cycle names the other vehicles' states it used
             refs["peers"] = [{"vid": vid, **ref(msg)} for vid, msg in self._peers_used.items()]
+        if self._fence_msg is not None:  # the geofence's message (the first of the fence in force)
+            refs["fence"] = ref(self._fence_msg)
         return refs
 
     @staticmethod
@@ -300,7 +320,7 @@ class LocalNode:
     def _safe_setpoint(self, t: float) -> dict:
         """The plan's setpoint at t (`safe_setpoint`); counted when it had to be replaced by a hold."""
         payload, held = safe_setpoint(self.plan, t, self.world,
-                                      lambda: self._newest(self._states, t, strict=False)[0]["position"])
+                                      lambda: self._newest(self._states, t, strict=False)[0]["position"], self.fence)
         self.unsafe_setpoints += held
         return payload
 

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation, distance_transform_edt
 
 from shared.errors import NoPath, ParameterError
+from shared.fence import distance_to_outside
 from shared.planning.astar3d import Workspace3d, astar3d, corridor_astar3d
 from shared.planning.dstar_lite import DStarLite
 from shared.planning.grid3d import VoxelGrid, voxelize
@@ -82,6 +83,8 @@ class VolumeMap:
         # a voxel of a known obstacle's surface may fall a voxel outside its own: the known map's too
         self._near_known = binary_dilation(g.occupied, np.ones((3, 3, 3), dtype=bool)) if g.occupied.any() \
             else np.zeros(g.shape, dtype=bool)
+        self.fence_out = np.zeros(g.shape[1:], dtype=bool)  # (ny, nx) columns the geofence does not allow
+        self._fence_zone = np.zeros(g.shape[1:], dtype=bool)  # ... and those within reach_m of one
         self._workspace, self._coarse_workspace = Workspace3d(), Workspace3d()
         self._dstar: tuple | None = None  # (goal voxel, its D* Lite)
         self._guided_goal = None  # the goal voxel whose first plan was the guided A*
@@ -138,6 +141,19 @@ class VolumeMap:
             else np.zeros(tuple(b - a for a, b in zip(inner_lo, inner_hi)), dtype=bool)
         self._observed_zone[tuple(slice(a, b) for a, b in zip(inner_lo, inner_hi))] = zone
 
+    def set_fence(self, fence) -> bool:
+        """The geofence (shared.fence.Fence) as a boundary at every height: its columns are never entered, their
+        protective zone reaches as an observed voxel's; returns whether it changed (the search starts over)."""
+        g = self.known
+        shape = g.shape[1:]
+        out = fence.outside_cells(g.origin[:2], g.cell_m, shape) if not fence.empty else np.zeros(shape, dtype=bool)
+        if np.array_equal(out, self.fence_out):
+            return False
+        self.fence_out = out
+        self._fence_zone = distance_to_outside(out, g.cell_m) <= self.reach_m
+        self._dstar, self._guided_goal = None, None
+        return True
+
     def _zone(self) -> np.ndarray:
         """Where an observed voxel's protective zone reaches (its centre within reach_m of an observed voxel's)."""
         return self._observed_zone
@@ -146,6 +162,8 @@ class VolumeMap:
         """Where the vehicle's centre may not be: the known zone, the observed one, below the floor, above the
         ceiling."""
         out = self.known.inflated | self._zone()
+        if self._fence_zone.any():
+            out |= self._fence_zone[None, :, :]
         out[self._out_of_band] = True
         return out
 
@@ -166,7 +184,9 @@ class VolumeMap:
         """The voxel of p, its protective zone cleared (never an obstacle): the vehicle may stand in a zone."""
         g = self.known
         v = tuple(int(c) for c in np.clip(g.voxel_of(p), 0, np.array(g.shape[::-1]) - 1))
-        solid = g.occupied | self.observed
+        if self.fence_out[v[1], v[0]]:
+            raise NoPath(f"the {name} ({', '.join(f'{c:.2f}' for c in p)}) lies outside the geofence")
+        solid = g.occupied | self.observed | self.fence_out[None, :, :]
         if solid[v[2], v[1], v[0]]:
             raise NoPath(f"the {name} ({', '.join(f'{c:.2f}' for c in p)}) lies in an obstacle")
         n = int(math.ceil(self.params.inflate_m / g.cell_m)) + 1
@@ -208,9 +228,12 @@ class VolumeMap:
         wps = self.known.centres(cells)
         wps[0] = start
         P = self.params
-        grid = VoxelGrid(self.known.origin, self.known.cell_m, self.known.occupied | self.observed,
-                         self.known.inflated, self.known.inflate_m)
-        cloud = surface_cloud(grid, P.d_O, P.cloud_spacing_m)
+        solid = self.known.occupied | self.observed
+        cloud = surface_cloud(VoxelGrid(self.known.origin, self.known.cell_m, solid, self.known.inflated,
+                                        self.known.inflate_m), P.d_O, P.cloud_spacing_m)
+        # the geofence stops the rollout like an obstacle, but does not repel (as the 2-D route's observed cells)
+        grid = VoxelGrid(self.known.origin, self.known.cell_m, solid | self.fence_out[None, :, :] if
+                         self.fence_out.any() else solid, self.known.inflated, self.known.inflate_m)
         path, reason = rollout3d(start, goal, wps, cloud, grid, P, step_budget(P, path_length(wps)))
         if reason != "reached":
             # [decision] unlike the 2-D plan, a rollout that stalls (on the voxels' steps) leaves the A* waypoints

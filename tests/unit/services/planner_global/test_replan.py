@@ -94,3 +94,61 @@ def test_a_periodic_replan_keeps_a_route_as_good():
     assert node.replan_if_due() == []  # not on the route, and not yet time
     node.on_clock({"stamp": 6.0})
     assert node.replan_if_due() == [] and node.latest_path is first
+
+
+def fence_msg(areas, stamp=1.0, seq=0):
+    return {"stamp": stamp, "seq": seq, "source": "vehicle_sim", "version": seq + 1, "areas": areas}
+
+
+SOUTH_CLOSED = [{"kind": "inclusion", "polygon": [[0.5, 0.5], [19.5, 0.5], [19.5, 11.5], [0.5, 11.5]]},
+                {"kind": "exclusion", "polygon": [[9, 0], [11, 0], [11, 3.2], [9, 3.2]]}]
+
+
+def test_a_geofence_that_closes_the_route_replans_at_once_and_the_route_keeps_out_of_it():
+    world = load_world("gate")
+    node, first = started(world)
+    assert y_at_the_block(first) < 3.0  # without a fence: the south corridor
+    node.on_clock({"stamp": 1.0})
+    node.on_fence(fence_msg(SOUTH_CLOSED))
+    (key, path), = node.replan_if_due()
+    assert path["success"] and path["trigger"] == "geofence changed"
+    assert path["inputs"]["fence"] == {"stamp": 1.0, "seq": 0}
+    assert y_at_the_block(path) > 9.0  # the north corridor
+    p = np.asarray(path["path"])
+    assert p[:, 0].min() >= 0.5 + 0.5 and p[:, 1].max() <= 11.5 - 0.5  # the protective zone inside the fence too
+    node.on_clock({"stamp": 3.0})
+    node.on_fence(fence_msg(SOUTH_CLOSED, stamp=3.0, seq=1))  # republished, the same: no replan
+    assert node.replan_if_due() == []
+
+
+def test_a_goal_outside_the_geofence_is_rejected_and_a_goal_inside_is_planned_within_it():
+    world = load_world("gate")
+    node = GlobalNode(world)
+    node.on_clock({"stamp": 0.5})
+    node.on_state({"stamp": 0.5, "seq": 1, "position": list(world.start), "velocity": [0, 0, 0]})
+    node.on_fence(fence_msg(SOUTH_CLOSED, stamp=0.4))
+    (key, event), = node.on_goal({"stamp": 0.0, "seq": 0, "position": [10.0, 1.5]})
+    assert key == EVENT and event["kind"] == "GOAL_REJECTED" and event["detail"]["why"] == "outside the geofence"
+    (key, path), = node.on_goal({"stamp": 0.0, "seq": 1, "position": list(world.goal[:2])})
+    assert key == PATH and path["success"] and y_at_the_block(path) > 9.0  # the first plan knows the fence
+
+
+def test_a_3d_flight_keeps_out_of_the_geofence_at_every_height():
+    from shared.fence import Fence
+    from shared.planning.params import PlannerParams
+    from shared.planning.volume import VolumeMap, VolumeParams
+
+    world = load_world("lowwall")
+    vol = VolumeMap(world, PlannerParams(), VolumeParams())
+    start = np.array([world.start[0], world.start[1], world.altitude_m])
+    free = vol.plan(start, world.goal)
+    assert free.success
+    mid = free.path[len(free.path) // 2]
+    # an exclusion disc round the free route's middle: the route goes round it, never over it
+    fence = Fence.from_payload(fence_msg([{"kind": "exclusion", "center": [float(mid[0]), float(mid[1])],
+                                           "radius_m": 1.5}]))
+    assert vol.set_fence(fence)
+    fenced = vol.plan(start, world.goal)
+    assert fenced.success
+    d = np.hypot(fenced.path[:, 0] - mid[0], fenced.path[:, 1] - mid[1])
+    assert d.min() > 1.5 + 0.3, d.min()

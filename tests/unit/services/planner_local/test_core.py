@@ -129,3 +129,27 @@ def test_hold_brakes_to_a_stop_along_the_last_path():
     assert held.setpoint_at(1.05).acceleration[0] < -0.5  # ... it brakes, and says so to the controller
     end = held.setpoint_at(10.0)
     assert np.allclose(end.velocity, 0.0, atol=1e-9) and np.allclose(end.position[:2], stop)
+
+
+def test_an_avoidance_keeps_out_of_the_geofence_and_goes_round_the_other_side():
+    """The local grid takes a geofence as it takes the world's bounds: an unknown obstacle on the path is passed on
+    the side the fence leaves open, its zone kept."""
+    from services.planner_local.local_grid import FenceLayers
+    from shared.fence import Area, Fence
+
+    doc = {"name": "t", "bounds": {"min": [-1, -1], "max": [11, 5]}, "altitude": 3, "start": [0, 2, 3],
+           "goal": [10, 2, 3], "obstacles": [{"id": "u", "shape": "cylinder", "center": [3, 2, 3], "radius": 0.4,
+                                              "height": 6, "known": False}]}
+    world, lp = _planner_on(doc)
+    p = lp.step(_inputs(world, 0.0, (0.0, 2.0), (1.0, 0.0)))
+    side = np.sign(p.local_astar[:, 1].mean() - 2.0)  # the side it takes without a fence
+    assert p.mode == "AVOID_STATIC" and side != 0
+    edge = 2.0 + side * 0.45  # a fence shutting that side, its edge just past the obstacle's (r 0.4)
+    fence = Fence((Area(False, polygon=((2.0, edge), (4.5, edge), (4.5, edge + side * 4), (2.0, edge + side * 4))),))
+    world, lp = _planner_on(doc)
+    P = lp.params
+    lp.fence = FenceLayers.build(fence, lp.known.grid, P.inflate_m, P.danger_m)
+    p = lp.step(_inputs(world, 0.0, (0.0, 2.0), (1.0, 0.0)))
+    assert p.mode == "AVOID_STATIC" and np.sign(p.local_astar[:, 1].mean() - 2.0) == -side
+    inside = fence.allows_points(p.local_path[:, 0], p.local_path[:, 1])
+    assert inside.all()
