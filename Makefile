@@ -28,7 +28,7 @@ demo: setup
 	$(BIN)/agpf up --scenario map3 --record $(DEMO_OUT)/mission_map3.mcap > $(DEMO_OUT)/mission_map3.json
 	$(BIN)/agpf plot $(DEMO_OUT)/mission_map3.mcap --out $(DEMO_OUT)/mission_map3.png > /dev/null
 	$(BIN)/agpf report --out $(DEMO_OUT) > /dev/null
-	for w in map3 map4 dyn1 dyn2 gate rooftop; do \
+	for w in map3 map4 dyn1 dyn2 gate fenced rooftop; do \
 	  $(BIN)/agpf sim --world $$w --plot $(DEMO_OUT)/sim_$$w.png --out $(DEMO_OUT)/sim_$$w.json > /dev/null || exit 1; \
 	done
 	$(BIN)/agpf sim --world dyn1 --planner apf --plot $(DEMO_OUT)/sim_dyn1_apf.png > /dev/null || true  # APF collides, as in the paper

@@ -36,12 +36,25 @@ def draw_map(ax, known, *, inflation: bool = True) -> None:
             dz = known.world.altitude_m - c[2]
             r = o.radius if o.shape == "cylinder" else math.sqrt(max(o.radius**2 - dz**2, 0.0))
             ax.add_patch(Circle(c[:2], r, color="0.35"))
+    draw_fence(ax, known.world.geofence)
     b0, b1 = known.world.bounds_min, known.world.bounds_max
     ax.set_xlim(b0[0], b1[0])
     ax.set_ylim(b0[1], b1[1])
     ax.set_aspect("equal")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
+
+
+def draw_fence(ax, fence) -> None:
+    """A geofence's areas: inclusion outlined dashed, exclusion hatched, in red."""
+    first = True
+    for a in fence.areas:
+        style = dict(fill=False, ec="#d62728", lw=1.2, ls="--" if a.inclusion else "-",
+                     hatch=None if a.inclusion else "//", label="geofence" if first else None)
+        patch = Circle(a.center, a.radius_m, **style) if a.center is not None else \
+            Polygon(np.array(a.polygon), closed=True, **style)
+        ax.add_patch(patch)
+        first = False
 
 
 def draw_path(ax, result, label: str | None = None, color: str | None = None) -> None:
@@ -208,6 +221,7 @@ def plot_sim(world, run, path: Path) -> None:
         ax.add_patch(_section_patch(o, alt, o.center, color="0.35" if o.known else "#e45756",
                                     alpha=1.0 if o.known else 0.85, hatch="////" if o.id in hidden else None,
                                     ec="k" if o.id in hidden else None, lw=0.3))
+    draw_fence(ax, world.geofence)
     traj = run.trajectory
     t_end = traj[-1, 0] if len(traj) else 0.0
     for o in world.obstacles:
