@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+MAX_VERTICES = 2048  # in all of a fence's polygons: what a planner takes (a map's cells x these, once per change)
+
 
 @dataclass(frozen=True)
 class Area:
@@ -39,6 +41,24 @@ class Area:
             crosses = (y1 > ys) != (y2 > ys)
             inside ^= crosses & (xs < x1 + (ys - y1) * (x2 - x1) / (y2 - y1))
         return inside
+
+    def contains_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """contains() on the lattice xs (nx,) by ys (ny,) -> (ny, nx), a polygon by scanlines: each row's edge
+        crossings sorted once, then counted right of every x (O(rows x edges log edges + cells))."""
+        if self.center is not None or len(self.polygon) == 0:
+            return self.contains(xs[None, :], ys[:, None])
+        v = np.asarray(self.polygon, dtype=float)
+        x1, y1 = v[:, 0], v[:, 1]
+        x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+        spans = (y1[None, :] > ys[:, None]) != (y2[None, :] > ys[:, None])  # (ny, E)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1[None, :] + (ys[:, None] - y1[None, :]) * ((x2 - x1) / (y2 - y1))[None, :]
+        xc = np.sort(np.where(spans, xc, np.inf), axis=1)
+        n = spans.sum(axis=1)
+        out = np.empty((len(ys), len(xs)), dtype=bool)
+        for row in range(len(ys)):  # crossings right of x: odd = inside (x < crossing, as contains())
+            out[row] = (n[row] - np.searchsorted(xc[row, :n[row]], xs, side="right")) % 2 == 1
+        return out
 
     def payload(self) -> dict:
         d: dict = {"kind": "inclusion" if self.inclusion else "exclusion"}
@@ -70,6 +90,17 @@ class Fence:
                 ok &= ~a.contains(xs, ys)
         return ok
 
+    def _allows_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """allows_points on the lattice xs (nx,) by ys (ny,) -> (ny, nx)."""
+        include = [a for a in self.areas if a.inclusion]
+        ok = np.zeros((len(ys), len(xs)), dtype=bool) if include else np.ones((len(ys), len(xs)), dtype=bool)
+        for a in include:
+            ok |= a.contains_grid(xs, ys)
+        for a in self.areas:
+            if not a.inclusion:
+                ok &= ~a.contains_grid(xs, ys)
+        return ok
+
     def allows(self, x: float, y: float) -> bool:
         return bool(self.allows_points(np.float64(x), np.float64(y)))
 
@@ -79,8 +110,8 @@ class Fence:
         ny, nx = shape
         xs = origin[0] + np.arange(nx + 1) * cell_m
         ys = origin[1] + np.arange(ny + 1) * cell_m
-        corners = self.allows_points(xs[None, :], ys[:, None])
-        centres = self.allows_points(xs[None, :-1] + 0.5 * cell_m, ys[:-1, None] + 0.5 * cell_m)
+        corners = self._allows_grid(xs, ys)
+        centres = self._allows_grid(xs[:-1] + 0.5 * cell_m, ys[:-1] + 0.5 * cell_m)
         ok = centres & corners[:-1, :-1] & corners[1:, :-1] & corners[:-1, 1:] & corners[1:, 1:]
         return ~ok
 
@@ -88,6 +119,12 @@ class Fence:
         """The agpf.Fence message (agpf/<vid>/mission/fence)."""
         return {"stamp": stamp, "seq": 0, "source": source, "version": version,
                 "areas": [a.payload() for a in self.areas]}
+
+    @staticmethod
+    def problem(msg: dict) -> str | None:
+        """Why a planner refuses an agpf.Fence message the schema let through (None: take it)."""
+        n = sum(len(a.get("polygon", ())) for a in msg["areas"])
+        return f"{n} polygon vertices: more than {MAX_VERTICES}" if n > MAX_VERTICES else None
 
     @classmethod
     def from_payload(cls, msg: dict) -> "Fence":

@@ -78,7 +78,7 @@ SCHEMAS: dict[str, dict] = {
     "agpf.Fence": _schema("agpf.Fence", "The autopilot's geofence in the world's ENU (m): fly inside an inclusion "
                           "area (if any) and outside every exclusion area, at any height", {
         "source": {"type": "string"}, "version": {"type": "integer", "minimum": 0},
-        "areas": {"type": "array", "maxItems": 256, "items": {"oneOf": [
+        "areas": {"type": "array", "maxItems": 64, "items": {"oneOf": [
             {"type": "object", "additionalProperties": False, "required": ["kind", "polygon"], "properties": {
                 "kind": {"enum": ["inclusion", "exclusion"]},
                 "polygon": {"type": "array", "items": VEC2, "minItems": 3, "maxItems": 1024}}},

@@ -145,8 +145,11 @@ class GlobalNode:
             self._changed = True
         self._voxels = msg
 
-    def on_fence(self, msg: dict) -> None:
+    def on_fence(self, msg: dict) -> str | None:
         """The autopilot's geofence: a boundary of the plans from now on (replanned at once when it changed)."""
+        why = Fence.problem(msg)
+        if why:
+            return why
         fence = Fence.from_payload(msg)
         changed = self.route.set_fence(fence)
         if self.volume is not None:

@@ -255,9 +255,12 @@ class LocalNode:
         if self.share_states:
             self.peers.add(vid, msg)
 
-    def on_fence(self, msg: dict) -> None:
+    def on_fence(self, msg: dict) -> str | None:
         """The autopilot's geofence (mission/fence): a boundary of the local grid, as the world's bounds are, and
         of the setpoints (one beyond it is replaced by a hold)."""
+        why = Fence.problem(msg)
+        if why:
+            return why
         fence = Fence.from_payload(msg)
         if fence != self.fence:
             self.fence, self._fence_msg = fence, msg

@@ -404,7 +404,7 @@ def parse_world(doc: Any, source: str = "world") -> World:
                   vehicles=tuple(specs) if "vehicles" in doc else (),
                   floor_m=float(doc.get("floor", DEFAULT_FLOOR_M)),
                   ceiling_m=None if "ceiling" not in doc else float(doc["ceiling"]), geo=geo_frame(doc),
-                  geofence=Fence.from_payload({"areas": doc.get("geofence", [])}))
+                  geofence=Fence.from_payload(_geofence(doc)))
     if world.ceiling_m is not None and world.top_m <= world.floor_m + 2 * VEHICLE_RADIUS_M:
         raise WorldError("world.ceiling", f"{world.top_m:g} m leaves no room above the floor ({world.floor_m:g} m) "
                                           f"for the vehicle's {2 * VEHICLE_RADIUS_M:g} m body")
@@ -424,6 +424,19 @@ def parse_world(doc: Any, source: str = "world") -> World:
                     raise WorldError("world.vehicles", f"the {name}s of {a.id!r} and {b.id!r} are {gap:.2f} m "
                                      f"apart: at least {2 * VEHICLE_RADIUS_M + MIN_VEHICLE_GAP_M:.1f} m are needed")
     return world
+
+
+def _geofence(doc: dict) -> dict:
+    """A world's `geofence` as an agpf.Fence payload, within what the planners take."""
+    fence = {"areas": doc.get("geofence", [])}
+    why = Fence.problem(fence)
+    if why:
+        raise WorldError("world.geofence", why)
+    for i, a in enumerate(fence["areas"]):
+        if not all(math.isfinite(v) for v in [*np.ravel(a.get("polygon", [])), *a.get("center", []),
+                                               a.get("radius_m", 0.0)]):
+            raise WorldError(f"world.geofence[{i}]", "numbers must be finite")
+    return fence
 
 
 MIN_VEHICLE_GAP_M = 0.4  # between two bodies at their starts and goals (landing tolerance and take-off drift)

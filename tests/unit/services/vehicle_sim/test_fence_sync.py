@@ -140,3 +140,36 @@ def test_fence_areas_allow_inside_an_inclusion_and_outside_every_exclusion():
     assert out[0, :].all() and out[:, 0].all()  # the map's rim lies outside the inclusion area
     assert out[2, 20] and not out[10, 20]  # (10.25, 1.25) in the exclusion, (10.25, 5.25) free
     assert Fence.from_payload(f.payload(1.0, "test", 3)) == f
+
+
+def test_a_fence_too_big_to_plan_with_is_refused_by_the_planners_and_a_world_outside_its_fence_is_refused():
+    import pytest
+
+    from services.planner_global.node import GlobalNode
+    from services.planner_local.node import LocalNode
+    from shared.errors import WorldError
+    from shared.fence import MAX_VERTICES
+    from shared.world.model import parse_world
+
+    world = load_world("gate")
+    ring = [[10 + 5 * np.cos(a), 6 + 5 * np.sin(a)] for a in np.linspace(0, 6.28, 1000, endpoint=False)]
+    msg = {"stamp": 1.0, "seq": 0, "source": "x", "version": 1,
+           "areas": [{"kind": "exclusion", "polygon": ring}] * (MAX_VERTICES // 1000 + 1)}
+    m.validate("agpf.Fence", msg)  # well-formed ...
+    for node in (GlobalNode(world), LocalNode(world)):
+        assert "vertices" in node.on_fence(msg)  # ... but refused, named
+        assert node.fence.empty
+    doc = {**world.document, "geofence": [{"kind": "inclusion", "polygon": [[5, 0], [20, 0], [20, 12], [5, 12]]}]}
+    with pytest.raises(WorldError, match="outside the world's geofence"):
+        parse_world(doc)  # the start (1.5, 4) lies outside
+
+
+def test_the_scanline_cells_of_a_fence_agree_with_the_point_test_on_random_polygons():
+    rng = np.random.default_rng(1)
+    xs, ys = np.arange(0, 100, 0.37), np.arange(0, 100, 0.41)
+    for k in range(30):
+        n = int(rng.integers(3, 30))
+        ang, r = np.sort(rng.uniform(0, 2 * np.pi, n)), rng.uniform(5, 40, n)
+        poly = tuple((50 + a * np.cos(b), 50 + a * np.sin(b)) for a, b in zip(r, ang))
+        f = Fence((Area(bool(k % 2), polygon=poly), Area(False, center=(50.0, 50.0), radius_m=3.0)))
+        assert (f._allows_grid(xs, ys) == f.allows_points(xs[None, :], ys[:, None])).all(), k
