@@ -77,29 +77,25 @@ class Fence:
     def empty(self) -> bool:
         return not self.areas
 
-    def allows_points(self, xs, ys) -> np.ndarray:
-        """Whether each point may be flown: in an inclusion area (when there is one) and in no exclusion area."""
-        xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
-        shape = np.broadcast(xs, ys).shape
+    def _allowed(self, shape, inside) -> np.ndarray:
+        """In an inclusion area (when there is one) and in no exclusion area; inside(area) -> mask of `shape`."""
         include = [a for a in self.areas if a.inclusion]
         ok = np.zeros(shape, dtype=bool) if include else np.ones(shape, dtype=bool)
         for a in include:
-            ok |= a.contains(xs, ys)
-        for a in self.areas:
+            ok |= inside(a)
+        for a in self.areas:  # the exclusions after every inclusion: none lets back in what one forbids
             if not a.inclusion:
-                ok &= ~a.contains(xs, ys)
+                ok &= ~inside(a)
         return ok
+
+    def allows_points(self, xs, ys) -> np.ndarray:
+        """Whether each point may be flown."""
+        xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+        return self._allowed(np.broadcast(xs, ys).shape, lambda a: a.contains(xs, ys))
 
     def _allows_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """allows_points on the lattice xs (nx,) by ys (ny,) -> (ny, nx)."""
-        include = [a for a in self.areas if a.inclusion]
-        ok = np.zeros((len(ys), len(xs)), dtype=bool) if include else np.ones((len(ys), len(xs)), dtype=bool)
-        for a in include:
-            ok |= a.contains_grid(xs, ys)
-        for a in self.areas:
-            if not a.inclusion:
-                ok &= ~a.contains_grid(xs, ys)
-        return ok
+        return self._allowed((len(ys), len(xs)), lambda a: a.contains_grid(xs, ys))
 
     def allows(self, x: float, y: float) -> bool:
         return bool(self.allows_points(np.float64(x), np.float64(y)))
