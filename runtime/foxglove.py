@@ -10,6 +10,7 @@ gives, as (topic, schema name, payload):
 | sensor/cloud | foxglove/<vid>/cloud | foxglove.PointCloud (at most CLOUD_POINTS points, every CLOUD_EVERY_S) |
 | world/voxels | foxglove/<vid>/voxels | foxglove.PointCloud: the occupied voxels' centres (drawn as cubes), every VOXELS_EVERY_S |
 | world/known, sim/truth | foxglove/obstacles | foxglove.SceneUpdate |
+| mission/fence | foxglove/<vid>/fence | foxglove.SceneUpdate: each area's outline at the ground and the altitude |
 | plan/global | foxglove/<vid>/global_path, foxglove/<vid>/astar | foxglove.PosesInFrame |
 | plan/local | foxglove/<vid>/local_path | foxglove.PosesInFrame |
 | vehicle/state, plan/local (with perception/tracks) | foxglove/<vid>/markers | foxglove.SceneUpdate |
@@ -55,6 +56,8 @@ TARGET_RGBA = {"r": 0.1, "g": 0.8, "b": 0.3, "a": 0.9}
 TRACK_RGBA = {"r": 0.9, "g": 0.1, "b": 0.7, "a": 0.6}
 TEXT_RGBA = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 HEADING_RGBA = {"r": 0.0, "g": 0.85, "b": 0.95, "a": 1.0}
+FENCE_RGBA = {"r": 0.9, "g": 0.1, "b": 0.1, "a": 0.9}
+CIRCLE_POINTS = 48  # a fence circle's outline
 VEHICLE_RADIUS_M = 0.3  # the body drawn (planner_local's vehicle_radius_m)
 VEHICLE_EVERY_NS = 1_000_000_000  # the vehicle marker, locked to its frame, is sent again every second
 FLIGHT_EVERY_S = 0.2  # flight status (speed, clearance) at most every 0.2 s of sim time: 5 Hz plots
@@ -106,11 +109,18 @@ def _poses(msg_time: dict, points, z: float, max_poses: int = MAX_POSES) -> dict
             "poses": [_pose(p[0], p[1], p[2] if len(p) > 2 else z) for p in thinned]}
 
 
-def _entity(msg_time: dict, entity_id: str, cubes=(), cylinders=(), spheres=(), arrows=(), texts=()) -> dict:
+def _entity(msg_time: dict, entity_id: str, cubes=(), cylinders=(), spheres=(), arrows=(), texts=(),
+            lines=()) -> dict:
     return {"timestamp": msg_time, "frame_id": WORLD_FRAME, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
             "frame_locked": False, "metadata": [], "arrows": list(arrows), "cubes": list(cubes),
-            "spheres": list(spheres), "cylinders": list(cylinders), "lines": [], "triangles": [], "texts": list(texts),
-            "models": []}
+            "spheres": list(spheres), "cylinders": list(cylinders), "lines": list(lines), "triangles": [],
+            "texts": list(texts), "models": []}
+
+
+def _loop(xy, z: float, color: dict, thickness: float = 0.08) -> dict:
+    """A closed outline (LinePrimitive LINE_LOOP) through the (x, y) points at height z."""
+    return {"type": 1, "pose": _pose(0.0, 0.0, 0.0), "thickness": thickness, "scale_invariant": False,
+            "points": [_vec(float(x), float(y), z) for x, y in xy], "color": color, "colors": [], "indices": []}
 
 
 def _arrow(x, y, z, yaw: float, length: float, color: dict, diameter: float = 0.08) -> dict:
@@ -198,6 +208,8 @@ class FoxgloveDeriver:
                 return self._voxel_map(vid, msg, t)
             if what == "world/known":
                 return self._world(self.world or msg["world"], t)
+            if what == "mission/fence":
+                return [self._fence(vid, msg, t)]
             if key == "agpf/sim/truth":
                 return self._truth(msg, t)
             if key.startswith("agpf/sim/truth/"):
@@ -249,6 +261,7 @@ class FoxgloveDeriver:
                 "sensor/cloud": [(f"foxglove/{vid}/cloud", "foxglove.PointCloud")],
                 "world/voxels": [(f"foxglove/{vid}/voxels", "foxglove.PointCloud")],
                 "world/known": [("foxglove/obstacles", "foxglove.SceneUpdate")],
+                "mission/fence": [(f"foxglove/{vid}/fence", "foxglove.SceneUpdate")],
                 "plan/global": [(f"foxglove/{vid}/global_path", "foxglove.PosesInFrame"),
                                 (f"foxglove/{vid}/astar", "foxglove.PosesInFrame")],
                 "plan/local": [(f"foxglove/{vid}/local_path", "foxglove.PosesInFrame"), markers],
@@ -401,6 +414,21 @@ class FoxgloveDeriver:
             prims[kind].append(prim)
         return [("foxglove/obstacles", "foxglove.SceneUpdate",
                  {"deletions": [], "entities": [_entity(t, "static", **prims)]})]
+
+    def _fence(self, vid: str, msg: dict, t: dict) -> tuple[str, str, dict]:
+        """The geofence's areas as outlines at the ground and at the flight altitude (exclusions thicker)."""
+        lines = []
+        for a in msg["areas"]:
+            if "center" in a:
+                angles = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)
+                xy = np.column_stack([a["center"][0] + a["radius_m"] * np.cos(angles),
+                                      a["center"][1] + a["radius_m"] * np.sin(angles)])
+            else:
+                xy = a["polygon"]
+            width = 0.08 if a["kind"] == "inclusion" else 0.16
+            lines += [_loop(xy, 0.0, FENCE_RGBA, width), _loop(xy, self.altitude_m, FENCE_RGBA, width)]
+        return (f"foxglove/{vid}/fence", "foxglove.SceneUpdate",
+                {"deletions": [], "entities": [_entity(t, "geofence", lines=lines)]})
 
     def _truth(self, msg: dict, t: dict) -> list[tuple[str, str, dict]]:
         entities = []

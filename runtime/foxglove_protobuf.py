@@ -15,7 +15,7 @@ import functools
 
 PROTOBUF_SCHEMAS = ("foxglove.FrameTransform", "foxglove.LaserScan", "foxglove.PosesInFrame", "foxglove.SceneUpdate",
                     "foxglove.PointCloud")
-_UNUSED = ("metadata", "lines", "triangles", "models")  # SceneEntity fields the deriver leaves empty
+_UNUSED = ("metadata", "triangles", "models")  # SceneEntity fields the deriver leaves empty
 
 
 @functools.cache
@@ -26,7 +26,8 @@ def _types() -> dict:
                        "color": fm.Color, "entities": fm.SceneEntity, "cubes": fm.CubePrimitive,
                        "spheres": fm.SpherePrimitive, "cylinders": fm.CylinderPrimitive, "arrows": fm.ArrowPrimitive,
                        "texts": fm.TextPrimitive, "deletions": fm.SceneEntityDeletion, "translation": fm.Vector3,
-                       "rotation": fm.Quaternion, "poses": fm.Pose, "fields": fm.PackedElementField},
+                       "rotation": fm.Quaternion, "poses": fm.Pose, "fields": fm.PackedElementField,
+                       "lines": fm.LinePrimitive, "points": fm.Point3, "colors": fm.Color},
             "top": {name: getattr(fm, name.split(".", 1)[1]) for name in PROTOBUF_SCHEMAS},
             "fm": fm}
 
@@ -44,6 +45,9 @@ def _build(cls, d: dict):
             kw[key] = (fm.Timestamp if key == "timestamp" else fm.Duration)(value["sec"], value["nsec"])
         elif key == "type" and cls is fm.SceneEntityDeletion:
             kw[key] = fm.SceneEntityDeletionType.All if value == 1 else fm.SceneEntityDeletionType.MatchingId
+        elif key == "type" and cls is fm.LinePrimitive:
+            kw[key] = (fm.LinePrimitiveLineType.LineStrip, fm.LinePrimitiveLineType.LineLoop,
+                       fm.LinePrimitiveLineType.LineList)[value]
         elif key == "type" and cls is fm.PackedElementField:
             kw[key] = {7: fm.PackedElementFieldNumericType.Float32}[value]
         elif key == "data" and cls is fm.PointCloud:

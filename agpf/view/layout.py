@@ -20,6 +20,7 @@ def layout(vid: str = "uav0") -> dict:
     scene_topics = {
         "foxglove/obstacles": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         f"foxglove/{vid}/markers": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
+        f"foxglove/{vid}/fence": fl.BaseRendererSceneUpdateTopicSettings(visible=True),
         f"foxglove/{vid}/scan": fl.BaseRendererLaserScanTopicSettings(visible=True, point_size=4.0,
                                                                          color_mode="flat", flat_color="#ffd24a"),
         f"foxglove/{vid}/cloud": fl.BaseRendererPointCloudTopicSettings(visible=True, point_size=2.0,

@@ -378,3 +378,24 @@ def test_a_3d_flights_paths_are_drawn_at_their_heights():
     plan = {"mode": "FOLLOW_GLOBAL", "local_path": [[0, 0], [1, 0]], "local_target": [1, 0], "height_m": [3.5, 4.0]}
     out = {topic: msg for topic, _, msg in d.derive("agpf/uav0/plan/local", plan, 0)}
     assert {p["position"]["z"] for p in out["foxglove/uav0/local_path"]["poses"]} == {3.5}
+
+
+def test_the_geofence_is_drawn_as_outlines_valid_in_json_and_protobuf():
+    from runtime.foxglove import FoxgloveDeriver
+    from runtime.foxglove_protobuf import encode
+    from tests.samples import SAMPLES
+
+    fence = SAMPLES["agpf.Fence"]  # an inclusion polygon of 4 vertices and an exclusion circle
+    d = FoxgloveDeriver()
+    [(topic, name, update)] = d.derive("agpf/uav0/mission/fence", fence, 2_000_000_000)
+    assert (topic, name) == ("foxglove/uav0/fence", "foxglove.SceneUpdate")
+    assert (topic, name) in FoxgloveDeriver.topics("agpf/uav0/mission/fence")
+    [entity] = update["entities"]
+    lines = entity["lines"]
+    assert len(lines) == 4 and all(line["type"] == 1 for line in lines)  # each area at the ground and the altitude
+    assert [len(line["points"]) for line in lines] == [4, 4, 48, 48]
+    circle = np.array([[p["x"], p["y"]] for p in lines[2]["points"]])
+    assert np.allclose(np.hypot(*(circle - [10, 2]).T), 1.5)
+    if SCHEMA_DIR is not None:
+        official_validator("foxglove.SceneUpdate").validate(update)
+    assert len(encode("foxglove.SceneUpdate", update)) > 0
