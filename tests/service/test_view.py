@@ -129,7 +129,8 @@ def test_the_layout_in_the_repo_is_the_generated_one_and_names_served_topics(dyn
     _, _, received, _ = dyn1_viewed
     named = topics_of(committed)
     assert {"foxglove/uav0/flight", "agpf/uav0/plan/local", "foxglove/obstacles"} <= named
-    served = named - {"foxglove/uav0/cloud", "foxglove/uav0/voxels"}  # a 3-D LiDAR's only (test_volume: a VLP-16 flight's)
+    # a 3-D LiDAR's only (test_volume: a VLP-16 flight's), and a geofence's (test_foxglove: a fence's outlines)
+    served = named - {"foxglove/uav0/cloud", "foxglove/uav0/voxels", "foxglove/uav0/fence"}
     assert served <= set(received.messages), served - set(received.messages)
 
 
