@@ -71,14 +71,30 @@ class Area:
 
 @dataclass(frozen=True)
 class Fence:
+    """The areas, and PX4's distance limits from home (GF_MAX_HOR_DIST, GF_MAX_VER_DIST; 0: none)."""
+
     areas: tuple[Area, ...] = ()
+    home: tuple[float, float, float] | None = None  # where the limits are measured from (HOME_POSITION)
+    max_hor_m: float = 0.0
+    max_ver_m: float = 0.0
 
     @property
     def empty(self) -> bool:
-        return not self.areas
+        return not self.areas and self.home is None
 
-    def _allowed(self, shape, inside) -> np.ndarray:
-        """In an inclusion area (when there is one) and in no exclusion area; inside(area) -> mask of `shape`."""
+    @property
+    def ceiling_m(self) -> float | None:
+        """The highest height the vehicle may reach (home + GF_MAX_VER_DIST), None without one."""
+        return self.home[2] + self.max_ver_m if self.home is not None and self.max_ver_m > 0 else None
+
+    def _within_reach(self, xs, ys) -> np.ndarray | bool:
+        if self.home is None or self.max_hor_m <= 0:
+            return True
+        return (xs - self.home[0]) ** 2 + (ys - self.home[1]) ** 2 <= self.max_hor_m ** 2
+
+    def _allowed(self, shape, inside, reach) -> np.ndarray:
+        """In an inclusion area (when there is one), in no exclusion area and within GF_MAX_HOR_DIST of home;
+        inside(area) -> mask of `shape`, `reach` the last."""
         include = [a for a in self.areas if a.inclusion]
         ok = np.zeros(shape, dtype=bool) if include else np.ones(shape, dtype=bool)
         for a in include:
@@ -86,18 +102,22 @@ class Fence:
         for a in self.areas:  # the exclusions after every inclusion: none lets back in what one forbids
             if not a.inclusion:
                 ok &= ~inside(a)
-        return ok
+        return ok & reach
 
     def allows_points(self, xs, ys) -> np.ndarray:
         """Whether each point may be flown."""
         xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
-        return self._allowed(np.broadcast(xs, ys).shape, lambda a: a.contains(xs, ys))
+        return self._allowed(np.broadcast(xs, ys).shape, lambda a: a.contains(xs, ys), self._within_reach(xs, ys))
 
     def _allows_grid(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
         """allows_points on the lattice xs (nx,) by ys (ny,) -> (ny, nx)."""
-        return self._allowed((len(ys), len(xs)), lambda a: a.contains_grid(xs, ys))
+        return self._allowed((len(ys), len(xs)), lambda a: a.contains_grid(xs, ys),
+                             self._within_reach(xs[None, :], ys[:, None]))
 
-    def allows(self, x: float, y: float) -> bool:
+    def allows(self, x: float, y: float, z: float | None = None) -> bool:
+        """Whether (x, y) may be flown (and height z, when given, is within the ceiling)."""
+        if z is not None and self.ceiling_m is not None and z > self.ceiling_m:
+            return False
         return bool(self.allows_points(np.float64(x), np.float64(y)))
 
     def outside_cells(self, origin, cell_m: float, shape: tuple[int, int]) -> np.ndarray:
@@ -113,8 +133,11 @@ class Fence:
 
     def payload(self, stamp: float, source: str, version: int) -> dict:
         """The agpf.Fence message (agpf/<vid>/mission/fence)."""
-        return {"stamp": stamp, "seq": 0, "source": source, "version": version,
-                "areas": [a.payload() for a in self.areas]}
+        out = {"stamp": stamp, "seq": 0, "source": source, "version": version,
+               "areas": [a.payload() for a in self.areas]}
+        if self.home is not None:
+            out.update(home=list(self.home), max_hor_dist_m=self.max_hor_m, max_ver_dist_m=self.max_ver_m)
+        return out
 
     @staticmethod
     def problem(msg: dict) -> str | None:
@@ -132,13 +155,20 @@ class Fence:
                                   radius_m=float(a["radius_m"])))
             else:
                 areas.append(Area(inclusion, polygon=tuple((float(x), float(y)) for x, y in a["polygon"])))
-        return cls(tuple(areas))
+        if msg.get("home") is None:
+            return cls(tuple(areas))
+        return cls(tuple(areas), tuple(float(v) for v in msg["home"]), float(msg.get("max_hor_dist_m", 0.0)),
+                   float(msg.get("max_ver_dist_m", 0.0)))
 
     def describe(self) -> str:
         if self.empty:
             return "no geofence"
         kinds = [("inclusion " if a.inclusion else "exclusion ") + ("circle" if a.center else "polygon")
                  for a in self.areas]
+        if self.home is not None and self.max_hor_m > 0:
+            kinds.append(f"within {self.max_hor_m:g} m of home (GF_MAX_HOR_DIST)")
+        if self.ceiling_m is not None:
+            kinds.append(f"at most {self.max_ver_m:g} m above home (GF_MAX_VER_DIST)")
         return ", ".join(kinds)
 
 

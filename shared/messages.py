@@ -84,7 +84,10 @@ SCHEMAS: dict[str, dict] = {
                 "polygon": {"type": "array", "items": VEC2, "minItems": 3, "maxItems": 1024}}},
             {"type": "object", "additionalProperties": False, "required": ["kind", "center", "radius_m"],
              "properties": {"kind": {"enum": ["inclusion", "exclusion"]}, "center": VEC2,
-                            "radius_m": {"type": "number", "exclusiveMinimum": 0}}}]}}},
+                            "radius_m": {"type": "number", "exclusiveMinimum": 0}}}]}},
+        # PX4's GF_MAX_HOR_DIST and GF_MAX_VER_DIST (0: none), measured from home (world ENU)
+        "home": VEC3, "max_hor_dist_m": {"type": "number", "minimum": 0},
+        "max_ver_dist_m": {"type": "number", "minimum": 0}},
         ["source", "version", "areas"]),
     "agpf.KnownWorld": _schema("agpf.KnownWorld", "The world the planners use (a world file, docs/design.md §3)", {
         "world": {"type": "object"}}, ["world"]),

@@ -35,7 +35,7 @@ from shared.planning.params import PlannerParams
 from shared.schedule import Trigger
 from shared.settings import Component, group
 from shared.timeline import Timeline
-from shared.planning.planners import KnownMap, path_length, plan
+from shared.planning.planners import KnownMap, Result, path_length, plan
 from shared.planning.volume import VolumeMap, VolumeParams
 from shared.world.model import VEHICLE_RADIUS_M
 
@@ -176,6 +176,10 @@ class GlobalNode:
     def _plan(self, start, goal):
         """A route from start (the vehicle) to goal on the known and observed maps: in the plane or the volume."""
         if self.volume is None:
+            ceiling = self.fence.ceiling_m
+            if ceiling is not None and self.world.altitude_m > ceiling - VEHICLE_RADIUS_M:
+                return Result("agpf", False, f"no_path: the flight altitude lies above the geofence's ceiling "
+                                             f"({ceiling:g} m)", np.asarray(start[:2], dtype=float)[None, :])
             return self.route.plan(start[:2], goal)
         return self.volume.plan(start, goal)
 
@@ -206,6 +210,11 @@ class GlobalNode:
         why = "outside the map" if not self.world.contains_xy(goal) else None
         if why is None and not self.fence.allows(goal[0], goal[1]):
             why = "outside the geofence"
+        ceiling = self.fence.ceiling_m
+        if why is None and ceiling is not None and max(self.world.altitude_m, goal[-1] if len(goal) == 3 else 0.0) \
+                > ceiling - VEHICLE_RADIUS_M:
+            why = (f"the flight would rise above the geofence's ceiling ({ceiling:g} m: home + GF_MAX_VER_DIST) less "
+                   f"the body ({VEHICLE_RADIUS_M:g} m)")
         if why is None and len(goal) == 3 and goal[2] > self.world.top_m - VEHICLE_RADIUS_M:
             why = (f"its height {goal[2]:g} m is above the flight's ceiling ({self.world.top_m:g} m) less the "
                    f"body ({VEHICLE_RADIUS_M:g} m)")

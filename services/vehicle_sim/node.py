@@ -38,7 +38,7 @@ from services.vehicle_sim.estimate import StateEstimate
 from services.vehicle_sim.guard import is_fresh, setpoint_problem
 from services.vehicle_sim.hold import braking_hold
 from services.vehicle_sim.missions import fence_from_items
-from services.vehicle_sim.offboard import MissionSequencer
+from services.vehicle_sim.offboard import LIMITS, MissionSequencer
 from shared import messages as m
 from shared.fence import Fence
 from shared.planning.params import within_landing_tolerance
@@ -98,14 +98,15 @@ class VehicleNode:
         self._phase: str | None = None
         self._last_mode: str | None = None
         self.fence = Fence()  # the autopilot's, in the world's ENU
-        self._fence_version = 0  # the download it came from (offboard.FenceSync.version)
+        self._fence_version = None  # what it was made from: the download, the limits and home
+        self._fence_count = 0  # its changes (the message's version)
         self._fence_next_s: float | None = None  # when to publish it again (None: never published)
 
     def on_setpoint(self, msg: dict) -> str | None:
         """Take a planner setpoint (None) or say why it never reaches the autopilot."""
         why = setpoint_problem(msg, self.t, self.world)
-        if not why and not self.fence.allows(*msg["position"][:2]):
-            why = f"position ({msg['position'][0]:.1f}, {msg['position'][1]:.1f}) outside the geofence"
+        if not why and not self.fence.allows(*msg["position"]):
+            why = "position ({:.1f}, {:.1f}, {:.1f}) outside the geofence".format(*msg["position"])
         if why:
             return why  # the vehicle keeps the last good one, then holds
         self.setpoint, self.setpoint_stamp = m.setpoint_from_payload(msg), float(msg["stamp"])
@@ -125,20 +126,28 @@ class VehicleNode:
             log.warning("t=%.2f planner_global: %s; landing here", self.t, (msg.get("detail") or {}).get("reason"))
 
     def _fence_messages(self, t: float) -> list[tuple[str, dict]]:
-        """mission/fence when the downloaded fence changed, and again every FENCE_REPUBLISH_S once there was one."""
+        """mission/fence when the autopilot's geofence changed (its fence plan, GF_MAX_HOR_DIST, GF_MAX_VER_DIST or
+        home), and again every FENCE_REPUBLISH_S once there was one."""
         sync = getattr(self.link, "fence_sync", None)
-        changed = sync is not None and sync.version != self._fence_version
+        if sync is None or sync.items is None:
+            return []
+        hor, ver = (float(self.link.params.get(name, 0.0)) for name in LIMITS)
+        home = self.link.home if hor > 0 or ver > 0 else None
+        key = (sync.version, hor, ver, None if home is None else tuple(np.round(home, 2)))
+        changed = key != self._fence_version
         if changed:
-            self._fence_version = sync.version
+            self._fence_version = key
             geo = self.world.geo
-            self.fence = fence_from_items(sync.items, lambda lat, lon: geo.to_enu(lat, lon, 0.0)[:2])
+            areas = fence_from_items(sync.items, lambda lat, lon: geo.to_enu(lat, lon, 0.0)[:2]).areas
+            self.fence = Fence(areas) if home is None else Fence(areas, tuple(map(float, home)), hor, ver)
             if self.fence.empty and self._fence_next_s is None:
                 return []  # no fence, and none ever: nothing to say
             log.info("t=%.2f the autopilot's geofence: %s", t, self.fence.describe())
         if not changed and (self._fence_next_s is None or t + 1e-9 < self._fence_next_s):
             return []
         self._fence_next_s = t + FENCE_REPUBLISH_S
-        return [(FENCE, self.fence.payload(t, "vehicle_sim", self._fence_version))]
+        self._fence_count += changed
+        return [(FENCE, self.fence.payload(t, "vehicle_sim", self._fence_count))]
 
     def _flying_planner(self) -> bool:
         """Whether the autopilot flies planner_local's setpoints now (OFFBOARD, in the FLY phase, no landing)."""

@@ -51,6 +51,8 @@ class OffboardClient:
         self._pending: dict[int, tuple[str, object]] = {}  # command -> (attribute, value) once it is accepted
         self.autopilot_version = None
         self.fence_sync = FenceSync()
+        self.params: dict[str, float] = {}  # the parameters the autopilot reported (PARAM_VALUE), by name
+        self.home: np.ndarray | None = None  # HOME_POSITION, world frame
 
     @property
     def connected(self) -> bool:
@@ -85,6 +87,10 @@ class OffboardClient:
                 self.autopilot_version = msg
             elif kind in FenceSync.KINDS:
                 self.fence_sync.on_message(msg, self)
+            elif kind == "PARAM_VALUE":
+                self.params[msg.param_id] = float(msg.param_value)  # REAL32 ones only are read here
+            elif kind == "HOME_POSITION":
+                self.home = ned_to_enu((msg.x, msg.y, msg.z)) + self.origin
         if self.connected:
             self.fence_sync.step(self.time_boot_s, self)
         return len(msgs)
@@ -149,13 +155,17 @@ class OffboardClient:
         self.link.close()
 
 
+LIMITS = ("GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")  # PX4's geofence limits from home (0: none)
+
+
 class FenceSync:
     """The autopilot's fence plan, downloaded as a ground station downloads it (MISSION_REQUEST_LIST of type
     FENCE -> MISSION_COUNT -> MISSION_REQUEST_INT per item -> MISSION_ITEM_INT -> MISSION_ACK): at connection
     and again every POLL_S of the autopilot's clock, since this dialect's MISSION_CURRENT carries no fence_id
     to say it changed. A request not answered within RETRY_S is sent again, RETRIES times, then the download
     starts over at the next poll. `items`: the last whole plan (None before the first); `version` counts its
-    changes."""
+    changes. With each poll it also asks for GF_MAX_HOR_DIST, GF_MAX_VER_DIST and HOME_POSITION (the client
+    keeps the answers)."""
 
     KINDS = ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
     POLL_S = 2.0
@@ -174,6 +184,16 @@ class FenceSync:
         self._now = 0.0
         self.settled = False  # the first download is over (done, or given up: an autopilot without fences)
 
+    @staticmethod
+    def _ask_limits(client) -> None:
+        """PX4's distance limits of the geofence and the home they are measured from (answers: PARAM_VALUE,
+        HOME_POSITION), with each poll."""
+        mav, target = client.link.mav, client.target
+        for name in LIMITS:
+            client.link.send(mav.param_request_read_encode(*target, name.encode(), -1))
+        client.link.send(mav.command_long_encode(*target, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                 mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0))
+
     def _ask(self, client) -> None:
         mav, target = client.link.mav, client.target
         if self._count is None:
@@ -188,6 +208,7 @@ class FenceSync:
             return
         if not self._busy:
             self._busy, self._count, self._got, self._tries = True, None, [], 0
+            self._ask_limits(client)
         else:
             self._tries += 1
             if self._tries > self.RETRIES:

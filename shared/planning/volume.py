@@ -74,6 +74,7 @@ class VolumeMap:
         g = self.known
         zc = g.origin[2] + (np.arange(g.shape[0]) + 0.5) * g.cell_m
         # [decision] the floor and the ceiling are limits of the centre, not obstacles: no protective zone
+        self._zc = zc
         self._out_of_band = (zc < world.floor_m) | (zc > world.top_m - VEHICLE_RADIUS_M)
         self.reach_m = params.inflate_m + margin_m + 0.5 * g.cell_m  # an observed voxel's zone
         self.observed = np.zeros(g.shape, dtype=bool)  # observed obstacle voxels, at the plan's cell
@@ -147,9 +148,11 @@ class VolumeMap:
         g = self.known
         shape = g.shape[1:]
         out = fence.outside_cells(g.origin[:2], g.cell_m, shape) if not fence.empty else np.zeros(shape, dtype=bool)
-        if np.array_equal(out, self.fence_out):
+        top = min(self.world.top_m, fence.ceiling_m if fence.ceiling_m is not None else math.inf)
+        band = (self._zc < self.world.floor_m) | (self._zc > top - VEHICLE_RADIUS_M)  # GF_MAX_VER_DIST's ceiling
+        if np.array_equal(out, self.fence_out) and np.array_equal(band, self._out_of_band):
             return False
-        self.fence_out = out
+        self.fence_out, self._out_of_band = out, band
         self._fence_zone = distance_to_outside(out, g.cell_m) <= self.reach_m
         self._dstar, self._guided_goal = None, None
         return True

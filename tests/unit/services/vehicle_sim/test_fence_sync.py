@@ -120,7 +120,7 @@ def test_vehicle_sim_publishes_the_fence_in_the_worlds_frame_and_refuses_setpoin
         gcs.pump()
         t = ap.time_s
         sent += [p for k, p in node.tick(t) if k == FENCE]
-    assert len(sent) >= 2 and sent[0]["version"] == 2  # on the change, then again for late joiners
+    assert len(sent) >= 2 and sent[0]["version"] == 1  # on the change, then again for late joiners
     m.validate("agpf.Fence", {**sent[0], "seq": 0})
     fence = Fence.from_payload(sent[0])
     assert not fence.allows(10.0, 1.0) and fence.allows(10.0, 10.0)
@@ -173,3 +173,35 @@ def test_the_scanline_cells_of_a_fence_agree_with_the_point_test_on_random_polyg
         poly = tuple((50 + a * np.cos(b), 50 + a * np.sin(b)) for a, b in zip(r, ang))
         f = Fence((Area(bool(k % 2), polygon=poly), Area(False, center=(50.0, 50.0), radius_m=3.0)))
         assert (f._allows_grid(xs, ys) == f.allows_points(xs[None, :], ys[:, None])).all(), k
+
+
+def test_px4s_distance_limits_reach_the_planners_with_home():
+    """GF_MAX_HOR_DIST and GF_MAX_VER_DIST, set on the autopilot, come with the fence: a goal beyond the first is
+    refused, a flight altitude above home + the second is no route."""
+    from services.planner_global.node import EVENT, PATH, GlobalNode
+
+    world = load_world("gate")
+    ap, client, gcs = system(world)
+    node = VehicleNode(world, client)
+    ap.px4.values.update({"GF_MAX_HOR_DIST": 12.0})
+    sent = []
+    for _ in range(int(1.5 * FenceSync.POLL_S / 0.02)):
+        ap.advance(0.02)
+        client.poll(ap.time_s)
+        sent += [p for k, p in node.tick(ap.time_s) if k == FENCE]
+    assert sent and sent[-1]["max_hor_dist_m"] == 12.0 and np.allclose(sent[-1]["home"][:2], world.start[:2])
+    m.validate("agpf.Fence", {**sent[-1], "seq": 0})
+    planner = GlobalNode(world)
+    planner.on_clock({"stamp": 1.0})
+    planner.on_state({"stamp": 1.0, "seq": 0, "position": list(world.start), "velocity": [0, 0, 0]})
+    planner.on_fence(sent[-1])
+    (key, event), = planner.on_goal({"stamp": 0.0, "seq": 0, "position": list(world.goal[:2])})  # 17 m away
+    assert key == EVENT and event["detail"]["why"] == "outside the geofence"
+    (key, path), = planner.on_goal({"stamp": 0.0, "seq": 1, "position": [10.0, 1.5]})  # 8.6 m away
+    assert key == PATH and path["success"]
+    assert np.hypot(*(np.asarray(path["path"]) - world.start[:2]).T).max() < 12.0 - 0.5
+    ceiling = Fence.from_payload({**sent[-1], "max_ver_dist_m": 2.0})  # home + 2 m: below the 3 m altitude
+    assert ceiling.ceiling_m == 2.0 and not ceiling.allows(5.0, 4.0, 3.0) and ceiling.allows(5.0, 4.0, 1.0)
+    planner.on_fence(ceiling.payload(2.0, "test", 9))
+    (key, event), = planner.on_goal({"stamp": 0.0, "seq": 2, "position": [10.0, 1.5]})
+    assert key == EVENT and "ceiling" in event["detail"]["why"]
