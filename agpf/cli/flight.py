@@ -140,7 +140,11 @@ def cmd_autopilot(args) -> int:
         ap.run(rate=args.rate, stop=stop)
     finally:
         ap.close()
-    emit({"sim_time_s": ap.time_s, "events": [[t, e] for t, e in ap.events], "bad_packets": ap.link.bad_packets})
+    p = ap.quad.state.position
+    lat, lon, alt = ap.geo.to_global(p)
+    emit({"sim_time_s": ap.time_s, "events": [[t, e] for t, e in ap.events], "bad_packets": ap.link.bad_packets,
+          "position_enu": [round(float(v), 3) for v in p], "global": [round(lat, 7), round(lon, 7), round(alt, 2)],
+          "armed": ap.armed, "mode": ".".join(m for m in ap.mode if m)})
     return EXIT_OK
 
 

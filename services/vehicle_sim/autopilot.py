@@ -300,6 +300,7 @@ class InternalAutopilot:
         yaw = yaw_ned_to_enu(math.radians(msg.param4)) if math.isfinite(msg.param4) else None
         self._set_mode(("AUTO", "LOITER"))
         self._start_leg([x, y, z], speed, yaw)
+        self._event(f"reposition to ({x:.1f}, {y:.1f}, {z:.1f}) at {speed:g} m/s")
         return M.MAV_RESULT_ACCEPTED
 
     def _start_orbit(self, msg) -> int:
