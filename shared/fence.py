@@ -116,6 +116,8 @@ class Fence:
 
     def allows(self, x: float, y: float, z: float | None = None) -> bool:
         """Whether (x, y) may be flown (and height z, when given, is within the ceiling)."""
+        if self.empty:
+            return True
         if z is not None and self.ceiling_m is not None and z > self.ceiling_m:
             return False
         return bool(self.allows_points(np.float64(x), np.float64(y)))
