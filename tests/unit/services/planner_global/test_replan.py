@@ -152,3 +152,55 @@ def test_a_3d_flight_keeps_out_of_the_geofence_at_every_height():
     assert fenced.success
     d = np.hypot(fenced.path[:, 0] - mid[0], fenced.path[:, 1] - mid[1])
     assert d.min() > 1.5 + 0.3, d.min()
+
+
+def _random_fence(data):
+    """1-4 areas on gate's map: rectangles and circles, inclusion or exclusion."""
+    from hypothesis import strategies as st
+
+    # half the fences keep the map's rim (start and goal inside): their exclusions are what the route must avoid
+    areas = [{"kind": "inclusion", "polygon": [[0.3, 0.3], [19.7, 0.3], [19.7, 11.7], [0.3, 11.7]]}] \
+        if data.draw(st.booleans()) else []
+    for _ in range(data.draw(st.integers(1, 4))):
+        inclusion = data.draw(st.booleans()) and not areas
+        if data.draw(st.booleans()):
+            x0, y0 = data.draw(st.floats(-1, 18)), data.draw(st.floats(-1, 10))
+            big = 21 if inclusion else 8  # an exclusion that leaves the map something to fly
+            w, h = data.draw(st.floats(0.5, big)), data.draw(st.floats(0.5, min(big, 13)))
+            areas.append({"kind": "inclusion" if inclusion else "exclusion",
+                          "polygon": [[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h]]})
+        else:
+            areas.append({"kind": "inclusion" if inclusion else "exclusion",
+                          "center": [data.draw(st.floats(0, 20)), data.draw(st.floats(0, 12))],
+                          "radius_m": data.draw(st.floats(0.3, 15 if inclusion else 5))})
+    return areas
+
+
+def test_whatever_the_fence_a_plan_never_enters_what_it_forbids():
+    """Random fences on gate: a goal outside one is rejected; a path planned keeps every point inside it."""
+    from hypothesis import HealthCheck, given, settings, strategies as st
+
+    from shared.fence import Fence
+
+    world = load_world("gate")
+
+    @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(st.data())
+    def check(data):
+        msg = fence_msg(_random_fence(data), stamp=0.4)
+        fence = Fence.from_payload(msg)
+        node = GlobalNode(world)
+        node.on_clock({"stamp": 0.5})
+        node.on_state({"stamp": 0.5, "seq": 1, "position": list(world.start), "velocity": [0, 0, 0]})
+        assert node.on_fence(msg) is None
+        outs = node.on_goal({"stamp": 0.0, "seq": 0, "position": list(world.goal[:2])})
+        if any(p.get("kind") == "GOAL_REJECTED" for k, p in outs if k == EVENT):
+            assert not fence.allows(*world.goal[:2])
+            return
+        for key, out in outs:
+            if key == PATH and out["success"]:
+                p = np.asarray(out["path"])
+                assert fence.allows_points(p[1:, 0], p[1:, 1]).all()  # the start is where the vehicle is
+            elif key == PATH:  # no route: said, with the reason
+                assert any(e.get("kind") == "NO_ROUTE" for k, e in outs if k == EVENT)
+    check()
