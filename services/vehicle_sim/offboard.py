@@ -30,10 +30,11 @@ IGNORE_YAW_RATE = 1 << 11
 
 
 class OffboardClient:
-    """A MAVLink client bound to 127.0.0.1:`local_port` (PX4's offboard port 14540 by default)."""
+    """A MAVLink client bound to 127.0.0.1:`local_port` (PX4's offboard port 14540 by default), system 255 and
+    component MAV_COMP_ID_ONBOARD_COMPUTER (191): a ground station (QGroundControl: 255, 190) never shares its ids."""
 
     def __init__(self, local_port: int = PX4_OFFBOARD_PORT, origin_enu=(0.0, 0.0, 0.0), system_id: int = 255,
-                 component_id: int = 190, target_system: int = 1, target_component: int = 1, link=None):
+                 component_id: int = 191, target_system: int = 1, target_component: int = 1, link=None):
         # `link`: any MAVLink endpoint with UdpMavlink's interface (agpf sim passes an in-memory one)
         self.link = link or UdpMavlink(local_port, None, system_id, component_id)
         self.origin = np.array(origin_enu, dtype=float)  # the autopilot's local origin in the world frame

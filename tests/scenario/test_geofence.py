@@ -85,7 +85,7 @@ def test_a_fence_a_ground_station_uploads_mid_flight_across_the_route_is_flown_r
     world = parse_world({**doc, "name": "gate-open", "obstacles": doc["obstacles"][:1]})
     no_fly = Fence((Area(False, polygon=((9.0, -1.0), (11.0, -1.0), (11.0, 3.2), (9.0, 3.2))),))
     system = InProcessSystem(world, parse_tree())
-    ap_gcs, gcs_link = MemoryMavlink.pair((1, 1), (255, 0))
+    ap_gcs, gcs_link = MemoryMavlink.pair((1, 1), (255, 190))  # QGroundControl's ids
     system.autopilot.link = LinkSet([system.autopilot.link, ap_gcs])
     gcs = _GroundStation(gcs_link, fence_plan(no_fly, world.geo), at_x=3.0)
     gcs.subscribe(system.bus)

@@ -21,7 +21,7 @@ NO_FLY = Fence((Area(False, polygon=((6.0, -1.0), (8.0, -1.0), (8.0, 3.2), (6.0,
 
 def test_a_fence_uploaded_on_the_ground_station_link_before_take_off_is_flown_round(tmp_path):
     port = free_udp_port()
-    gcs = UdpMavlink(port, None, 255, 0)  # learns the autopilot's address from its first heartbeat
+    gcs = UdpMavlink(port, None, 255, 190)  # QGroundControl's ids; learns the autopilot's address from its first heartbeat
     try:
         mission = Mission(tmp_path, "gate", extra=["--gcs", port])
         fences = []

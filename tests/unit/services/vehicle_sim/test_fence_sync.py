@@ -41,9 +41,10 @@ class Gcs:
 
 
 def system(world):
-    """An autopilot with two links: the companion's (sys 255, comp 190) and a ground station's (255, 0)."""
-    ap_companion, companion = MemoryMavlink.pair((1, 1), (255, 190))
-    ap_gcs, gcs = MemoryMavlink.pair((1, 1), (255, 0))
+    """An autopilot with two links: the companion's (sys 255, MAV_COMP_ID_ONBOARD_COMPUTER 191) and a ground
+    station's (255, MAV_COMP_ID_MISSIONPLANNER 190, as QGroundControl)."""
+    ap_companion, companion = MemoryMavlink.pair((1, 1), (255, 191))
+    ap_gcs, gcs = MemoryMavlink.pair((1, 1), (255, 190))
     home = np.array([world.start[0], world.start[1], 0.0])
     ap = InternalAutopilot(home_enu=home, link=LinkSet([ap_companion, ap_gcs]), geo=world.geo)
     client = OffboardClient(origin_enu=home, link=companion)
