@@ -129,7 +129,14 @@ def cmd_autopilot(args) -> int:
     if not args.rate > 0:
         raise InputError("--rate", f"must be > 0, got {args.rate}")
     home = (float(world.start[0]), float(world.start[1]), 0.0)
-    ap = InternalAutopilot(home_enu=home, local_port=args.listen_port, remote_port=args.send_port,
+    link = None
+    if args.gcs_port is not None:  # PX4 SITL's ground-station link beside the offboard one
+        from services.vehicle_sim.mavlink_link import LinkSet, UdpMavlink
+
+        link = LinkSet([UdpMavlink(args.listen_port, args.send_port), UdpMavlink(args.gcs_listen_port, args.gcs_port)])
+        log.info("ground-station link on udp 127.0.0.1:%d, sending to 127.0.0.1:%d", args.gcs_listen_port,
+                 args.gcs_port)
+    ap = InternalAutopilot(home_enu=home, local_port=args.listen_port, remote_port=args.send_port, link=link,
                            ground=world.ground_at, geo=world.geo, fence=world.geofence)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -212,6 +219,11 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=1.0, help="real-time factor (default 1)")
     p.add_argument("--listen-port", type=int, default=14580, help="UDP port it listens on (PX4 SITL: 14580)")
     p.add_argument("--send-port", type=int, default=14540, help="UDP port it sends to (PX4 SITL: 14540)")
+    p.add_argument("--gcs-port", type=int, metavar="PORT",
+                   help="also serve a ground-station link sending to this UDP port (QGroundControl: 14550), as PX4 "
+                        "SITL does; answers go to the link that asked")
+    p.add_argument("--gcs-listen-port", type=int, default=18570,
+                   help="UDP port the ground-station link listens on (PX4 SITL: 18570)")
     p.set_defaults(func=cmd_autopilot)
 
     p = sub.add_parser("px4-home", help="PX4 SITL's PX4_HOME_LAT/LON/ALT for a world (its start on WGS-84)")

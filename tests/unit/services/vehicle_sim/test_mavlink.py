@@ -310,28 +310,40 @@ def test_agpf_autopilot_answers_an_offboard_client_over_udp():
     import sys
     import time
 
-    listen, send = free_udp_port(), free_udp_port()
+    from services.vehicle_sim.mavlink_link import UdpMavlink
+
+    listen, send, gcs_listen, gcs_port = (free_udp_port() for _ in range(4))
     client = OffboardClient(local_port=send)
+    gcs = UdpMavlink(gcs_port, None, 255, 190)  # a ground station on PX4 SITL's other link
     proc = subprocess.Popen([sys.executable, "-m", "agpf.cli", "autopilot", "--rate", "5", "--listen-port",
-                             str(listen), "--send-port", str(send)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                             str(listen), "--send-port", str(send), "--gcs-port", str(gcs_port),
+                             "--gcs-listen-port", str(gcs_listen)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    gcs_heard = []
     try:
         end = time.monotonic() + 20
-        while time.monotonic() < end and not client.connected:
+        while time.monotonic() < end and not (client.connected and gcs_heard):
             client.poll()
+            gcs_heard += [m.get_type() for m in gcs.receive()]
             time.sleep(0.01)
         assert client.connected and client.heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4
+        assert "HEARTBEAT" in gcs_heard  # the ground station hears the autopilot too
         client.arm()
         end = time.monotonic() + 5
         while time.monotonic() < end and mavlink.MAV_CMD_COMPONENT_ARM_DISARM not in client.acks:
             client.poll()
+            gcs_heard += [m.get_type() for m in gcs.receive()]
             time.sleep(0.01)
         assert client.acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM] == mavlink.MAV_RESULT_ACCEPTED
+        time.sleep(0.2)
+        assert "COMMAND_ACK" not in gcs_heard + [m.get_type() for m in gcs.receive()]  # the answer is the client's
     finally:
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=10)
         client.close()
+        gcs.close()
     assert proc.returncode == 0
-    assert "armed" in [e for _, e in json.loads(out.decode().strip().splitlines()[-1])["events"]]
+    result = json.loads(out.decode().strip().splitlines()[-1])
+    assert "armed" in [e for _, e in result["events"]] and result["armed"] and len(result["position_enu"]) == 3
 
 
 def test_the_companion_takes_over_again_after_an_offboard_loss(link):
