@@ -78,6 +78,13 @@ class Fence:
     max_hor_m: float = 0.0
     max_ver_m: float = 0.0
 
+    @classmethod
+    def with_limits(cls, areas, home, max_hor_m: float, max_ver_m: float) -> "Fence":
+        """The areas, and GF_MAX_HOR_DIST / GF_MAX_VER_DIST from home when either is set (> 0) and home is known."""
+        if home is None or (max_hor_m <= 0 and max_ver_m <= 0):
+            return cls(tuple(areas))
+        return cls(tuple(areas), tuple(float(v) for v in home), float(max_hor_m), float(max_ver_m))
+
     @property
     def empty(self) -> bool:
         return not self.areas and self.home is None

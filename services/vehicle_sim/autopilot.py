@@ -141,7 +141,7 @@ class InternalAutopilot:
         self._mission_step: dict | None = None  # how the current item is being flown
         # (seq, command, sim time, position, the leg's target) of each item reached
         self.mission_reached: list[tuple] = []
-        self._fence: tuple | None = None  # (plan version, Fence)
+        self._fence: tuple | None = None  # (plan version, the fence plan's areas)
         self._orbit: dict | None = None  # POSCTL.ORBIT: centre, height, radius, sense, speed, yaw behaviour
         self._fence_next_s = 0.0
         self._breached = False
@@ -697,17 +697,14 @@ class InternalAutopilot:
             self._set_mode(("AUTO", "LAND"))
 
     def _fence_allows(self, p) -> bool:
-        h = self.home_position
-        hor, ver = self.px4.get("GF_MAX_HOR_DIST"), self.px4.get("GF_MAX_VER_DIST")
-        if hor > 0 and float(np.hypot(p[0] - h[0], p[1] - h[1])) > hor:
-            return False
-        if ver > 0 and p[2] - h[2] > ver:
-            return False
+        """Inside the fence plan's areas and within GF_MAX_HOR_DIST / GF_MAX_VER_DIST of home (shared.fence: the
+        rule the planners keep to as well)."""
         if self._fence is None or self._fence[0] != self.missions.version:
             items = self.missions.plans[mavlink.MAV_MISSION_TYPE_FENCE]
-            to_enu = lambda lat, lon: self.geo.to_enu(lat, lon, 0.0)[:2]  # noqa: E731
-            self._fence = (self.missions.version, fence_from_items(items, to_enu))
-        return self._fence[1].allows(float(p[0]), float(p[1]))
+            self._fence = (self.missions.version, fence_from_items(items, self.geo).areas)
+        fence = Fence.with_limits(self._fence[1], self.home_position, self.px4.get("GF_MAX_HOR_DIST"),
+                                  self.px4.get("GF_MAX_VER_DIST"))
+        return fence.allows(float(p[0]), float(p[1]), float(p[2]))
 
     def _detect_landing(self) -> None:
         """PX4's land detector, simplified: landed after LNDMC_TRIG_TIME of ground contact, in the air at once

@@ -119,16 +119,19 @@ class MissionStore:
         return [mav.mission_request_int_encode(*up["target"], len(up["items"]), up["type"])]
 
 
-
 FENCE_POLYGON_IN, FENCE_POLYGON_OUT = M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, \
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 FENCE_CIRCLE_IN, FENCE_CIRCLE_OUT = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 
 
-def fence_from_items(items, to_enu) -> Fence:
-    """The fence plan's areas (PX4's Geofence.cpp): polygons (one vertex item each, param1 = the vertex count)
-    and circles (param1 = the radius), each position mapped by to_enu(lat_deg, lon_deg) -> (x, y). Items of
-    other commands, and a polygon cut short, are skipped."""
+def fence_from_items(items, geo) -> Fence:
+    """The fence plan's areas (PX4's Geofence.cpp) in the world's ENU (`geo`: shared.geo.GeoFrame): polygons (one
+    vertex item each, param1 = the vertex count) and circles (param1 = the radius). Items of other commands, and
+    a polygon cut short, are skipped. The inverse of fence_plan."""
+
+    def to_enu(lat, lon):
+        return geo.to_enu(lat, lon, 0.0)[:2]
+
     areas = []
     i = 0
     while i < len(items):

@@ -137,9 +137,7 @@ class VehicleNode:
         changed = key != self._fence_version
         if changed:
             self._fence_version = key
-            geo = self.world.geo
-            areas = fence_from_items(sync.items, lambda lat, lon: geo.to_enu(lat, lon, 0.0)[:2]).areas
-            self.fence = Fence(areas) if home is None else Fence(areas, tuple(map(float, home)), hor, ver)
+            self.fence = Fence.with_limits(fence_from_items(sync.items, self.world.geo).areas, home, hor, ver)
             if self.fence.empty and self._fence_next_s is None:
                 return []  # no fence, and none ever: nothing to say
             log.info("t=%.2f the autopilot's geofence: %s", t, self.fence.describe())

@@ -69,7 +69,7 @@ def test_a_fence_uploaded_by_a_ground_station_is_downloaded_by_the_companion_and
     assert client.fence_sync.version == 1  # ... and the companion learns of it at its next poll
     run(ap, client, gcs, FenceSync.POLL_S)
     assert client.fence_sync.version == 2
-    fence = fence_from_items(client.fence_sync.items, lambda lat, lon: world.geo.to_enu(lat, lon, 0.0)[:2])
+    fence = fence_from_items(client.fence_sync.items, world.geo)
     for a, b in zip(fence.areas, SOUTH_CLOSED.areas):  # the round trip through degE7 keeps the areas to 1 cm
         assert a.inclusion == b.inclusion
         assert np.allclose(a.polygon or [a.center], b.polygon or [b.center], atol=0.01)

@@ -102,10 +102,10 @@ def test_a_fence_allows_inside_its_inclusion_areas_and_outside_its_exclusions():
               for i, (x, y) in enumerate([(-10, -10), (10, -10), (10, 10), (-10, 10)])]
     hole = Item(4, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, 1, (2.0, 0, 0, 0),
                 *[int(round(v * 1e7)) for v in GEO.to_global((5.0, 5.0, 0.0))[:2]], 0.0)
-    fence = fence_from_items(square + [hole], lambda lat, lon: GEO.to_enu(lat, lon, 0.0)[:2])
+    fence = fence_from_items(square + [hole], GEO)
     assert fence.allows(0.0, 0.0) and fence.allows(9.0, -9.0)
     assert not fence.allows(11.0, 0.0) and not fence.allows(5.5, 5.5)
-    assert fence_from_items([], lambda lat, lon: (0.0, 0.0)).allows(1e4, 1e4)
+    assert fence_from_items([], GEO).allows(1e4, 1e4)
 
 
 @pytest.mark.parametrize("action, mode", [(2, "AUTO.LOITER"), (3, "AUTO.RTL"), (5, "AUTO.LAND")])
