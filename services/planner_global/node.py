@@ -151,6 +151,8 @@ class GlobalNode:
         if why:
             return why
         fence = Fence.from_payload(msg)
+        if fence == self.fence and self._fence_msg is not None:
+            return None  # the same fence again (republished every 2 s): nothing to redo over the map
         changed = self.route.set_fence(fence)
         if self.volume is not None:
             changed = self.volume.set_fence(fence) or changed

@@ -85,7 +85,7 @@ class RouteMap:
     def set_fence(self, fence: Fence) -> bool:
         """The geofence as a boundary; returns whether the cells it leaves out changed (the search starts over)."""
         g = self.known.grid
-        out = fence.outside_cells(g.origin, g.cell_m, g.shape) if not fence.empty else np.zeros(g.shape, dtype=bool)
+        out = fence.outside_cells(g.origin, g.cell_m, g.shape)
         if np.array_equal(out, self.fence_out):
             return False
         self.fence_out = out

@@ -147,7 +147,7 @@ class VolumeMap:
         protective zone reaches as an observed voxel's; returns whether it changed (the search starts over)."""
         g = self.known
         shape = g.shape[1:]
-        out = fence.outside_cells(g.origin[:2], g.cell_m, shape) if not fence.empty else np.zeros(shape, dtype=bool)
+        out = fence.outside_cells(g.origin[:2], g.cell_m, shape)
         top = min(self.world.top_m, fence.ceiling_m if fence.ceiling_m is not None else math.inf)
         band = (self._zc < self.world.floor_m) | (self._zc > top - VEHICLE_RADIUS_M)  # GF_MAX_VER_DIST's ceiling
         if np.array_equal(out, self.fence_out) and np.array_equal(band, self._out_of_band):
