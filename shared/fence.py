@@ -182,7 +182,8 @@ class Fence:
 
 
 def distance_to_outside(outside: np.ndarray, cell_m: float) -> np.ndarray:
-    """Distance (m) from each cell's centre to the nearest cell the fence does not allow (inf without one)."""
+    """Distance (m) from each cell's centre to the nearest True cell of `outside` (the cells a fence does not
+    allow, or a map's obstacle cells); inf everywhere without one."""
     from scipy.ndimage import distance_transform_edt
 
     if not outside.any():

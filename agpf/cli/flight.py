@@ -222,7 +222,7 @@ def register(sub) -> None:
     p.add_argument("--gcs-port", type=int, metavar="PORT",
                    help="also serve a ground-station link sending to this UDP port (QGroundControl: 14550), as PX4 "
                         "SITL does; answers go to the link that asked")
-    p.add_argument("--gcs-listen-port", type=int, default=18570,
+    p.add_argument("--gcs-listen-port", type=int, default=18570,  # = mavlink_link.PX4_GCS_LOCAL_PORT
                    help="UDP port the ground-station link listens on (PX4 SITL: 18570)")
     p.set_defaults(func=cmd_autopilot)
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.ndimage import distance_transform_edt
 
+from shared.fence import distance_to_outside
 from shared.planning.grid import Grid
 
 
@@ -32,8 +32,7 @@ class KnownLayers:
 
     @classmethod
     def build(cls, grid: Grid, danger_m: float) -> "KnownLayers":
-        dist = distance_transform_edt(~grid.occupied) * grid.cell_m if grid.occupied.any() \
-            else np.full(grid.shape, np.inf)
+        dist = distance_to_outside(grid.occupied, grid.cell_m)  # to the nearest obstacle cell
         return cls(grid, dist, dist <= danger_m)
 
     def distance_at(self, points: np.ndarray, outside: float) -> np.ndarray:
@@ -128,8 +127,6 @@ class FenceLayers:
 
     @classmethod
     def build(cls, fence, grid: Grid, inflate_m: float, danger_m: float) -> "FenceLayers | None":
-        from shared.fence import distance_to_outside
-
         if fence.empty:
             return None
         dist = distance_to_outside(fence.outside_cells(grid.origin, grid.cell_m, grid.shape), grid.cell_m)

@@ -17,7 +17,6 @@ from pymavlink.dialects.v20 import common as mavlink
 PX4_OFFBOARD_PORT = 14540  # where PX4 SITL sends its onboard-link telemetry
 PX4_LOCAL_PORT = 14580  # where PX4 SITL listens for that link
 PX4_GCS_LOCAL_PORT = 18570  # where PX4 SITL instance 0 listens for its ground-station link (18570 + instance)
-QGC_PORT = 14550  # where PX4 SITL sends that link's telemetry (QGroundControl listens there)
 
 # PX4's main modes (custom_mode bits 16-23) and AUTO sub-modes (bits 24-31)
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
@@ -155,8 +154,8 @@ class MemoryMavlink:
 
 class LinkSet:
     """Several MAVLink links of one autopilot as one (PX4 runs a MAVLink instance per link: the onboard one of
-    the companion, the ground station's). A message with a target (MISSION_*, COMMAND_ACK, PARAM_VALUE of a
-    request) goes to the links its target was heard on; everything else (telemetry, heartbeats) to all."""
+    the companion, the ground station's). A message with a target (MISSION_*, COMMAND_ACK) goes to the links
+    its target was heard on; everything else (telemetry, heartbeats, PARAM_VALUE) to all."""
 
     def __init__(self, links: list):
         self.links = list(links)

@@ -245,10 +245,10 @@ class FenceSync:
         self._busy, self._next_s, self.settled = False, self._now + self.POLL_S, True
 
 
-# what the companion asks of the autopilot's streams: ATTITUDE at the rate of LOCAL_POSITION_NED (PX4 sends it at
-# 100 Hz on the onboard link; the vehicle state takes both at 30 Hz), so both describe the same instant
-# what the companion asks of the autopilot's onboard link once connected: ATTITUDE at 30 Hz, and none of the
-# global streams it does not read (a ground station reads them on its own link)
+# what the companion asks of the autopilot's onboard link once connected: ATTITUDE at the rate of
+# LOCAL_POSITION_NED (30 Hz; PX4 sends it at 100 Hz there), so both describe the same instant, and none of the
+# global streams it does not read (a ground station reads them on its own link; HOME_POSITION it requests itself,
+# FenceSync)
 STREAM_INTERVALS_S = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 1 / 30, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: None,
                       mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: None, mavlink.MAVLINK_MSG_ID_ALTITUDE: None,
                       mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: None, mavlink.MAVLINK_MSG_ID_HOME_POSITION: None}
