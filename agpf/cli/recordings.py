@@ -224,7 +224,7 @@ def register(sub) -> None:
                                  "in the recording, one after the other)")
     add_settings_args(p)  # --check: change a setting of the replayed service and report what it changes
     p.add_argument("--out", help="--check: write the replayed outputs with the recorded inputs to this MCAP file")
-    p.add_argument("--live", action="store_true", help="republish the recording onto Zenoh at recorded timing")
+    p.add_argument("--live", action="store_true", help="republish the recording onto Zenoh at the flight's timing (its stamps)")
     p.add_argument("--rate", type=float, default=1.0, help="--live, --view: speed factor (default 1)")
     p.add_argument("--view", action="store_true",
                    help="serve the recording to Foxglove (WebSocket) at its recorded timing, with playback controls")

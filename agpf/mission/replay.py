@@ -583,16 +583,29 @@ def write_replayed(messages: list[Message], result: ReplayResult, out: str | Pat
     return rec.count
 
 
+MAX_STEP_S = 5.0  # agpf replay --live: the longest pause between two stamps it waits through
+
+
 def replay_live(messages: list[Message], bus, rate: float = 1.0, keys: list[str] = ("agpf/**",), progress=None,
                 stop=None) -> int:
-    """Republish the recorded messages matching any of `keys` at their recorded timing divided by `rate`."""
+    """Republish the recorded messages matching any of `keys`, in recorded order, at the flight's own timing (its
+    sim clock: the newest stamp so far) divided by `rate`.
+
+    Not at log time: `agpf up --rate 5` recorded at 5 x real time, and a recorder that fell behind logged a second
+    of states within a millisecond; a planner fed such a burst takes only its newest state (a slow node skips
+    ticks) and plans on other ticks than the recorded ones. A stamp jumping ahead (a pause) waits at most
+    MAX_STEP_S."""
     chosen = [r for r in messages if any(key_matches(k, r.key) for k in keys)]
     if not chosen:
         raise InputError("--keys", f"no recorded message matches {' '.join(keys)!r}")
-    t0_rec, t0 = chosen[0].log_ns, time.monotonic()
+    t0 = time.monotonic()
+    clock, due = None, t0  # the flight's sim time so far; when the current message is due
     last_report = t0
     for n, r in enumerate(chosen, 1):
-        due = t0 + (r.log_ns - t0_rec) / 1e9 / rate
+        stamp = (r.msg or {}).get("stamp")
+        if isinstance(stamp, (int, float)) and (clock is None or stamp > clock):
+            due += 0.0 if clock is None else min(stamp - clock, MAX_STEP_S) / rate
+            clock = stamp
         wait = due - time.monotonic()
         if wait > 0:
             if stop is not None and stop.wait(wait):
@@ -602,5 +615,5 @@ def replay_live(messages: list[Message], bus, rate: float = 1.0, keys: list[str]
         bus.put_raw(r.key, r.data)
         if progress and time.monotonic() - last_report >= 2.0:
             last_report = time.monotonic()
-            progress(n, len(chosen), (r.log_ns - t0_rec) / 1e9)
+            progress(n, len(chosen), clock if clock is not None else 0.0)
     return len(chosen)

@@ -4,6 +4,7 @@ separately started planner_local to the recorded outputs.
 
 The golden files are a few seconds of `agpf up` on map3 and dyn1 (`make golden` refreshes them, on purpose)."""
 
+import itertools
 import json
 import math
 import subprocess
@@ -165,11 +166,16 @@ def test_live_replay_drives_a_separate_planner_to_the_recorded_outputs():
     # a cycle continues from the last plan (its setpoint is the next one's reference and start speed): while every
     # cycle has run on the inputs recorded the outputs are identical; after one arrived otherwise (live timing),
     # later cycles with the same inputs differ by what that left behind: the same modes, paths within 0.3 m
-    first_other = next((t for t in sorted(recorded) if t not in same_inputs), math.inf)  # or a cycle missed
+    # (from the first cycle both planned; the recorded planner began late, at 2.368, and its start-up ticks fell off the
+    # 10 Hz grid, 2.636 and 3.568, where the replayed planner planned at 2.6 and 3.5: the cycles after still match)
+    first_other = next((t for t in sorted(recorded) if t > common[0] and t not in same_inputs), math.inf)  # or missed
     before = [t for t in same_inputs if t < first_other]
     assert all(t in identical for t in before), [t for t in before if t not in identical][:5]
+    matching_start = list(itertools.takewhile(lambda t: t in identical, same_inputs))
+    assert len(matching_start) >= 8, (matching_start, [t for t in same_inputs if t not in identical][:5])
     assert len(same_mode) >= 0.95 * len(common)
-    worst = max(rp.path_deviation(recorded[t]["local_path"], replayed[t]["local_path"]) for t in common)
+    # (a cycle whose inputs differ, say a global path that came sooner than to the recorded planner, may differ more)
+    worst = max(rp.path_deviation(recorded[t]["local_path"], replayed[t]["local_path"]) for t in same_inputs)
     assert worst < 0.3, worst
 
 
@@ -223,3 +229,25 @@ def test_a_slow_start_replays_exactly():
     code, summary, err = run_cli("replay", ROOT / "tests" / "data" / "slow_start_map3.mcap", "--check")
     assert code == 0, err[-1500:]
     assert summary["identical"] and summary["by_key"]["plan/local"]["compared"] > 10
+
+
+def test_live_replay_keeps_the_flights_timing_not_the_recorders():
+    """Messages the recorder logged in one burst go out as far apart as their stamps (divided by the rate); a
+    pause in the stamps is waited through for at most MAX_STEP_S; the recorded order is kept."""
+
+    class Clocked:
+        def __init__(self):
+            self.sent = []
+
+        def put_raw(self, key, data):
+            self.sent.append((time.monotonic(), key))
+
+    burst = [rp.Message(f"agpf/uav0/vehicle/state#{i}", 1_000_000, b"", {"stamp": s})
+             for i, s in enumerate([1.0, 1.1, 1.2, 1.2, 1.0, 1000.0])]  # all logged at once; an old stamp; a pause
+    bus = Clocked()
+    assert rp.replay_live(burst, bus, rate=20.0, keys=["agpf/**"]) == 6
+    times = [t for t, _ in bus.sent]
+    assert [k for _, k in bus.sent] == [m.key for m in burst]
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert gaps[0] >= 0.1 / 20 - 1e-4 and gaps[1] >= 0.1 / 20 - 1e-4  # sleeps never end early
+    assert times[-1] - times[0] >= (0.2 + rp.MAX_STEP_S) / 20 - 1e-4
