@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from shared.lidar import SPINNING, LidarParams
@@ -396,7 +398,28 @@ MOVER_KINDS = ("cross", "headon", "overtake", "wait", "stop", "narrow")
 LIDAR_RANGE_M = LidarParams().range_m  # what the vehicle sees (paper Table 3): a mover is first seen about there
 ESCAPE_ACCEL_MPS2 = 1.0  # the generator's sideways escape: half of the envelope's braking, after REACT_S
 REACT_S = 0.3  # a scan and a cycle to see and answer
-SET_OFF_S = 0.3  # at world time 0 the vehicle hovers at altitude; it is under way at cruise about this much later
+# at world time 0 the vehicle hovers at altitude; it sets off SET_OFF_S later and speeds up at SPEED_UP_MPS2 to
+# cruise (measured: agpf sim on map3 flew 0.24 / 0.85 m in the first 0.64 / 1.24 s at 1 m/s, 0.38 / 1.59 / 3.14 m
+# in 0.64 / 1.24 / 1.84 s at 3 m/s; "at cruise from 0.3 s" put the vehicle 1.5 m ahead of itself at 3 m/s, so
+# movers were timed to meet a vehicle that was not there yet and the escape check judged from the wrong place)
+SET_OFF_S = 0.1
+SPEED_UP_MPS2 = 2.0
+
+
+def _along_route_m(t, cruise_mps: float):
+    """How far along its route the generator expects the vehicle at mission times t (s)."""
+    tau = np.maximum(np.asarray(t, dtype=float) - SET_OFF_S, 0.0)
+    t_up = cruise_mps / SPEED_UP_MPS2
+    return np.where(tau < t_up, 0.5 * SPEED_UP_MPS2 * tau * tau,
+                    0.5 * cruise_mps * t_up + cruise_mps * (tau - t_up))
+
+
+def _arrival_s(at_m: float, cruise_mps: float) -> float:
+    """When the generator expects the vehicle at arc length at_m of its route (the inverse of _along_route_m)."""
+    up_m = cruise_mps * cruise_mps / (2.0 * SPEED_UP_MPS2)
+    if at_m < up_m:
+        return SET_OFF_S + math.sqrt(2.0 * at_m / SPEED_UP_MPS2)
+    return SET_OFF_S + cruise_mps / SPEED_UP_MPS2 + (at_m - up_m) / cruise_mps
 
 
 def _mover_at(t: np.ndarray, p0, p1, speed_mps: float, start_s: float) -> np.ndarray:
@@ -408,10 +431,10 @@ def _mover_at(t: np.ndarray, p0, p1, speed_mps: float, start_s: float) -> np.nda
 
 
 def _vehicle_on_route(route, s, cruise_mps: float, after_s: float, dt: float):
-    """(times, positions) of the vehicle as the generator expects it: along its route at cruise from SET_OFF_S
-    into the mission, every dt until after_s past its end."""
-    t = np.arange(0.0, s[-1] / cruise_mps + SET_OFF_S + after_s, dt)
-    along = np.clip((t - SET_OFF_S) * cruise_mps, 0.0, s[-1])
+    """(times, positions) of the vehicle as the generator expects it: along its route, setting off and speeding
+    up to cruise as the internal quad does (_along_route_m), every dt until after_s past its end."""
+    t = np.arange(0.0, _arrival_s(s[-1], cruise_mps) + after_s, dt)
+    along = np.clip(_along_route_m(t, cruise_mps), 0.0, s[-1])
     return t, np.column_stack([np.interp(along, s, route[:, 0]), np.interp(along, s, route[:, 1])])
 
 
@@ -419,7 +442,7 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
                    statics, horizon_s: float = 6.0, dt: float = 0.05) -> bool:
     """Whether the vehicle can keep out of a mover's way (the generator's check of a feasible escape).
 
-    The vehicle flies its route at cruise from SET_OFF_S into the mission (as the internal quad does). It first sees the mover
+    The vehicle flies its route as _vehicle_on_route expects (as the internal quad does). It first sees the mover
     within LIDAR_RANGE_M and acts REACT_S later (REACT_S after the mover starts, if it waits till then); from there a point mass accelerating at ESCAPE_ACCEL_MPS2 in one
     of 16 directions (braking and sidestepping among them), up to 1.5 x cruise, must keep the mover's radius +
     0.35 m from its centre for horizon_s, and 0.3 m from every static obstacle. Before it acts, the route itself
@@ -525,7 +548,7 @@ def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
             p, tangent = on_route(at)
             heading = float(np.arctan2(tangent[1], tangent[0]))
             radius = float(rng.uniform(0.25, 0.5))
-            arrive_s = at / cruise_mps + SET_OFF_S  # when the vehicle gets there
+            arrive_s = _arrival_s(at, cruise_mps)  # when the vehicle gets there
             if kind == "overtake":
                 bearing, ratio = np.pi + float(rng.uniform(-1, 1)) * np.radians(30), float(rng.uniform(1.3, 2.0))
             elif kind == "headon":
@@ -704,7 +727,7 @@ def _volume_mover(rng, j: int, p, tangent, at: float, cruise_mps: float, altitud
     z = altitude_m + side * (radius + float(rng.uniform(0.0, 0.2)))
     z0 = z + side * float(rng.uniform(0.8, 2.0)) if drop else z
     first_leg = float(np.hypot(back, z0 - z))
-    start_s = max(at / cruise_mps + SET_OFF_S - first_leg / speed, 0.0)
+    start_s = max(_arrival_s(at, cruise_mps) - first_leg / speed, 0.0)
     # the movers suite's check of a way out, on the horizontal motion (a drop's first leg is slower across)
     if not _escape_exists(route, s, cruise_mps, p0, p1, speed * back / first_leg, start_s, radius, statics):
         return None
