@@ -122,14 +122,16 @@ def parse_vids(text: str, world: World) -> list[str]:
     return vids
 
 
-def run_service(name: str, argv, main, description: str = "", extra_args=None, ready_in_main: bool = False,
-                fleet_main: bool = False, settings_of=None) -> int:
-    """Parse, connect, declare the health tokens, run `main(ctx)` until stopped, clean up.
+def run_service(name: str, argv, main, description: str = "", extra_args=None, fleet_main: bool = False,
+                settings_of=None) -> int:
+    """Parse, connect, run `main(ctx)` until stopped, clean up.
 
     `settings_of(name, args)`: the service's settings (services.settings.service_settings), read before the bus
     connects so that a bad one exits 2 at once; `ctx.settings` holds them.
 
-    With `ready_in_main`, main declares the tokens itself (`ctx.ready()`) once it listens and is warm. Several
+    main declares the health tokens itself (`ctx.ready()`) once it listens (its subscriptions and queryables
+    declared) and is warm: the supervisor starts the mission on them, and a token declared before lost what was
+    put in between (a goal put to planner_global then was never planned). Several
     vehicles (`--vid a,b`): main runs once per vehicle, each in a thread (module docstring), unless `fleet_main`.
     """
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format=f"%(levelname)s {name}: %(message)s")
@@ -161,13 +163,11 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
     reporter = threading.Thread(target=_report_rejections, args=(ctx,), name="rejections", daemon=True)
     try:
         if fleet_main or len(vids) == 1:
-            if not ready_in_main:
-                ctx.ready()
             reporter.start()
             code = main(ctx) or 0
         else:
             reporter.start()
-            code = _per_vehicle(ctx, vids, main, ready_in_main)
+            code = _per_vehicle(ctx, vids, main)
     except InputError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         code = 2
@@ -177,14 +177,12 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, r
     return code
 
 
-def _per_vehicle(ctx: ServiceContext, vids: list[str], main, ready_in_main: bool) -> int:
+def _per_vehicle(ctx: ServiceContext, vids: list[str], main) -> int:
     """main(ctx of each vehicle), each in a thread; the first to fail stops them all and gives the exit code."""
     failure: list[BaseException] = []
 
     def serve(vctx):
         try:
-            if not ready_in_main:
-                vctx.ready()
             main(vctx)
         except BaseException as exc:  # noqa: BLE001 - said below, once every vehicle's thread has stopped
             failure.append(exc)

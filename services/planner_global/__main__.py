@@ -48,6 +48,7 @@ def main(ctx) -> int:
         return None if payload is None else m.encode("agpf.GlobalPath", {**payload, "seq": 0})
 
     ctx.bus.queryable(ctx.key("agpf/{vid}/plan/global"), latest_path)  # `get` it any time
+    ctx.ready()  # listening and answering: a goal put from now on is planned (before, one put was lost)
     started = next_ask = time.monotonic()
     while not ctx.stop.wait(0.1):  # the mission's current goal from whoever holds it (the supervisor), until planned
         with lock:

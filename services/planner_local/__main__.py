@@ -47,7 +47,7 @@ def _warm_up(known, world, params, planner_kind) -> None:
 
 
 def cli(argv=None) -> int:
-    return run_service("planner_local", argv, main, __doc__, settings_of=service_settings, ready_in_main=True)
+    return run_service("planner_local", argv, main, __doc__, settings_of=service_settings)
 
 
 if __name__ == "__main__":

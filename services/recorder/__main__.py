@@ -40,6 +40,7 @@ def main(ctx) -> int:
             ready.notify()
 
     ctx.bus.subscribe_raw("agpf/**", on_raw)
+    ctx.ready()  # subscribed: the mission (which starts once every service is ready) is recorded from its start
     log.info("recording agpf/** to %s", rec.path)
     while True:
         with ready:

@@ -24,6 +24,7 @@ def main(ctx) -> int:
                       peers=Peers() if fleet else None, obstacle_truth=ctx.instance == 0, vid=ctx.vid,
                       phase=phase_fraction(ctx.world, ctx.vid))
     ctx.run_node(node, peers=fleet)
+    ctx.ready()  # listening: no clock tick of the mission goes unanswered
     ctx.wait()
     return 0
 

@@ -63,6 +63,7 @@ def main(ctx) -> int:
         node = VehicleNode(world, client, ctx.rate, estimate)
         vehicles.append((client, node, vctx.serve_node(node, lock)))
     clock = ctx.bus.publisher(CLOCK)
+    ctx.ready()  # every vehicle's setpoints subscribed
     if autopilots:
         pilot_thread = threading.Thread(target=run_together, args=(autopilots, ctx.rate, ctx.stop),
                                         name="autopilot", daemon=True)
