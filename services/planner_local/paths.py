@@ -7,6 +7,7 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.ndimage import distance_transform_edt
 
 from services.planner_local.local_grid import LocalGrid
 from services.planner_local.params import LocalParams
@@ -14,6 +15,22 @@ from shared.errors import NoPath
 from shared.planning.astar import astar
 from shared.planning.rollout import AGPF, rollout
 from shared.world.geometry import resample_polyline
+
+
+def _no_further_in(grid: LocalGrid, start, window, danger_m: float) -> np.ndarray:
+    """The cells of `window` (x0, x1, y0, y1) no nearer an occupied cell than the start cell is, none occupied.
+
+    [decision] The way out of a danger zone the vehicle stands in: only its own cell used to be opened, so one
+    more than a cell deep it had no way out and held (a mover stopped 0.46 m beside the vehicle at 3 m/s, whose
+    danger zone is 0.5 m: movers seed 31 held 140 s). Opened, the cells never lead further in."""
+    x0, x1, y0, y1 = window
+    pad = int(math.ceil(danger_m / grid.cell_m)) + 1
+    n = grid.size
+    X0, X1, Y0, Y1 = max(x0 - pad, 0), min(x1 + pad, n), max(y0 - pad, 0), min(y1 + pad, n)
+    dist = distance_transform_edt(~grid.occupied[Y0:Y1, X0:X1])
+    here = dist[start[1] - Y0, start[0] - X0]
+    inner = dist[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
+    return (inner >= here) & ~grid.occupied[y0:y1, x0:x1]
 
 
 class PathMaker:
@@ -54,6 +71,8 @@ class PathMaker:
         window[disc & ~grid.danger[y0:y1, x0:x1]] = False
         if not grid.occupied[start[1], start[0]]:
             blocked[start[1], start[0]] = False  # inside a danger zone, A* must still find the way out
+            if grid.danger[start[1], start[0]]:
+                window[disc & _no_further_in(grid, start, (x0, x1, y0, y1), P.danger_m)] = False
         if blocked[end[1], end[0]]:
             return None
         try:

@@ -153,3 +153,32 @@ def test_an_avoidance_keeps_out_of_the_geofence_and_goes_round_the_other_side():
     assert p.mode == "AVOID_STATIC" and np.sign(p.local_astar[:, 1].mean() - 2.0) == -side
     inside = fence.allows_points(p.local_path[:, 0], p.local_path[:, 1])
     assert inside.all()
+
+
+def test_a_vehicle_deep_in_a_danger_zone_finds_the_way_out_and_never_further_in():
+    """A mover stopped 0.46 m beside the vehicle (danger_m 0.5 at 3 m/s) with a wall behind it: A* leaves by the
+    cells no nearer the returns than the vehicle, round to a target past the mover (movers seed 31 held 140 s)."""
+    from services.planner_local.envelope import speed_scaled
+    from services.planner_local.local_grid import KnownLayers, build_local_grid
+    from services.planner_local.paths import PathMaker
+    from shared.planning.fields import cloud_from_points
+    from shared.planning.grid import rasterize
+
+    P = speed_scaled(LocalParams(cruise_mps=3.0))
+    known = KnownLayers.build(rasterize([], (-5.0, -5.0), (15.0, 15.0), 3.0), P.danger_m)
+    angles = np.linspace(0.0, 2 * np.pi, 90, endpoint=False)
+    mover = np.column_stack([4.66 + 0.45 * np.cos(angles), 5.65 + 0.45 * np.sin(angles)])
+    wall = np.column_stack([np.linspace(3.9, 4.9, 11), np.full(11, 3.85)])
+    hits = np.vstack([mover, wall])
+    xy, target = np.array([4.39, 4.95]), np.array([6.56, 4.90])
+    grid = build_local_grid(known, xy, hits, P.map_size_m, P.lidar_range_m, P.inflate_m, P.danger_m,
+                            (-5.0, -5.0), (15.0, 15.0))
+    assert grid.danger[grid.cell_of(xy)[1], grid.cell_of(xy)[0]]  # it stands in the danger zone
+    cloud = cloud_from_points(hits, P.l_O, P.d_O)
+    made = PathMaker(P).via_astar(xy, grid, cloud, np.zeros(2), target, np.array([14.0, 14.0]))
+    assert made is not None
+    wps = made[0]
+    gap = np.hypot(wps[:, None, 0] - hits[None, :, 0], wps[:, None, 1] - hits[None, :, 1]).min(axis=1)
+    start_gap = gap[0]
+    assert np.all(gap >= start_gap - grid.cell_m)  # never further in (a cell of rasterisation)
+    assert np.hypot(*(wps[-1] - target)) < 1e-9
