@@ -29,8 +29,14 @@ def main(ctx) -> int:
     lock = threading.Lock()  # the node: the executor's worker, the queryable and the goal asker share it
     goal_key = ctx.key("agpf/{vid}/mission/goal")
 
+    last_said = [None]
+
     def said(template, payload):
         if template == PATH:
+            what = (tuple(payload["goal"]), payload["reason"], round(payload["length_m"], 2), payload.get("trigger"))
+            if what == last_said[0]:
+                return  # the path republished once a second (for late joiners) is no news
+            last_said[0] = what
             log.info("goal %s: %s, %.2f m%s", payload["goal"], payload["reason"], payload["length_m"],
                      f" (replanned: {payload['trigger']})" if payload.get("trigger") else "")
         elif payload.get("kind") in ("NO_ROUTE", "LAND"):
