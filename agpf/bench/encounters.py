@@ -42,7 +42,8 @@ def encounters(world: World, trajectory: np.ndarray, cruise_mps: float) -> list[
     if len(trajectory) < 2 or trajectory[-1, 0] - trajectory[0, 0] < 0.1:
         return []
     # the record is 10 Hz: at a closing speed of 3 m/s the closest moment falls up to 0.15 m between samples
-    t = np.arange(trajectory[0, 0], trajectory[-1, 0], 0.02)
+    # and its last sample too: a flight that collided ends at the moment of the collision (between two samples)
+    t = np.append(np.arange(trajectory[0, 0], trajectory[-1, 0], 0.02), trajectory[-1, 0])
     xy = np.column_stack([np.interp(t, trajectory[:, 0], trajectory[:, k]) for k in (1, 2)])
     vel = np.gradient(xy, t, axis=0)
     rows = []

@@ -51,3 +51,17 @@ def test_the_generators_escape_check_refuses_a_mover_there_is_no_escape_from():
     assert g._escape_exists(route, s, 1.0, [20.0, 2.0], [-5.0, 2.0], 2.0, 0.0, 0.4, [])  # in the open: it can
     assert not g._escape_exists(route, s, 1.0, [10.0, 3.2], [10.0, -4.0], 1.0, 9.6, 0.4, [])  # starts too late
     assert g._escape_exists(route, s, 1.0, [10.0, 3.5], [10.0, -4.0], 1.0, 8.3, 0.4, [])  # 2 s before: it can
+
+
+def test_an_encounter_that_ends_the_flight_in_a_collision_is_reported_touched():
+    """The record is 10 Hz and a collided flight ends at the collision, between two samples: that last moment
+    counts (movers seed 33 at 3 m/s: closest 0.023 m at the sample before, touched at the end)."""
+    world = load_world("overtake")
+    mover = next(o for o in world.obstacles if o.is_moving)
+    t_hit = mover.motion.start_s + 2.036
+    t = np.append(np.arange(0.0, t_hit - 0.05, 0.1), t_hit)
+    far = np.array([world.start[0], world.start[1] + 6.0])  # out of its way until the last moment
+    xy = np.tile(far, (len(t), 1))
+    xy[-1] = mover.center_at(t_hit)[:2]
+    (e,) = encounters(world, np.column_stack([t, xy, np.full(len(t), world.altitude_m)]), 1.0)
+    assert e["touched"] and e["min_gap_m"] < 0
