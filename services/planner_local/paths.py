@@ -7,11 +7,11 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from services.planner_local.local_grid import LocalGrid
 from services.planner_local.params import LocalParams
 from shared.errors import NoPath
+from shared.fence import distance_to_outside
 from shared.planning.astar import astar
 from shared.planning.rollout import AGPF, rollout
 from shared.world.geometry import resample_polyline
@@ -27,7 +27,7 @@ def _no_further_in(grid: LocalGrid, start, window, danger_m: float) -> np.ndarra
     pad = int(math.ceil(danger_m / grid.cell_m)) + 1
     n = grid.size
     X0, X1, Y0, Y1 = max(x0 - pad, 0), min(x1 + pad, n), max(y0 - pad, 0), min(y1 + pad, n)
-    dist = distance_transform_edt(~grid.occupied[Y0:Y1, X0:X1])
+    dist = distance_to_outside(grid.occupied[Y0:Y1, X0:X1], grid.cell_m)
     here = dist[start[1] - Y0, start[0] - X0]
     inner = dist[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
     return (inner >= here) & ~grid.occupied[y0:y1, x0:x1]
