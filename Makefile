@@ -35,11 +35,14 @@ demo: setup
 	@echo "the mission (five processes over Zenoh, MAVLink vehicle): $(DEMO_OUT)/mission_map3.mcap, .png, .json"
 	@echo "figures and results in $(DEMO_OUT)/"
 
+# the simulated-time tests on every core, then the ones on the wall clock (the `serial` mark) one at a time
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto -m "not slow and not serial"
+	$(BIN)/python -m pytest -q -m "serial and not slow"
 
 test-heavy: setup
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -n auto -m "slow and not serial"
+	$(BIN)/python -m pytest -q -m "slow and serial"
 
 # every benchmark; each result, with its table and a stamp (commit, machine, date), goes to docs/results/
 RESULTS ?= docs/results

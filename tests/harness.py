@@ -1,7 +1,7 @@
 """The one harness for multi-process tests and recorded flights: the CLI in a subprocess, free loopback ports,
 `agpf up` missions, `agpf sim` flights recorded to MCAP.
 
-`run_cli` runs `agpf` and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
+`run_cli` runs `agpf` (in-process unless it serves) and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
 mission to its end; `Mission` starts one in the background with a watcher on its router, for tests that act
 on it while it flies (kill a service, flood a key) and then read its result.
 """
@@ -44,12 +44,51 @@ def recorded_sim(world_name: str, path):
     return run, path
 
 
+# commands that neither serve nor wait on signals: run in the test's own process, which saves the second of
+# interpreter and import start-up per call (the same parser, handlers, exit codes, stdout and stderr)
+IN_PROCESS = frozenset({"sim", "plan", "replay", "export", "inspect", "recover", "report", "settings", "plot",
+                        "scenarios"})
+
+
 def run_cli(*args, cwd=None):
-    """Run `agpf` in a subprocess; returns (exit code, last stdout line as JSON, stderr)."""
-    proc = subprocess.run([sys.executable, "-m", "agpf.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
-    lines = [line for line in proc.stdout.splitlines() if line.strip()]
-    return proc.returncode, (json.loads(lines[-1]) if lines else None), proc.stderr
+    """Run `agpf`; returns (exit code, last stdout line as JSON, stderr). Serving commands (`up`, `view`,
+    `replay --live`, ...) run in a subprocess; the others in-process, as `agpf.cli.main` with stdout, stderr
+    and the log captured."""
+    args = [str(a) for a in args]
+    if cwd is None and args and args[0] in IN_PROCESS and "--live" not in args:
+        code, out, err = _run_in_process(args)
+    else:
+        proc = subprocess.run([sys.executable, "-m", "agpf.cli", *args], capture_output=True, text=True,
+                              cwd=cwd, timeout=300)
+        code, out, err = proc.returncode, proc.stdout, proc.stderr
+    lines = [line for line in out.splitlines() if line.strip()]
+    return code, (json.loads(lines[-1]) if lines else None), err
+
+
+def _run_in_process(args: list[str]) -> tuple[int, str, str]:
+    import contextlib
+    import io
+    import logging
+
+    from agpf.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    root = logging.getLogger()
+    handler = logging.StreamHandler(err)
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    level = root.level
+    root.addHandler(handler)
+    root.setLevel(logging.INFO)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(args)
+            except SystemExit as exc:  # argparse's --help and usage errors
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    finally:
+        root.removeHandler(handler)
+        root.setLevel(level)
+    return int(code or 0), out.getvalue(), err.getvalue()
 
 
 def free_port() -> int:

@@ -18,6 +18,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +121,10 @@ def first_difference(recorded, replayed, where: str = "", tol: float = FLOAT_TOL
     return None if recorded == replayed else (where, recorded, replayed)
 
 
+def _without_ignored(msg: dict) -> dict:
+    return {k: v for k, v in msg.items() if k not in IGNORED_FIELDS}
+
+
 @dataclass
 class Comparison:
     key: str
@@ -129,10 +134,14 @@ class Comparison:
     replayed: dict | None  # None: the replay could not produce it (its inputs are not in the recording)
     log_ns: int = 0
 
-    @property
+    @cached_property
     def difference(self):
+        """(field, recorded, replayed) of the first difference, None when equal; computed once. Equal
+        messages (the usual case of a replay) are told by one C-level comparison before the walk."""
         if self.replayed is None:
             return "inputs", "in the recording", "missing"
+        if _without_ignored(self.recorded) == _without_ignored(self.replayed):
+            return None
         return first_difference(self.recorded, self.replayed)
 
 

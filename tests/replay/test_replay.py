@@ -129,6 +129,7 @@ def test_a_recording_without_inputs_is_refused(tmp_path):
 
 
 @pytest.mark.slow  # a real multi-process mission (or one on wall-clock timing): make test-heavy
+@pytest.mark.serial
 def test_live_replay_drives_a_separate_planner_to_the_recorded_outputs():
     """`agpf replay --live --inputs-of planner_local` into a planner_local process started on its own."""
     from runtime.bus import ZenohBus, zenoh_config

@@ -19,7 +19,7 @@ def test_the_paper_worlds_fly_with_realistic_noise(name):
         assert "AVOID_DYNAMIC" in {mode for _, mode in res["mode_changes"]}
 
 
-@pytest.mark.parametrize("noise", ["ideal", "realistic"])
+@pytest.mark.parametrize("noise", ["ideal", pytest.param("realistic", marks=pytest.mark.slow)])  # make test-heavy
 def test_two_obstacles_crossing_each_other_are_both_tracked(noise):
     """cross2: two spheres cross each other (one hides the other until they meet) in view of the vehicle.
     Both confirmed as moving, no false track; with exact ranges no ID switch through the crossing (with the

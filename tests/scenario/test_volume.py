@@ -75,6 +75,7 @@ def test_the_3d_suite_has_every_kind_off_the_plane_and_a_way_past():
     assert kinds == set(g.VOLUME_KINDS)  # every kind, drops and movers among them
 
 
+@pytest.mark.slow  # two flights of a suite world (10 s): make test-heavy; the built-in worlds' cases stay in make test
 def test_a_3d_suite_world_flies_without_collision_with_a_3d_lidar_and_not_with_the_planar_one():
     from shared.world import generate as g
 

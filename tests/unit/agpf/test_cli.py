@@ -100,6 +100,7 @@ def test_sim_failure_exits_1_and_bad_setting_exits_2():
 
 
 @pytest.mark.slow  # make test-heavy: make test came to 291 s on a fresh clone
+@pytest.mark.serial  # a subprocess that runs its own pool of flights
 def test_bench_scenarios_runs_agpf_and_apf_side_by_side():
     """A suite prints both planners' figures; AGPF flies the sampled blocked worlds (their known route closed)
     round the closures, without collision."""

@@ -340,14 +340,21 @@ def test_flight_status_gives_speed_and_clearance_against_the_simulated_world(exp
     assert aloft and 0.3 < min(aloft) < 5.0  # dyn1's flight: near its obstacles, never into them
 
 
-@needs_schemas
-@pytest.mark.parametrize("encoding", ["json", "protobuf"])
-def test_a_3d_lidars_cloud_is_a_valid_foxglove_point_cloud_at_its_pose(tmp_path, encoding):
-    from runtime.foxglove import CLOUD_POINTS
-
-    out = tmp_path / "beam.mcap"
+@pytest.fixture(scope="module")
+def beam_vlp16_recording(tmp_path_factory):
+    """`agpf sim --world beam` with a VLP-16, recorded (flown once for both encodings)."""
+    out = tmp_path_factory.mktemp("beam") / "beam.mcap"
     code, _, err = run_cli("sim", "--world", "beam", "--set", "lidar.model=vlp16", "--record", out)
     assert code == 0, err
+    return out
+
+
+@needs_schemas
+@pytest.mark.parametrize("encoding", ["json", "protobuf"])
+def test_a_3d_lidars_cloud_is_a_valid_foxglove_point_cloud_at_its_pose(tmp_path, beam_vlp16_recording, encoding):
+    from runtime.foxglove import CLOUD_POINTS
+
+    out = beam_vlp16_recording
     if encoding == "json":
         exported = tmp_path / "beam_json.mcap"
         code, _, err = run_cli("export", out, "--foxglove", "--foxglove-encoding", "json", "--out", exported)

@@ -121,6 +121,7 @@ def _make_certs(d: Path) -> None:
             "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext")
 
 
+@pytest.mark.slow  # routers over TLS with fresh certificates: make test-heavy
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl makes the test certificates")
 def test_the_shipped_tls_configs_carry_messages_and_refuse_a_client_without_certificate(tmp_path):
     _make_certs(tmp_path)
@@ -155,6 +156,7 @@ def test_the_shipped_tls_configs_carry_messages_and_refuse_a_client_without_cert
         router.close()
 
 
+@pytest.mark.slow  # routers over TLS with fresh certificates: make test-heavy
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl makes the test certificates")
 def test_the_shipped_linked_router_config_carries_messages_between_two_routers_over_tls(tmp_path):
     """Two hosts' routers (tls-router.json5, tls-router-linked.json5 on two loopback ports), a client on each: a
