@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
-from services.planner_local.envelope import SpeedEnvelope, delay_s, speed_scaled, v_stop
+from services.planner_local.envelope import CRAWL_MPS, SpeedEnvelope, delay_s, speed_scaled, v_stop
 from services.planner_local.hold import NO_WAY_BACK, NO_WAY_PAST, PATH_BLOCKED, Hold
 from services.planner_local.local_grid import FenceLayers, KnownLayers, LocalGrid, build_local_grid
 from services.planner_local.memory import ObstacleMemory, off_moving_tracks
@@ -48,6 +48,8 @@ from shared.world.model import FLIGHT_BAND_M
 # what callers import from here (the types of a cycle and the planners)
 __all__ = ["MODES", "PLANNERS", "APFLocalPlanner", "Case", "LocalParams", "LocalPlan", "LocalPlanner", "Mode",
            "PlannerInputs", "Scan", "Scenario", "local_planner", "u_do"]
+
+TURN_ONTO_S = 1.0  # a new path is flyable at the speed from which the vehicle turns onto it within this time
 
 
 class _LocalPlannerBase:
@@ -187,16 +189,18 @@ class _LocalPlannerBase:
         path = np.asarray(d.path, dtype=float)
         profile = self._profile(path, d, speed, inputs, limits)
         last = self._flying()
-        if limits and last is not None and profile[4][0] < speed - P.envelope_brake_mps2 * P.plan_period_s:
+        start = self._start_limit(profile, inputs)
+        if limits and last is not None and start < speed - P.envelope_brake_mps2 * P.plan_period_s:
             # [decision] a new path the vehicle cannot take at its speed (it asks for a harder slowdown than the
-            # envelope's braking, as a turn planned just ahead does): the rest of the last path, which was
-            # feasible, while it is the less abrupt of the two. At 2-3 m/s the vehicle overshot such turns.
+            # envelope's braking, as a turn planned just ahead does, or it sets off at an angle to where the vehicle
+            # flies): the rest of the last path, which was feasible, while it is the less abrupt of the two. At
+            # 2-3 m/s the vehicle overshot such turns.
             xy = np.asarray(inputs.position, dtype=float)[:2]
             k = int(np.argmin(np.hypot(*(last.local_path - xy).T)))
             rest = np.vstack([xy, last.local_path[k + 1:]])
             kept_limits: list = []
             kept = self._profile(rest, d, speed, inputs, kept_limits)
-            if kept and kept[4][0] > profile[4][0] + 1e-6:
+            if kept and self._start_limit(kept, inputs) > start + 1e-6:
                 d = Decision(Mode(last.mode), rest, Scenario(last.scenario), Case(last.case), last.local_target,
                              last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed")
                 path, profile, limits = rest, kept, kept_limits
@@ -213,6 +217,25 @@ class _LocalPlannerBase:
             limited_by=limits[0].limited_by if limits else "", z_target_m=z_target,
             climb_mps=climb, sink_mps=sink, _profile=profile)
         return self.last_plan
+
+    def _start_limit(self, profile: tuple, inputs: PlannerInputs) -> float:
+        """The speed a profile lets the vehicle keep at its start: its first speed limit, and at most the speed
+        from which the vehicle, flying as measured, turns onto the path's first tangent within TURN_ONTO_S at
+        lateral_acc_mps2 (a turn of theta at v takes theta v / a_lat).
+
+        [decision] The profile knows the path's own turns, not the one onto it: a new path setting off at 100 deg
+        to the vehicle's way looked as flyable as the last one (movers seed 26 at 3 m/s flew on, into a cylinder,
+        while the plans switched between its two sides)."""
+        if not profile:
+            return 0.0
+        v = np.asarray(inputs.velocity, dtype=float)[:2]
+        speed = float(np.hypot(*v))
+        limit = float(profile[4][0])
+        if speed < CRAWL_MPS:
+            return limit
+        tangent = profile[2][0]
+        theta = math.acos(max(-1.0, min(1.0, float(v @ tangent) / speed)))
+        return min(limit, self.params.lateral_acc_mps2 * TURN_ONTO_S / max(theta, 1e-6))
 
     def _vertical_rates(self, z_target: float | None) -> tuple[float, float]:
         """The climb and sink rates of a plan: the vertical envelope, as the horizontal one (envelope.py): at most

@@ -182,3 +182,32 @@ def test_a_vehicle_deep_in_a_danger_zone_finds_the_way_out_and_never_further_in(
     start_gap = gap[0]
     assert np.all(gap >= start_gap - grid.cell_m)  # never further in (a cell of rasterisation)
     assert np.hypot(*(wps[-1] - target)) < 1e-9
+
+
+def test_a_new_path_setting_off_across_the_vehicles_way_at_speed_waits_until_it_can_be_flown():
+    """At 2.5 m/s east, a new route north is not taken at once (a 90 deg turn at 2.5 m/s takes the vehicle ~4 m
+    at lateral_acc_mps2): the planner keeps the rest of the last path, which slows to its end, and turns onto
+    the new route once the vehicle is slow enough to. The vehicle here flies its setpoints exactly."""
+    doc = {"name": "t", "bounds": {"min": [-1, -11], "max": [21, 11]}, "altitude": 3, "start": [0, 0, 3],
+           "goal": [20, 0, 3], "obstacles": []}
+    world = parse_world(doc)
+    known = KnownMap.build(world)
+    lp = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m,
+                      parse_tree(["local.cruise_mps=3"]).local_params())
+    lp.set_global_path(np.array([[x, 0.0] for x in np.arange(0.0, 20.5, 0.5)]))
+    t, xy, v = 0.0, np.array([5.0, 0.0]), np.array([2.5, 0.0])
+    plan_ = lp.step(_inputs(world, t, xy, v))
+    assert plan_.mode == "FOLLOW_GLOBAL" and plan_.setpoint_at(t).velocity[0] > 2.0
+    lp.set_global_path(np.array([[5.5, y] for y in np.arange(0.0, 10.5, 0.5)]))  # the route turns north here
+    kept = []
+    for _ in range(40):
+        sp = plan_.setpoint_at(t + 0.1)
+        t, xy, v = t + 0.1, sp.position[:2], sp.velocity[:2]
+        plan_ = lp.step(_inputs(world, t, xy, v))
+        if not plan_.reason.startswith("kept"):
+            break
+        kept.append(float(np.hypot(*v)))
+    assert kept and kept[0] > 2.0  # the first cycles keep flying east, as the vehicle does...
+    assert plan_.local_path[-1][1] > 1.0  # ... then the new route north is taken
+    speed = float(np.hypot(*v))
+    assert speed <= lp.params.lateral_acc_mps2 * 1.0 / (math.pi / 2) + 0.35  # slow enough to turn 90 deg in ~1 s
