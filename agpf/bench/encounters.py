@@ -43,7 +43,9 @@ def encounters(world: World, trajectory: np.ndarray, cruise_mps: float) -> list[
         return []
     # the record is 10 Hz: at a closing speed of 3 m/s the closest moment falls up to 0.15 m between samples
     # and its last sample too: a flight that collided ends at the moment of the collision (between two samples)
-    t = np.append(np.arange(trajectory[0, 0], trajectory[-1, 0], 0.02), trajectory[-1, 0])
+    t = np.arange(trajectory[0, 0], trajectory[-1, 0], 0.02)
+    if trajectory[-1, 0] - t[-1] > 1e-6:  # not twice: the gradient divided by the zero time between the two
+        t = np.append(t, trajectory[-1, 0])
     xy = np.column_stack([np.interp(t, trajectory[:, 0], trajectory[:, k]) for k in (1, 2)])
     vel = np.gradient(xy, t, axis=0)
     rows = []

@@ -49,7 +49,7 @@ from shared.world.model import FLIGHT_BAND_M
 __all__ = ["MODES", "PLANNERS", "APFLocalPlanner", "Case", "LocalParams", "LocalPlan", "LocalPlanner", "Mode",
            "PlannerInputs", "Scan", "Scenario", "local_planner", "u_do"]
 
-TURN_ONTO_S = 1.0  # a new path is flyable at the speed from which the vehicle turns onto it within this time
+TURN_ONTO_M = 1.0  # a new path is flyable from a speed at which turning onto it swings the vehicle this wide at most
 
 
 class _LocalPlannerBase:
@@ -220,22 +220,28 @@ class _LocalPlannerBase:
 
     def _start_limit(self, profile: tuple, inputs: PlannerInputs) -> float:
         """The speed a profile lets the vehicle keep at its start: its first speed limit, and at most the speed
-        from which the vehicle, flying as measured, turns onto the path's first tangent within TURN_ONTO_S at
-        lateral_acc_mps2 (a turn of theta at v takes theta v / a_lat).
+        from which the vehicle, flying as the last plan sends it, turns onto the path's first tangent swinging at
+        most TURN_ONTO_M wide of it at lateral_acc_mps2. A turn of theta on the radius v^2 / a_lat swings
+        (1 - cos theta) of the radius wide: v <= sqrt(a_lat TURN_ONTO_M / (1 - cos theta)), 1.22 m/s for a right
+        angle, 0.87 m/s to turn back (so never at 1 m/s, where the rule asks for more than 0.2 m/s less).
 
         [decision] The profile knows the path's own turns, not the one onto it: a new path setting off at 100 deg
         to the vehicle's way looked as flyable as the last one (movers seed 26 at 3 m/s flew on, into a cylinder,
         while the plans switched between its two sides)."""
         if not profile:
             return 0.0
-        v = np.asarray(inputs.velocity, dtype=float)[:2]
+        last = self._continued(inputs.t_s)
+        # the way the vehicle is sent: the last plan's velocity now (the measured one's direction is noise at
+        # low speed: with realistic noise it made paths look turned away at 0.4 m/s, movers seed 19 at 1 m/s)
+        v = last.setpoint_at(inputs.t_s).velocity[:2] if last is not None and last.mode != Mode.HOLD \
+            else np.asarray(inputs.velocity, dtype=float)[:2]
         speed = float(np.hypot(*v))
         limit = float(profile[4][0])
         if speed < CRAWL_MPS:
             return limit
         tangent = profile[2][0]
         theta = math.acos(max(-1.0, min(1.0, float(v @ tangent) / speed)))
-        return min(limit, self.params.lateral_acc_mps2 * TURN_ONTO_S / max(theta, 1e-6))
+        return min(limit, math.sqrt(self.params.lateral_acc_mps2 * TURN_ONTO_M / max(1.0 - math.cos(theta), 1e-9)))
 
     def _vertical_rates(self, z_target: float | None) -> tuple[float, float]:
         """The climb and sink rates of a plan: the vertical envelope, as the horizontal one (envelope.py): at most

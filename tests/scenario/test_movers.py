@@ -65,3 +65,14 @@ def test_an_encounter_that_ends_the_flight_in_a_collision_is_reported_touched():
     xy[-1] = mover.center_at(t_hit)[:2]
     (e,) = encounters(world, np.column_stack([t, xy, np.full(len(t), world.altitude_m)]), 1.0)
     assert e["touched"] and e["min_gap_m"] < 0
+
+
+def test_an_encounter_is_measured_whatever_the_flights_last_time():
+    """A flight whose last time falls on the 20 ms resampling grid (2.3 s here, as 23 samples of 0.1 s add up)
+    had that moment twice, and the report's velocities divided by the zero time between them."""
+    world = load_world("overtake")
+    t = np.arange(24) * 0.1  # 0.1 s steps from the start, ending on the grid
+    assert np.arange(t[0], t[-1], 0.02)[-1] == t[-1]  # the grid holds the last time itself
+    xy = np.tile([world.start[0], world.start[1]], (len(t), 1)) + np.outer(t, [1.0, 0.0])
+    rows = encounters(world, np.column_stack([t, xy, np.full(len(t), world.altitude_m)]), 1.0)
+    assert rows and all(np.isfinite(r["min_gap_m"]) for r in rows)

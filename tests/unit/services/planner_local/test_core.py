@@ -185,8 +185,8 @@ def test_a_vehicle_deep_in_a_danger_zone_finds_the_way_out_and_never_further_in(
 
 
 def test_a_new_path_setting_off_across_the_vehicles_way_at_speed_waits_until_it_can_be_flown():
-    """At 2.5 m/s east, a new route north is not taken at once (a 90 deg turn at 2.5 m/s takes the vehicle ~4 m
-    at lateral_acc_mps2): the planner keeps the rest of the last path, which slows to its end, and turns onto
+    """At 2.5 m/s east, a new route north is not taken at once (a 90 deg turn at 2.5 m/s swings the vehicle ~4 m
+    wide at lateral_acc_mps2): the planner keeps the rest of the last path, which slows to its end, and turns onto
     the new route once the vehicle is slow enough to. The vehicle here flies its setpoints exactly."""
     doc = {"name": "t", "bounds": {"min": [-1, -11], "max": [21, 11]}, "altitude": 3, "start": [0, 0, 3],
            "goal": [20, 0, 3], "obstacles": []}
@@ -210,4 +210,4 @@ def test_a_new_path_setting_off_across_the_vehicles_way_at_speed_waits_until_it_
     assert kept and kept[0] > 2.0  # the first cycles keep flying east, as the vehicle does...
     assert plan_.local_path[-1][1] > 1.0  # ... then the new route north is taken
     speed = float(np.hypot(*v))
-    assert speed <= lp.params.lateral_acc_mps2 * 1.0 / (math.pi / 2) + 0.35  # slow enough to turn 90 deg in ~1 s
+    assert speed <= math.sqrt(lp.params.lateral_acc_mps2 * 1.0) + 0.1  # slow enough to turn 90 deg within ~1 m
