@@ -1,7 +1,7 @@
-"""The one harness for multi-process tests and recorded flights: the CLI in a subprocess, free loopback ports,
-`agpf up` missions, `agpf sim` flights recorded to MCAP.
+"""The one harness for multi-process tests and recorded flights: the CLI (in-process unless it serves), free
+loopback ports, `agpf up` missions, `agpf sim` flights recorded to MCAP.
 
-`run_cli` runs `agpf` (in-process unless it serves) and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
+`run_cli` runs `agpf` and returns its exit code, its result (the last stdout line) and its stderr; `up` runs a
 mission to its end; `Mission` starts one in the background with a watcher on its router, for tests that act
 on it while it flies (kill a service, flood a key) and then read its result.
 """

@@ -189,7 +189,8 @@ class _LocalPlannerBase:
         path = np.asarray(d.path, dtype=float)
         profile = self._profile(path, d, speed, inputs, limits)
         last = self._flying()
-        start = self._start_limit(profile, inputs)
+        sent = self._sent_velocity(inputs)
+        start = self._start_limit(profile, sent)
         if limits and last is not None and start < speed - P.envelope_brake_mps2 * P.plan_period_s:
             # [decision] a new path the vehicle cannot take at its speed (it asks for a harder slowdown than the
             # envelope's braking, as a turn planned just ahead does, or it sets off at an angle to where the vehicle
@@ -200,7 +201,7 @@ class _LocalPlannerBase:
             rest = np.vstack([xy, last.local_path[k + 1:]])
             kept_limits: list = []
             kept = self._profile(rest, d, speed, inputs, kept_limits)
-            if kept and self._start_limit(kept, inputs) > start + 1e-6:
+            if kept and self._start_limit(kept, sent) > start + 1e-6:
                 d = Decision(Mode(last.mode), rest, Scenario(last.scenario), Case(last.case), last.local_target,
                              last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed")
                 path, profile, limits = rest, kept, kept_limits
@@ -218,9 +219,19 @@ class _LocalPlannerBase:
             climb_mps=climb, sink_mps=sink, _profile=profile)
         return self.last_plan
 
-    def _start_limit(self, profile: tuple, inputs: PlannerInputs) -> float:
+    def _sent_velocity(self, inputs: PlannerInputs) -> np.ndarray:
+        """The way the vehicle is sent: the last plan's velocity now, else the measured one.
+
+        [decision] Not the measured one while a plan continues: its direction is noise at low speed (with realistic
+        noise it made paths look turned away at 0.4 m/s, movers seed 19 at 1 m/s)."""
+        last = self._continued(inputs.t_s)
+        if last is not None and last.mode != Mode.HOLD:
+            return last.setpoint_at(inputs.t_s).velocity[:2]
+        return np.asarray(inputs.velocity, dtype=float)[:2]
+
+    def _start_limit(self, profile: tuple, v: np.ndarray) -> float:
         """The speed a profile lets the vehicle keep at its start: its first speed limit, and at most the speed
-        from which the vehicle, flying as the last plan sends it, turns onto the path's first tangent swinging at
+        from which the vehicle, sent at v (_sent_velocity), turns onto the path's first tangent swinging at
         most TURN_ONTO_M wide of it at lateral_acc_mps2. A turn of theta on the radius v^2 / a_lat swings
         (1 - cos theta) of the radius wide: v <= sqrt(a_lat TURN_ONTO_M / (1 - cos theta)), 1.22 m/s for a right
         angle, 0.87 m/s to turn back (so never at 1 m/s, where the rule asks for more than 0.2 m/s less).
@@ -230,11 +241,6 @@ class _LocalPlannerBase:
         while the plans switched between its two sides)."""
         if not profile:
             return 0.0
-        last = self._continued(inputs.t_s)
-        # the way the vehicle is sent: the last plan's velocity now (the measured one's direction is noise at
-        # low speed: with realistic noise it made paths look turned away at 0.4 m/s, movers seed 19 at 1 m/s)
-        v = last.setpoint_at(inputs.t_s).velocity[:2] if last is not None and last.mode != Mode.HOLD \
-            else np.asarray(inputs.velocity, dtype=float)[:2]
         speed = float(np.hypot(*v))
         limit = float(profile[4][0])
         if speed < CRAWL_MPS:
