@@ -189,7 +189,7 @@ class _LocalPlannerBase:
         path = np.asarray(d.path, dtype=float)
         profile = self._profile(path, d, speed, inputs, limits)
         last = self._flying()
-        sent = self._sent_velocity(inputs)
+        sent = np.asarray(inputs.velocity, dtype=float)[:2]  # the reference's: the last plan's setpoint velocity
         start = self._start_limit(profile, sent)
         if limits and last is not None and start < speed - P.envelope_brake_mps2 * P.plan_period_s:
             # [decision] a new path the vehicle cannot take at its speed (it asks for a harder slowdown than the
@@ -219,19 +219,10 @@ class _LocalPlannerBase:
             climb_mps=climb, sink_mps=sink, _profile=profile)
         return self.last_plan
 
-    def _sent_velocity(self, inputs: PlannerInputs) -> np.ndarray:
-        """The way the vehicle is sent: the last plan's velocity now, else the measured one.
-
-        [decision] Not the measured one while a plan continues: its direction is noise at low speed (with realistic
-        noise it made paths look turned away at 0.4 m/s, movers seed 19 at 1 m/s)."""
-        last = self._continued(inputs.t_s)
-        if last is not None and last.mode != Mode.HOLD:
-            return last.setpoint_at(inputs.t_s).velocity[:2]
-        return np.asarray(inputs.velocity, dtype=float)[:2]
-
     def _start_limit(self, profile: tuple, v: np.ndarray) -> float:
         """The speed a profile lets the vehicle keep at its start: its first speed limit, and at most the speed
-        from which the vehicle, sent at v (_sent_velocity), turns onto the path's first tangent swinging at
+        from which the vehicle, sent at v (the cycle's reference velocity, _from_reference: the last plan's
+        setpoint velocity, not the measured one), turns onto the path's first tangent swinging at
         most TURN_ONTO_M wide of it at lateral_acc_mps2. A turn of theta on the radius v^2 / a_lat swings
         (1 - cos theta) of the radius wide: v <= sqrt(a_lat TURN_ONTO_M / (1 - cos theta)), 1.22 m/s for a right
         angle, 0.87 m/s to turn back (so never at 1 m/s, where the rule asks for more than 0.2 m/s less).
