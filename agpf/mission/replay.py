@@ -344,7 +344,7 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                                                      None, rec.log_ns))
                 continue
             out = node.cycle(rec.msg["stamp"])
-            node.map_voxels(rec.msg["stamp"])  # as live, after the cycle: a 3-D flight's next cycles read the map
+            node.after_plan(rec.msg["stamp"])  # as live, after the cycle: a 3-D flight's next cycles read the map
             cycles.append((rec.msg["stamp"], node.plan, node.fence))
             plan = next(payload for key, payload in out if key == PLAN)
             result.comparisons.append(Comparison(_suffix(PLAN), rec.msg["stamp"], rec.msg.get("seq"), rec.msg,

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Rectangle  # noqa: E402
 
-from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M  # noqa: E402
+from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M, is_terrain  # noqa: E402
 
 COLORS = {"astar": "#1f77b4", "apf": "#d62728", "ju": "#ff7f0e", "agpf": "#2ca02c"}
 LABELS = {"astar": "A*", "apf": "APF", "ju": "Ju's fusion", "agpf": "AGPF"}
@@ -24,7 +24,10 @@ def draw_map(ax, known, *, inflation: bool = True) -> None:
     if inflation:
         shade = np.where(grid.inflated & ~grid.occupied, 0.85, 1.0)
         ax.imshow(shade, origin="lower", extent=grid.extent(), cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    draw_terrain(ax, known.world)
     for o in known.world.known_static:
+        if is_terrain(o):
+            continue
         c = o.center
         if o.shape == "box":
             yaw = math.radians(o.yaw_deg)
@@ -43,6 +46,26 @@ def draw_map(ax, known, *, inflation: bool = True) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
+
+
+def draw_terrain(ax, world) -> None:
+    """A world's terrain from above: its heights shaded (yellow to brown, darker higher), contours every metre."""
+    t = world.terrain
+    if t is None:
+        return
+    ny, nx = t.heights.shape
+    extent = (t.origin[0], t.origin[0] + nx * t.cell_m, t.origin[1], t.origin[1] + ny * t.cell_m)
+    top = max(float(t.heights.max()), 1.0)
+    shown = np.ma.masked_where(t.heights <= 0.0, t.heights)
+    img = ax.imshow(shown, origin="lower", extent=extent, cmap="YlOrBr", vmin=0.0, vmax=1.15 * top,
+                    interpolation="nearest", alpha=0.75, zorder=0)
+    xc = t.origin[0] + (np.arange(nx) + 0.5) * t.cell_m
+    yc = t.origin[1] + (np.arange(ny) + 0.5) * t.cell_m
+    levels = np.arange(1.0, top + 1e-9, 1.0)
+    if len(levels):
+        lines = ax.contour(xc, yc, t.heights, levels=levels, colors="0.25", linewidths=0.5, zorder=1)
+        ax.clabel(lines, fmt="%g m", fontsize=6)
+    ax.figure.colorbar(img, ax=ax, fraction=0.03, pad=0.01, label="terrain (m)")
 
 
 def draw_fence(ax, fence) -> None:
@@ -96,7 +119,8 @@ def plot_plan3d(known, result, path: Path) -> None:
     ax, side = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
     draw_map(ax, known, inflation=False)
     for o in world.known_static:  # the plane's map shows the altitude's section only: every footprint here
-        ax.add_patch(_section_patch(o, o.center[2], o.center, color="0.35", alpha=0.6, lw=0.3))
+        if not is_terrain(o):
+            ax.add_patch(_section_patch(o, o.center[2], o.center, color="0.35", alpha=0.6, lw=0.3))
     p = result.path
     ax.plot(p[:, 0], p[:, 1], "-", color=COLORS.get("agpf", "#1f77b4"), lw=1.8, label="AGPF (3-D)")
     draw_endpoints(ax, p[0], world.goal)
@@ -144,7 +168,7 @@ def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float
     alt = world.altitude_m
     hidden = set(world.off_plane(known=True)) if hidden is None else hidden  # the ids to draw
     for o in world.obstacles:
-        if (o.id not in hidden and not heights) or o.is_moving:
+        if (o.id not in hidden and not heights) or o.is_moving or is_terrain(o):
             continue
         sdf = o.band_sdf(dense[:, 0], dense[:, 1], o.center[2], o.half_height, 0.0) if heights else \
             o.band_sdf(dense[:, 0], dense[:, 1], alt, FLIGHT_BAND_M, 0.0)
@@ -165,8 +189,14 @@ def draw_side_view(ax, world, route: np.ndarray, traj: np.ndarray, near_m: float
         station = s[np.argmin(d, axis=1)]
         order = np.argsort(station, kind="stable")
         ax.plot(station[order], traj[order, 3], ".", color="k", ms=1.5, label="vehicle (at its nearest station)")
-    if heights:
+    if world.terrain is not None:
+        ax.fill_between(s, 0.0, world.terrain.height_at(dense[:, 0], dense[:, 1]), color="#a0522d", alpha=0.6,
+                        lw=0, label="terrain")
+        ax.plot(s, world.floor_at(dense[:, 0], dense[:, 1]), ":", color="0.4", lw=0.8,
+                label=f"floor ({world.floor_m:g} m, min_agl {world.min_agl_m:g} m)")
+    elif heights:
         ax.axhline(world.floor_m, color="0.5", ls=":", lw=0.8, label=f"floor ({world.floor_m:g} m)")
+    if heights:
         ax.axhline(world.top_m, color="0.5", ls="--", lw=0.8, label=f"ceiling ({world.top_m:g} m)")
         ax.set_ylim(0, world.top_m + 0.5)
         ax.set_title("side view along the route: the heights planned and flown, the obstacles beside the route",
@@ -215,8 +245,9 @@ def plot_sim(world, run, path: Path) -> None:
     else:
         fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
     alt = world.altitude_m
+    draw_terrain(ax, world)
     for o in world.obstacles:
-        if o.is_moving:
+        if o.is_moving or is_terrain(o):
             continue
         ax.add_patch(_section_patch(o, alt, o.center, color="0.35" if o.known else "#e45756",
                                     alpha=1.0 if o.known else 0.85, hatch="////" if o.id in hidden else None,
@@ -301,7 +332,10 @@ def plot_fleet(world, run, path: Path) -> None:
     goal and a dot every 5 s of its flight; right, the gap between the two closest bodies over time."""
     res = run.result
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.2), gridspec_kw={"width_ratios": [1.15, 1]})
+    draw_terrain(ax, world)
     for o in world.obstacles:
+        if is_terrain(o):
+            continue
         ax.add_patch(_section_patch(o, world.altitude_m, o.center, color="0.35" if o.known else "#e45756",
                                     alpha=1.0 if o.known else 0.85))
     colors = plt.get_cmap("tab10")

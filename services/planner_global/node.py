@@ -171,9 +171,7 @@ class GlobalNode:
         p = [float(v) for v in msg["position"]]
         if self.volume is None:
             return np.array(p[:2])
-        if len(p) == 2 or p[2] < self.world.floor_m:  # none, or on the ground: flown to at the altitude
-            return np.array([p[0], p[1], self.world.altitude_m])
-        return np.array(p)
+        return np.array([p[0], p[1], self.world.goal_height(p)])  # none, or on the ground: at the altitude
 
     def _plan(self, start, goal):
         """A route from start (the vehicle) to goal on the known and observed maps: in the plane or the volume."""

@@ -103,6 +103,16 @@ class _LocalPlannerBase:
             self._slice = key
             self._use_layers(layers)
 
+    def layers_ahead(self, vz: float) -> None:
+        """Build the known layers the next cycles will ask for as the vehicle climbs (vz > 0) or sinks, the band's
+        next slice up or down, so that a cycle seldom builds its own (called after the cycle's plan is out)."""
+        if self._slice is None or abs(vz) < 0.05:
+            return
+        k0, k1 = self._slice
+        step = 1 if vz > 0 else -1
+        self.vertical.slices.build(k0 + step, k1 + step)
+        self.vertical.slices.build(*((k0, k1 + 1) if vz > 0 else (k0 - 1, k1)))
+
     def _use_layers(self, layers: KnownLayers) -> None:
         """Plan on the known map's layers of another height band."""
         self.known = layers

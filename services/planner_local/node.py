@@ -118,7 +118,7 @@ class LocalNode:
     # state of t, whatever the order in which different keys arrive. Scans and global paths wait in bounded rings
     # until the tick (a flood cannot queue up work, a repeated message cannot push a new one out); a fleet's other
     # vehicles' states too (cooperative tracks, fleet.share_states)
-    TRIGGERS = (Trigger("state", "tick", then="map_voxels"),)  # the voxel map once plan and setpoint are out
+    TRIGGERS = (Trigger("state", "tick", then="after_plan"),)  # the voxel map once plan and setpoint are out
     BATCHED = {"scan": 8, "global": 4, "cloud": 4}
     PEERS = ("agpf/*/vehicle/state", "on_peer_state")
 
@@ -388,10 +388,25 @@ class LocalNode:
         self._clouds_now = [msg for msg, _ in taken]
         return taken, out
 
+    def _approach_layers(self, z: float):
+        """The known map of the approach scan's heights (the band and APPROACH_M beyond it, above and below, round
+        the sensor's height z), so that what it sees of a known obstacle beyond the band (terrain below a 3-D
+        flight) is known, not tracked; the plane's layers in a 2-D flight."""
+        if self.core.vertical is None:
+            return self.core.known
+        return self.core.vertical.slices.layers(z - APPROACH_M, z + APPROACH_M)[1]
+
     def _approach_tracks(self) -> tuple:
         """The moving tracks above and below the band that threaten it (their ids marked, apart from the band's
         own): a mover surely clear of the band over the dynamic horizon is no obstacle of the plan."""
         return self._threats
+
+    def after_plan(self, t: float) -> list[tuple[str, dict]]:
+        """After tick t's messages went out: the known layers of the heights the next cycles will fly, the voxel
+        map."""
+        if self.core.vertical is not None and self.state is not None:
+            self.core.layers_ahead(float(self.state["velocity"][2]))
+        return self.map_voxels(t)
 
     def map_voxels(self, t: float) -> list[tuple[str, dict]]:
         """world/voxels, after tick t's messages went out: its cycle's clouds into the voxel map (in the world
@@ -467,7 +482,8 @@ class LocalNode:
         plan = self.core.step(inputs)
         cycle_ms = (time.perf_counter() - c0) * 1e3
         self.plan = plan
-        self.perception.known = self.approach.known = self.core.known  # a 3-D flight's layers of its height
+        self.perception.known = self.core.known  # a 3-D flight's layers of its height
+        self.approach.known = self._approach_layers(float(vs["position"][2]))
         out += [(PLAN, {**m.local_plan_payload(t, 0, plan), "cycle_ms": cycle_ms, "inputs": self.inputs_ref(),
                        "settings": self.settings})]
         out += self._observed_out(t)

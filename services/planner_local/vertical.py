@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.planner_local.local_grid import KnownLayers
-from shared.planning.grid import rasterize
+from shared.planning.grid import BandRaster
 from shared.planning.grid3d import voxelize
 from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M
 
@@ -59,7 +59,7 @@ class Column:
         lo = [float(world.bounds_min[0]), float(world.bounds_min[1]), 0.0]
         hi = [float(world.bounds_max[0]), float(world.bounds_max[1]), float(world.top_m)]
         self.known = voxelize(world.known_static, lo, hi, COLUMN_CELL_M, clearance_m)
-        self.floor = world.floor_m
+        self.world = world
         self.ceiling = world.top_m - VEHICLE_RADIUS_M
 
     def _solid_heights(self, xy) -> np.ndarray:
@@ -87,7 +87,7 @@ class Column:
 
     def clamp(self, xy, z_now: float, z_want: float) -> float:
         """z_want, within the floor, the ceiling and the free stretch of the column at xy that holds z_now."""
-        lo, hi = self.floor, self.ceiling
+        lo, hi = float(self.world.floor_at(xy[0], xy[1])), self.ceiling
         zs = self._solid_heights(np.asarray(xy, dtype=float))
         below, above = zs[zs <= z_now], zs[zs > z_now]
         half = 0.5 * self.known.cell_m
@@ -104,21 +104,23 @@ class KnownSlices:
     def __init__(self, world, cell_m: float, inflate_m: float, danger_m: float):
         self.world, self.cell_m, self.inflate_m, self.danger_m = world, cell_m, inflate_m, danger_m
         self._cache: dict[tuple[int, int], KnownLayers] = {}
+        self._raster = BandRaster(world.known_static, world.bounds_min, world.bounds_max, cell_m, inflate_m)
 
     def layers(self, z_lo: float, z_hi: float) -> tuple[tuple[int, int], KnownLayers]:
         """The known layers of every obstacle met by a body whose centre is between z_lo and z_hi (its key)."""
         k0 = int(math.floor((z_lo - FLIGHT_BAND_M) / SLICE_M))
         k1 = int(math.ceil((z_hi + FLIGHT_BAND_M) / SLICE_M))
+        return (k0, k1), self.build(k0, k1)
+
+    def build(self, k0: int, k1: int) -> KnownLayers:
+        """The layers from k0 to k1 slices (cached)."""
         key = (k0, k1)
         if key not in self._cache:
             if len(self._cache) > 64:
                 self._cache.clear()
             mid, half = 0.5 * (k0 + k1) * SLICE_M, 0.5 * (k1 - k0) * SLICE_M
-            w = self.world
-            grid = rasterize(w.known_static, w.bounds_min, w.bounds_max, mid, self.cell_m, self.inflate_m,
-                             band_m=half)
-            self._cache[key] = KnownLayers.build(grid, self.danger_m)
-        return key, self._cache[key]
+            self._cache[key] = KnownLayers.build(self._raster.grid(mid, half), self.danger_m)
+        return self._cache[key]
 
 
 def planned_heights(tracker, profile: HeightProfile, pts: np.ndarray, reach_m: float) -> np.ndarray:

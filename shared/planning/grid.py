@@ -64,24 +64,73 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
     inflated when within `inflate_m` more: the paper's gray protective cells
     (section 4.2).
     """
+    origin, shape = _lattice(bounds_min, bounds_max, cell_m)
+    occupied, inflated = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
+    for obstacle in obstacles:
+        if obstacle.band_height(altitude_m, band_m, t_s) is None:  # above or below the band
+            continue
+        cut = _footprint(obstacle, origin, shape, cell_m, inflate_m, lambda x, y: obstacle.band_sdf(
+            x, y, altitude_m, band_m, t_s), t_s)
+        if cut is not None:
+            window, occ, infl = cut
+            occupied[window] |= occ
+            inflated[window] |= infl
+    return Grid(origin=origin, cell_m=cell_m, occupied=occupied, inflated=inflated, inflate_m=inflate_m)
+
+
+def _lattice(bounds_min, bounds_max, cell_m: float) -> tuple[np.ndarray, tuple[int, int]]:
     origin = np.asarray(bounds_min, dtype=float)[:2]
     span = np.asarray(bounds_max, dtype=float)[:2] - origin
     nx, ny = (int(math.ceil(v / cell_m - 1e-9)) for v in span)
-    occupied = np.zeros((ny, nx), dtype=bool)
-    inflated = np.zeros((ny, nx), dtype=bool)
+    return origin, (ny, nx)
+
+
+def _footprint(obstacle: Obstacle, origin, shape, cell_m: float, inflate_m: float, sdf, t_s: float = 0.0):
+    """The window of cells an obstacle's section can reach, and its occupied and inflated cells there (sdf(x, y):
+    the section's signed distance); None when the window misses the grid."""
+    ny, nx = shape
     reach = 0.5 * cell_m + inflate_m
-    for obstacle in obstacles:
-        c = obstacle.center_at(t_s)
-        r = obstacle.section_radius_bound() + reach + cell_m
-        ix0 = max(int((c[0] - r - origin[0]) / cell_m), 0)
-        ix1 = min(int((c[0] + r - origin[0]) / cell_m) + 1, nx)
-        iy0 = max(int((c[1] - r - origin[1]) / cell_m), 0)
-        iy1 = min(int((c[1] + r - origin[1]) / cell_m) + 1, ny)
-        if ix0 >= ix1 or iy0 >= iy1:
-            continue
-        xs = origin[0] + (np.arange(ix0, ix1) + 0.5) * cell_m
-        ys = origin[1] + (np.arange(iy0, iy1) + 0.5) * cell_m
-        sdf = obstacle.band_sdf(xs[None, :], ys[:, None], altitude_m, band_m, t_s)
-        occupied[iy0:iy1, ix0:ix1] |= sdf < 0.5 * cell_m - _EPS_M
-        inflated[iy0:iy1, ix0:ix1] |= sdf < reach - _EPS_M
-    return Grid(origin=origin, cell_m=cell_m, occupied=occupied, inflated=inflated, inflate_m=inflate_m)
+    c = obstacle.center_at(t_s)
+    r = obstacle.section_radius_bound() + reach + cell_m
+    ix0 = max(int((c[0] - r - origin[0]) / cell_m), 0)
+    ix1 = min(int((c[0] + r - origin[0]) / cell_m) + 1, nx)
+    iy0 = max(int((c[1] - r - origin[1]) / cell_m), 0)
+    iy1 = min(int((c[1] + r - origin[1]) / cell_m) + 1, ny)
+    if ix0 >= ix1 or iy0 >= iy1:
+        return None
+    xs = origin[0] + (np.arange(ix0, ix1) + 0.5) * cell_m
+    ys = origin[1] + (np.arange(iy0, iy1) + 0.5) * cell_m
+    d = sdf(xs[None, :], ys[:, None])
+    return (slice(iy0, iy1), slice(ix0, ix1)), d < 0.5 * cell_m - _EPS_M, d < reach - _EPS_M
+
+
+class BandRaster:
+    """`rasterize` of the same static obstacles for many bands (the local planner's layers as its height
+    changes): a box's or a cylinder's section is the same at every height it has, so its cells are found once,
+    and a band only gathers those of the obstacles it meets; a sphere's are found for each band. The same Grid as
+    rasterize(obstacles, bounds_min, bounds_max, z, cell_m, inflate_m, band_m=band_m)."""
+
+    def __init__(self, obstacles, bounds_min, bounds_max, cell_m: float, inflate_m: float):
+        self.bounds, self.cell_m, self.inflate_m = (bounds_min, bounds_max), cell_m, inflate_m
+        self.origin, self.shape = _lattice(bounds_min, bounds_max, cell_m)
+        self.spheres = [o for o in obstacles if o.shape == "sphere"]
+        self.prisms = []  # (window, occupied, inflated) of each box and cylinder that meets the grid
+        z = []
+        for o in obstacles:
+            if o.shape == "sphere":
+                continue
+            cut = _footprint(o, self.origin, self.shape, cell_m, inflate_m,
+                             lambda x, y, o=o: o.section_sdf(x, y, float(o.center[2])))
+            if cut is not None:
+                self.prisms.append(cut)
+                z.append(o.z_range)
+        self.z = np.array(z, dtype=float).reshape(-1, 2)
+
+    def grid(self, z: float, band_m: float) -> Grid:
+        g = rasterize(self.spheres, *self.bounds, z, self.cell_m, self.inflate_m, band_m=band_m)
+        meets = np.nonzero((self.z[:, 0] <= z + band_m) & (self.z[:, 1] >= z - band_m))[0]
+        for i in meets:
+            window, occ, infl = self.prisms[i]
+            g.occupied[window] |= occ
+            g.inflated[window] |= infl
+        return g

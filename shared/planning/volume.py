@@ -42,7 +42,7 @@ class VolumeParams:
     """3-D global planning (`--set global.NAME=VALUE`)."""
 
     dims: str = "auto"  # 2 (the paper's plane at the altitude), 3 (the volume), auto: 3 when the world asks
-    #                     for it (a goal at another height than the altitude, or a `ceiling`)
+    #                     for it (a goal at another height than the altitude, a `ceiling` or a `terrain`)
     voxel_m: float = 0.25  # the 3-D search's voxel
     climb_cost: float = 0.5  # a metre up or down costs 1 + this (level: 1)
 
@@ -59,7 +59,7 @@ class VolumeParams:
         """Whether planner_global plans in 3-D for this world."""
         if self.dims != "auto":
             return self.dims == "3"
-        return world.goal_off_altitude or world.ceiling_m is not None
+        return world.goal_off_altitude or world.ceiling_m is not None or world.terrain is not None
 
 
 class VolumeMap:
@@ -75,7 +75,8 @@ class VolumeMap:
         zc = g.origin[2] + (np.arange(g.shape[0]) + 0.5) * g.cell_m
         # [decision] the floor and the ceiling are limits of the centre, not obstacles: no protective zone
         self._zc = zc
-        self._out_of_band = (zc < world.floor_m) | (zc > world.top_m - VEHICLE_RADIUS_M)
+        self._floor = self._floor_columns()
+        self._out_of_band = self._band(world.top_m)
         self.reach_m = params.inflate_m + margin_m + 0.5 * g.cell_m  # an observed voxel's zone
         self.observed = np.zeros(g.shape, dtype=bool)  # observed obstacle voxels, at the plan's cell
         self._observed_zone = np.zeros(g.shape, dtype=bool)  # their protective zone (kept by _update_zone)
@@ -149,13 +150,28 @@ class VolumeMap:
         shape = g.shape[1:]
         out = fence.outside_cells(g.origin[:2], g.cell_m, shape)
         top = min(self.world.top_m, fence.ceiling_m if fence.ceiling_m is not None else math.inf)
-        band = (self._zc < self.world.floor_m) | (self._zc > top - VEHICLE_RADIUS_M)  # GF_MAX_VER_DIST's ceiling
+        band = self._band(top)  # GF_MAX_VER_DIST's ceiling
         if np.array_equal(out, self.fence_out) and np.array_equal(band, self._out_of_band):
             return False
         self.fence_out, self._out_of_band = out, band
         self._fence_zone = distance_to_outside(out, g.cell_m) <= self.reach_m
         self._dstar, self._guided_goal = None, None
         return True
+
+    def _floor_columns(self) -> np.ndarray:
+        """The floor (World.floor_at) of each column (ny, nx), or (1, 1) where it is the same everywhere."""
+        w, g = self.world, self.known
+        if w.terrain is None:
+            return np.full((1, 1), w.floor_m)
+        nz, ny, nx = g.shape
+        xc = g.origin[0] + (np.arange(nx) + 0.5) * g.cell_m
+        yc = g.origin[1] + (np.arange(ny) + 0.5) * g.cell_m
+        return w.floor_at(xc[None, :], yc[:, None])
+
+    def _band(self, top_m: float) -> np.ndarray:
+        """Where the centre may not be but to take off and land, (nz, 1, 1) or (nz, ny, nx): below the floor (over
+        terrain, min_agl above it), and where the body would reach above top_m."""
+        return (self._zc[:, None, None] < self._floor[None]) | (self._zc[:, None, None] > top_m - VEHICLE_RADIUS_M)
 
     def _zone(self) -> np.ndarray:
         """Where an observed voxel's protective zone reaches (its centre within reach_m of an observed voxel's)."""
@@ -167,7 +183,7 @@ class VolumeMap:
         out = self.known.inflated | self._zone()
         if self._fence_zone.any():
             out |= self._fence_zone[None, :, :]
-        out[self._out_of_band] = True
+        out |= self._out_of_band
         return out
 
     def crosses(self, path: np.ndarray, from_xyz=None, skip_m: float = 0.0) -> bool:
@@ -197,7 +213,7 @@ class VolumeMap:
         zz, yy, xx = np.mgrid[sl]
         ball = (xx - v[0]) ** 2 + (yy - v[1]) ** 2 + (zz - v[2]) ** 2 <= n * n
         window = blocked[sl]
-        window[ball & ~solid[sl] & ~self._out_of_band[sl[0]][:, None, None]] = False
+        window[ball & ~solid[sl] & ~np.broadcast_to(self._out_of_band, blocked.shape)[sl]] = False
         blocked[v[2], v[1], v[0]] = False  # the vehicle stands there (on the ground, below the floor: take-off)
         return v
 

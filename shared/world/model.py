@@ -189,9 +189,65 @@ FLIGHT_BAND_M = VEHICLE_RADIUS_M + 0.15
 # the vehicle's vertical speed limits, PX4's defaults (MPC_Z_VEL_MAX_UP / _DN): the internal quadrotor's
 # (quad.MPC_Z_VEL_MAX_*), and the most planner_local asks of a vehicle that does not name its own
 Z_VEL_MAX_UP_MPS, Z_VEL_MAX_DN_MPS = 3.0, 1.5
-DEFAULT_FLOOR_M = 0.5  # 3-D flight's lowest height of the body's centre (a world's `floor`)
+DEFAULT_FLOOR_M = 0.5  # 3-D flight's lowest height of the body's centre (a world's `floor`; `min_agl`'s default)
 DEFAULT_HEADROOM_M = 4.0  # 3-D flight's ceiling above the altitude when a world names none
 GROUND_STEP_M = 0.3  # a surface this far above the vehicle's centre still carries it (it sinks onto a roof)
+
+
+TERRAIN_ID = "terrain."  # the ids of a terrain's boxes begin so (an obstacle of the file may not)
+
+
+def is_terrain(o: "Obstacle") -> bool:
+    """Whether an obstacle is one of the terrain's boxes."""
+    return o.id.startswith(TERRAIN_ID)
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Known ground as a height field (a world's `terrain`): cell [j, i] covers x in origin_x + [i, i + 1] cell_m
+    and y in origin_y + [j, j + 1] cell_m, and rises from 0 to heights[j, i]."""
+
+    origin: np.ndarray  # (2,) m
+    cell_m: float
+    heights: np.ndarray  # (ny, nx) m
+
+    def height_at(self, x, y) -> np.ndarray:
+        """The ground's height (m) at points (x, y) (arrays); 0 off the field. A point on a cell's edge takes the
+        higher side."""
+        x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+        ny, nx = self.heights.shape
+        out = np.zeros(np.broadcast(x, y).shape)
+        for dx in (0.0, -1e-9):  # both sides of an edge
+            for dy in (0.0, -1e-9):
+                i = np.floor((x - self.origin[0]) / self.cell_m + dx).astype(np.int64)
+                j = np.floor((y - self.origin[1]) / self.cell_m + dy).astype(np.int64)
+                inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+                h = np.where(inside, self.heights[np.clip(j, 0, ny - 1), np.clip(i, 0, nx - 1)], 0.0)
+                out = np.maximum(out, h)
+        return out
+
+    def boxes(self) -> list["Obstacle"]:
+        """The field as box obstacles (ids terrain.N): each row's runs of equal heights, a run joined with the
+        same run of the rows after it (so that FCL's distance stays exact and a flat stretch is one box)."""
+        c, (ox, oy) = self.cell_m, self.origin
+        open_runs: dict[tuple[int, int, float], int] = {}  # (i0, i1, h) -> the row it began
+        rects = []
+        for j, row in enumerate(list(self.heights) + [np.full(self.heights.shape[1], -1.0)]):
+            runs, i0 = set(), 0
+            for i in range(1, len(row) + 1):
+                if i == len(row) or row[i] != row[i0]:
+                    if row[i0] > 0:
+                        runs.add((i0, i, float(row[i0])))
+                    i0 = i
+            for run in [r for r in open_runs if r not in runs]:
+                rects.append((*run, open_runs.pop(run), j))
+            for run in runs:
+                open_runs.setdefault(run, j)
+        rects.sort(key=lambda r: (r[3], r[0]))
+        return [Obstacle(id=f"{TERRAIN_ID}{n}", shape="box",
+                         center=np.array([ox + 0.5 * (i0 + i1) * c, oy + 0.5 * (j0 + j1) * c, 0.5 * h]),
+                         size=np.array([(i1 - i0) * c, (j1 - j0) * c, h]))
+                for n, (i0, i1, h, j0, j1) in enumerate(rects)]
 
 
 @dataclass(frozen=True)
@@ -224,6 +280,24 @@ class World:
     ceiling_m: float | None = None  # 3-D flight: the body's top at most this high (None: altitude + 4 m)
     geo: GeoFrame = GeoFrame()  # WGS-84 of the ENU origin (the world's `origin`; PX4 SITL's home without one)
     geofence: Fence = Fence()  # the fence plan the internal autopilot boots with (the world's `geofence`)
+    terrain: Terrain | None = None  # known ground as a height field (its boxes are among `obstacles`)
+    min_agl_m: float = DEFAULT_FLOOR_M  # 3-D flight: the body's centre at least this high above the terrain
+
+    def floor_at(self, x, y) -> np.ndarray:
+        """The lowest height (m) of the body's centre at points (x, y) in 3-D flight, but to take off and land:
+        the world's floor, or min_agl above the terrain where that is higher."""
+        floor = np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, self.floor_m)
+        if self.terrain is None:
+            return floor
+        return np.maximum(floor, self.terrain.height_at(x, y) + self.min_agl_m)
+
+    def goal_height(self, p) -> float:
+        """The height a 3-D flight flies to goal p (x, y[, z]) at, before it lands: its z, or, for a goal without
+        one or on the ground (below the floor there), the altitude, raised to the floor there over terrain."""
+        floor = float(self.floor_at(p[0], p[1]))
+        if len(p) == 3 and p[2] >= floor:
+            return float(p[2])
+        return max(self.altitude_m, floor)
 
     @property
     def top_m(self) -> float:
@@ -398,13 +472,17 @@ def parse_world(doc: Any, source: str = "world") -> World:
             yaw_deg=float(o.get("yaw_deg", 0.0)), radius=float(o.get("radius", 0.0)),
             height=float(o.get("height", 0.0)), known=bool(o.get("known", True)), motion=motion))
 
+    terrain = _terrain(doc, seen)
+    if terrain is not None:
+        obstacles += terrain.boxes()
     world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
                   start=specs[0].start, goal=specs[0].goal, obstacles=tuple(obstacles),
                   description=doc.get("description", ""), document=doc,
                   vehicles=tuple(specs) if "vehicles" in doc else (),
                   floor_m=float(doc.get("floor", DEFAULT_FLOOR_M)),
                   ceiling_m=None if "ceiling" not in doc else float(doc["ceiling"]), geo=geo_frame(doc),
-                  geofence=Fence.from_payload(_geofence(doc)))
+                  geofence=Fence.from_payload(_geofence(doc)), terrain=terrain,
+                  min_agl_m=float(doc.get("min_agl", DEFAULT_FLOOR_M)))
     if world.ceiling_m is not None and world.top_m <= world.floor_m + 2 * VEHICLE_RADIUS_M:
         raise WorldError("world.ceiling", f"{world.top_m:g} m leaves no room above the floor ({world.floor_m:g} m) "
                                           f"for the vehicle's {2 * VEHICLE_RADIUS_M:g} m body")
@@ -416,6 +494,8 @@ def parse_world(doc: Any, source: str = "world") -> World:
                                         f"{list(doc['bounds']['min'])}..{list(doc['bounds']['max'])}")
             if not world.geofence.allows(*getattr(spec, name)[:2]):
                 raise WorldError(where, f"{getattr(spec, name).tolist()} lies outside the world's geofence")
+            if terrain is not None and name == "start":
+                _check_above_terrain(world, where, spec.start)
     for name in ("start", "goal"):  # two bodies cannot start (or end) in one place
         for i, a in enumerate(specs):
             for b in specs[i + 1:]:
@@ -424,6 +504,33 @@ def parse_world(doc: Any, source: str = "world") -> World:
                     raise WorldError("world.vehicles", f"the {name}s of {a.id!r} and {b.id!r} are {gap:.2f} m "
                                      f"apart: at least {2 * VEHICLE_RADIUS_M + MIN_VEHICLE_GAP_M:.1f} m are needed")
     return world
+
+
+def _terrain(doc: dict, ids: set[str]) -> Terrain | None:
+    """A world's `terrain`, checked: finite numbers, no obstacle id it would take."""
+    if "terrain" not in doc:
+        return None
+    t = doc["terrain"]
+    rows = t["heights"]
+    if len({len(r) for r in rows}) != 1:
+        raise WorldError("world.terrain.heights", "every row must have the same number of heights")
+    heights = np.array(rows, dtype=float)
+    if not (np.all(np.isfinite(heights)) and all(math.isfinite(v) for v in [*t["origin"], t["cell_m"]])):
+        raise WorldError("world.terrain", "numbers must be finite")
+    taken = sorted(i for i in ids if i.startswith(TERRAIN_ID))
+    if taken:
+        raise WorldError("world.obstacles", f"id {taken[0]!r}: ids terrain.N are the terrain's boxes")
+    return Terrain(np.array(t["origin"], dtype=float), float(t["cell_m"]), heights)
+
+
+def _check_above_terrain(world: World, where: str, p: np.ndarray) -> None:
+    """A vehicle stands on the terrain at its start and takes off to the altitude: that must be above the floor
+    there."""
+    floor = float(world.floor_at(p[0], p[1]))
+    if world.altitude_m < floor:
+        raise WorldError(where, f"{p.tolist()}: the altitude ({world.altitude_m:g} m) is below the lowest the "
+                                f"vehicle may fly there ({floor:g} m: min_agl {world.min_agl_m:g} m above the "
+                                f"terrain), so it cannot take off to it")
 
 
 def _geofence(doc: dict) -> dict:

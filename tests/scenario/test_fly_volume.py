@@ -79,3 +79,18 @@ def test_agpf_plan_plans_a_world_flown_in_3d_in_the_volume(tmp_path):
     assert res["min_clearance_m"] > VEHICLE_RADIUS_M and (tmp_path / "p.png").stat().st_size > 10_000
     code, _, err = run_cli("plan", "--world", "rooftop", "--algo", "astar")
     assert code == 2 and "only --algo agpf" in err
+
+
+def test_over_terrain_at_least_min_agl_up_and_landed_on_the_knoll():
+    """valley: a height field's ridge across the world, flown over at min_agl or more, the goal on a knoll's top;
+    with a VLP-16, what it sees of the known terrain below the flight band is no mover."""
+    world, run = _fly("valley", "lidar.model=vlp16")
+    res, traj = run.result, run.trajectory
+    agl = traj[:, 3] - world.terrain.height_at(traj[:, 1], traj[:, 2])  # the mission: from take-off to the goal
+    assert agl.min() > world.min_agl_m - 0.15  # the floor over terrain, within the height's tracking
+    ridge = world.terrain.heights[:, 14:19].max(axis=1).min()
+    assert traj[:, 3].max() > ridge + world.min_agl_m  # over the ridge, no way round
+    knoll = float(world.terrain.height_at(*world.goal[:2]))
+    assert res["landed_at"][2] == pytest.approx(knoll, abs=0.05)  # on the knoll's top, not the valley floor
+    assert np.hypot(*np.subtract(res["landed_at"][:2], world.goal[:2])) < 0.5
+    assert "AVOID_DYNAMIC" not in res["modes"]

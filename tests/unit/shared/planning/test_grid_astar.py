@@ -80,3 +80,30 @@ def test_astar_no_corner_cutting():
     blocked = np.array([[0, 1], [1, 0]], dtype=bool)
     with pytest.raises(NoPath):
         astar(blocked, (0, 0), (1, 1))
+
+
+def test_band_raster_is_rasterize_at_every_height():
+    from shared.planning.grid import BandRaster
+    from shared.world.model import load_world
+
+    rng = np.random.default_rng(7)
+    obstacles = []
+    for i in range(40):
+        shape = ("box", "cylinder", "sphere")[i % 3]
+        o = {"id": f"o{i}", "shape": shape, "center": [*rng.uniform(0, 12, 2), rng.uniform(0.5, 4)]}
+        if shape == "box":
+            o.update(size=list(rng.uniform(0.3, 3, 3)), yaw_deg=float(rng.uniform(0, 90)))
+        else:
+            o.update(radius=float(rng.uniform(0.2, 1.2)))
+            if shape == "cylinder":
+                o["height"] = float(rng.uniform(0.5, 4))
+        obstacles.append(o)
+    world = parse_world({"name": "r", "bounds": {"min": [0, 0], "max": [12, 12]}, "altitude": 2.0,
+                         "start": [0, 0, 2], "goal": [12, 12, 2], "obstacles": obstacles})
+    for w in (world, load_world("valley")):
+        raster = BandRaster(w.known_static, w.bounds_min, w.bounds_max, 0.1, 0.5)
+        for z in np.linspace(0.0, 5.0, 21):
+            for band in (0.2, 0.45, 1.3):
+                a = rasterize(w.known_static, w.bounds_min, w.bounds_max, z, 0.1, 0.5, band_m=band)
+                b = raster.grid(z, band)
+                assert np.array_equal(a.occupied, b.occupied) and np.array_equal(a.inflated, b.inflated)

@@ -126,3 +126,19 @@ def test_dstar_replans_cost_what_astar_from_scratch_costs_as_walls_are_seen_and_
         assert not repaired.crosses(d.astar_path, here, skip_m=repaired.reach_m + 0.1)
         here = d.path[min(6, len(d.path) - 1)]
     assert repaired._dstar is not None  # one search, repaired: the goal did not change
+
+
+def test_over_terrain_the_route_keeps_min_agl_above_the_ground_and_lands_the_goal_on_a_hill():
+    world = load_world("valley")
+    vm = VolumeMap(world, PlannerParams(), VolumeParams())
+    goal = [*world.goal[:2], world.goal_height(world.goal)]
+    r = vm.plan([*world.start[:2], world.altitude_m], goal)
+    assert r.success and np.linalg.norm(r.path[-1] - goal) <= 0.3
+    pts = r.astar_path[1:]  # the search's voxel centres (the first is the start itself)
+    ground = world.terrain.height_at(pts[:, 0], pts[:, 1])
+    # every voxel of the route at least min_agl above the terrain under its centre (less half a voxel's rounding
+    # of the height the centre stands for)
+    assert (pts[:, 2] - ground).min() >= world.min_agl_m - 0.5 * vm.known.cell_m
+    crest = world.terrain.heights[:, 14:19].max(axis=1).min()  # the ridge's lowest crest (its saddle, 2.25 m)
+    assert pts[:, 2].max() >= crest + world.min_agl_m - 0.5 * vm.known.cell_m  # over it, min_agl above
+    assert _clearance(world, r.path) > VEHICLE_RADIUS_M
