@@ -161,8 +161,9 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
                     baseline: bool = True) -> dict:
     """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios of a suite
     (shared.world.generate.SUITES: `wide`, the widened one, `classic`, issue 3's, `blocked`, the known route
-    closed by unknown barriers, `movers`, encounters with moving obstacles of every geometry, or `3d`, obstacles
-    off the scan plane that reach into the vehicle's body, flown with a VLP-16 unless lidar.model is set). Each encounter
+    closed by unknown barriers, `movers`, encounters with moving obstacles of every geometry, `3d`, obstacles
+    off the scan plane that reach into the vehicle's body, `heights`, its goals on pads, or `terrain`, a height
+    field with what stands on it; the last three flown with a VLP-16 unless lidar.model is set). Each encounter
     with a mover is reported with its geometry (agpf/bench/encounters.py). Flown lengths are against the first global path and against the hindsight-optimal
     route (A* on the true map; a 3-D flight's, global.dims: 3-D A* on the true voxel map, and the length flown in
     3-D). `baseline` False: AGPF alone (the APF baseline takes as long again)."""
@@ -174,7 +175,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
 
     from agpf.mission.simulate import warm_up as warm_up_loop
 
-    if suite in ("3d", "heights") and not any(item.split("=")[0].strip() == "lidar.model"
+    if suite in ("3d", "heights", "terrain") and not any(item.split("=")[0].strip() == "lidar.model"
                                               for item in settings_list or []):
         settings_list = [*(settings_list or []), "lidar.model=vlp16"]  # a 3-D world wants a 3-D LiDAR
     settings = parse_tree(settings_list)
@@ -184,7 +185,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     volume = settings.get("global")[2]
     for i in range(n):
         # the movers are timed to meet the vehicle at its cruise
-        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in ("movers", "3d", "heights") \
+        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in ("movers", "3d", "heights", "terrain") \
             else SUITES[suite](seed + i)
         world = parse_world(doc)
         hindsight = hindsight_route_m(doc, volume.flies_volume(world))

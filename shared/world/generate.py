@@ -760,7 +760,8 @@ def _in_view_when_near(route, s, cruise_mps: float, motion: Motion, radius_m: fl
 
 def hindsight_route_m(doc: dict, volume: bool = False) -> float:
     """The hindsight-optimal route's length: A* on the true map (every static obstacle known); `volume`: 3-D A*
-    on the true voxel map (shared.planning.volume, 0.25 m), from the start at the altitude to the goal."""
+    on the true voxel map (shared.planning.volume, 0.25 m), from the start at the altitude to the goal at the
+    height it is flown to (World.goal_height)."""
     from shared.planning.planners import path_length, plan
 
     world = _all_known(doc, [o for o in doc["obstacles"] if not o.get("motion")])
@@ -770,7 +771,7 @@ def hindsight_route_m(doc: dict, volume: bool = False) -> float:
     from shared.planning.volume import VolumeMap, VolumeParams
 
     result = VolumeMap(world, PlannerParams(), VolumeParams(dims="3")).plan(
-        [*world.start[:2], world.altitude_m], world.goal)
+        [*world.start[:2], world.altitude_m], [*world.goal[:2], world.goal_height(world.goal)])
     return float(path_length(result.astar_path)) if result.success else float("nan")
 
 
@@ -798,5 +799,120 @@ def heights_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float =
     return doc
 
 
+def _terrain_heights(rng, size_m: float, start, goal) -> np.ndarray:
+    """The terrain suite's height field (1 m cells, terraces of 0.5 m, at most 6 m): 3-6 hills and, half the time,
+    a ridge across the world between start and goal with a saddle; flat within 3 m of the start (it takes off
+    from the ground)."""
+    n = int(math.ceil(size_m))
+    x, y = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5)
+    h = np.zeros((n, n))
+    for _ in range(int(rng.integers(3, 7))):
+        c, top, wide = rng.uniform(0, size_m, 2), rng.uniform(1.0, 3.0), rng.uniform(2.0, 5.0)
+        h += top * np.exp(-((x - c[0]) ** 2 + (y - c[1]) ** 2) / (2 * wide * wide))
+    if rng.random() < 0.5:  # a ridge across the diagonal's middle, square to it, from edge to edge
+        u = (np.asarray(goal, float) - start) / np.linalg.norm(np.subtract(goal, start))
+        along = (x - size_m / 2) * u[0] + (y - size_m / 2) * u[1] + rng.uniform(-3, 3)
+        across = -(x - size_m / 2) * u[1] + (y - size_m / 2) * u[0]
+        saddle = rng.uniform(-size_m / 3, size_m / 3)
+        dip = 1.0 - rng.uniform(0.3, 0.6) * np.exp(-((across - saddle) ** 2) / (2 * 2.5 ** 2))
+        h += rng.uniform(2.5, 4.5) * np.exp(-(along ** 2) / (2 * rng.uniform(1.5, 3.0) ** 2)) * dip
+    h[np.hypot(x - start[0], y - start[1]) < 3.0] = 0.0
+    h = np.round(np.minimum(h, 6.0) / 0.5) * 0.5
+    h[h < 0.5] = 0.0
+    return h
+
+
+def terrain_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.0) -> dict:
+    """The terrain suite (`--suite terrain`): ground that rises and falls under the route, and what stands on it.
+
+    - A square of 20 to 30 m of terrain (`_terrain_heights`: 1 m cells, terraces of 0.5 m, 3-6 hills of 1-3 m,
+      half the time a ridge of 2.5-4.5 m across the way with a saddle), `min_agl` 0.5-1.5 m, a ceiling 2.5-4 m above the terrain's top and
+      min_agl; start and goal 2 m in from opposite corners, the start on flat ground, the goal on the ground
+      (flown to at the floor there, landed on the terrain).
+    - 2-5 unknown obstacles near the 3-D route over the known terrain, of a kind named in the id (`t1-tree`):
+      - `tree`: a trunk (r 0.1-0.2 m) from the ground to a canopy (r 0.8-1.5 m) whose centre is within 0.6 m of the
+        route's height there, 0-1.5 m beside the route;
+      - `boulder`: a sphere (r 0.5-1.2 m) sunk 30 % into the ground under the route, 0-1 m beside it;
+      - `mast`: a thin cylinder (r 0.1-0.15 m) from the ground to 1-3 m above the route, 0-1 m beside it.
+    - Always a way: 3-D AGPF plans through the true map (every obstacle known), and every obstacle keeps 2.5 m
+      from start and goal.
+    Deterministic in `seed`.
+    """
+    from shared.planning.params import PlannerParams
+    from shared.planning.volume import VolumeMap, VolumeParams
+
+    rng = np.random.default_rng([seed, 30])
+    size_m = float(round(rng.uniform(20.0, 30.0), 1))
+    start, goal = [2.0, 2.0], [size_m - 2.0, size_m - 2.0]
+    heights = _terrain_heights(rng, size_m, start, goal)
+    min_agl = float(round(rng.uniform(0.5, 1.5), 2))
+    doc = {"name": f"terrain{seed}", "bounds": {"min": [0, 0], "max": [size_m, size_m]}, "altitude": altitude_m,
+           "min_agl": min_agl, "ceiling": float(round(heights.max() + min_agl + rng.uniform(2.5, 4.0), 2)),
+           "start": [*start, altitude_m], "goal": [*goal, 0.0],
+           "terrain": {"origin": [0, 0], "cell_m": 1.0, "heights": heights.tolist()}, "obstacles": []}
+    doc["ceiling"] = max(doc["ceiling"], altitude_m + 1.5)
+
+    def route(obstacles):
+        world = parse_world({**doc, "obstacles": [{**o, "known": True} for o in obstacles]})
+        r = VolumeMap(world, PlannerParams(), VolumeParams(dims="3")).plan(
+            [*start, altitude_m], [*goal, world.goal_height(world.goal)])
+        return world, (r.path if r.success else None)
+
+    world, path = route([])
+    if path is None:  # no way over this terrain (a ceiling too low): flatten it
+        doc["terrain"]["heights"] = (heights * 0.5).round(0).tolist()
+        world, path = route([])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path[:, :2], axis=0), axis=1))])
+    s = np.arange(0.0, arc[-1], 0.25)
+    dense = np.column_stack([np.interp(s, arc, path[:, k]) for k in range(3)])  # every 0.25 m across
+    obstacles, used_at, ends = [], [], np.array([start, goal], dtype=float)
+    for j in range(int(rng.integers(2, 6))):
+        kind = str(rng.choice(TERRAIN_KINDS))
+        for _try in range(40):
+            at = float(rng.uniform(3.0, max(s[-1] - 3.0, 3.1)))
+            if any(abs(at - a) < 3.0 for a in used_at):
+                continue
+            i = min(int(np.searchsorted(s, at)), len(dense) - 1)
+            tangent = dense[min(i + 1, len(dense) - 1), :2] - dense[max(i - 1, 0), :2]
+            normal = np.array([-tangent[1], tangent[0]]) / max(float(np.linalg.norm(tangent)), 1e-9)
+            new = _terrain_obstacle(rng, kind, j, dense[i, :2] + normal * float(rng.uniform(-1.5, 1.5)) *
+                                    (1.0 if kind == "tree" else 2 / 3), float(dense[i, 2]), world)
+            if _gap(ends, new).min() < 2.5 or not all(0.5 <= v <= size_m - 0.5 for o in new for v in o["center"][:2]):
+                continue
+            if route([*obstacles, *new])[1] is None:
+                continue
+            obstacles += new
+            used_at.append(at)
+            break
+    doc["obstacles"] = obstacles
+    kinds = [o["id"] for o in obstacles if o["id"].count("-") == 1]
+    doc["description"] = (f"terrain scenario {seed}: {size_m:g} m, terrain to {heights.max():g} m, min_agl "
+                          f"{min_agl:g} m, ceiling {doc['ceiling']:g} m, {', '.join(kinds) or 'nothing else'}")
+    return doc
+
+
+TERRAIN_KINDS = ("tree", "boulder", "mast")
+
+
+def _terrain_obstacle(rng, kind: str, j: int, xy, route_z: float, world) -> list[dict]:
+    """One unknown obstacle of the terrain suite standing on the ground at xy, the route at route_z there."""
+    ground = float(world.terrain.height_at(xy[0], xy[1]))
+    oid, x, y = f"t{j}-{kind}", _r2(xy[0]), _r2(xy[1])
+    if kind == "tree":
+        r = float(rng.uniform(0.8, 1.5))
+        z = max(route_z + float(rng.uniform(-0.6, 0.6)), ground + r + 0.3)
+        return [{"id": oid, "shape": "sphere", "center": [x, y, _r2(z)], "radius": _r2(r), "known": False},
+                {"id": f"{oid}-trunk", "shape": "cylinder", "center": [x, y, _r2(z / 2)],
+                 "radius": _r2(rng.uniform(0.1, 0.2)), "height": _r2(z), "known": False}]
+    if kind == "boulder":
+        r = float(rng.uniform(0.5, 1.2))
+        return [{"id": oid, "shape": "sphere", "center": [x, y, _r2(ground + 0.4 * r)], "radius": _r2(r),
+                 "known": False}]
+    top = route_z + float(rng.uniform(1.0, 3.0))
+    return [{"id": oid, "shape": "cylinder", "center": [x, y, _r2(top / 2)], "radius": _r2(rng.uniform(0.1, 0.15)),
+             "height": _r2(top), "known": False}]
+
+
 SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc,
-          "movers": movers_scenario_doc, "3d": volume_scenario_doc, "heights": heights_scenario_doc}
+          "movers": movers_scenario_doc, "3d": volume_scenario_doc, "heights": heights_scenario_doc,
+          "terrain": terrain_scenario_doc}

@@ -29,3 +29,30 @@ def test_the_heights_suite_puts_the_goal_on_a_pad_under_a_ceiling_with_a_way_the
         truth = _all_known(doc, [o for o in doc["obstacles"] if "motion" not in o])
         assert VolumeMap(truth, PlannerParams(), VolumeParams()).plan([*world.start[:2], world.altitude_m],
                                                                        world.goal).success
+
+
+def test_the_terrain_suite_stands_its_obstacles_on_the_ground_with_a_way_over():
+    import numpy as np
+
+    from shared.planning.params import PlannerParams
+    from shared.planning.volume import VolumeMap, VolumeParams
+    from shared.world.generate import _all_known, terrain_scenario_doc
+    from shared.world.model import is_terrain, parse_world
+
+    assert terrain_scenario_doc(2) == terrain_scenario_doc(2)
+    for seed in range(3):
+        doc = terrain_scenario_doc(seed)
+        world = parse_world(doc)
+        assert world.terrain is not None and world.terrain.heights.max() > 0 and VolumeParams().flies_volume(world)
+        assert float(world.terrain.height_at(*world.start[:2])) == 0.0  # it takes off from flat ground
+        unknown = [o for o in world.obstacles if not o.known]
+        assert unknown and not any(is_terrain(o) for o in unknown)
+        for o in unknown:  # standing on the ground (or a canopy on its trunk), not floating
+            ground = float(world.terrain.height_at(*o.center[:2]))
+            assert o.z_range[0] <= ground + 1e-6 or any(t.id == f"{o.id}-trunk" for t in unknown)
+        truth = _all_known(doc, doc["obstacles"])
+        goal = [*world.goal[:2], world.goal_height(world.goal)]
+        assert VolumeMap(truth, PlannerParams(), VolumeParams()).plan([*world.start[:2], world.altitude_m],
+                                                                       goal).success
+        assert np.isclose(goal[2], world.terrain.height_at(*world.goal[:2]) + world.min_agl_m) \
+            or goal[2] == world.altitude_m  # on the ground: flown to at the floor there (or the altitude)
