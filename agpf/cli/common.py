@@ -37,8 +37,9 @@ jsonable = json_default  # numpy values in a result: the messages' own rule
 
 
 def warn_unseen(world, settings) -> list[str]:
-    """Warn (before a flight) of the unknown obstacles the planar LiDAR cannot see: they reach into the flight
-    band without crossing the scan plane (docs/algorithm.md §3.1). Returns their ids (none with a 3-D LiDAR)."""
+    """Warn (before a flight) of the unknown obstacles the LiDAR cannot see: the planar LiDAR's reach into the flight
+    band without crossing the scan plane (docs/algorithm.md §3.1); a 3-D LiDAR's, in 3-D flight, stay out of its
+    vertical field of view until the route runs into them (§5.2). Returns their ids."""
     from shared.world.model import FLIGHT_BAND_M
 
     lidar = settings.get("lidar")
@@ -49,7 +50,7 @@ def warn_unseen(world, settings) -> list[str]:
                         "band (lidar.min_obstacle_m): its speed in the open is set for thicker obstacles; set "
                         "lidar.min_obstacle_m lower", ", ".join(thin), world.name, "is" if len(thin) == 1 else "are",
                         lidar.min_obstacle_m)
-        return []
+        return _out_of_view(world, settings, lidar) if settings.get("global")[2].flies_volume(world) else []
     unseen = world.off_plane()
     if settings.get("global")[2].flies_volume(world):  # the plane of the scan moves with the vehicle
         hidden = [o.id for o in world.obstacles if not o.known]
@@ -65,6 +66,29 @@ def warn_unseen(world, settings) -> list[str]:
                     ", ".join(unseen), world.name, "it reaches" if len(unseen) == 1 else "they reach",
                     world.altitude_m, FLIGHT_BAND_M, "it" if len(unseen) == 1 else "them")
     return unseen
+
+
+def _out_of_view(world, settings, lidar) -> list[str]:
+    """Warn of the unknown obstacles a 3-D flight's first route runs into that its 3-D LiDAR's vertical field of
+    view does not show before (shared/world/sight.py); returns their ids."""
+    from shared.planning.volume import VolumeMap
+    from shared.world.sight import unseen_on_route
+
+    params, replan, volume = settings.get("global")
+    sensor = lidar.spinning
+    route = VolumeMap(world, params, volume, replan.observed_margin_m, replan.replan_engine).plan(
+        [*world.start[:2], world.altitude_m], [*world.goal[:2], world.goal_height(world.goal)])
+    if not route.success:
+        return []
+    reach = min(sensor.range_m, settings.get("perception").voxel_range_m)
+    hidden = unseen_on_route(world, route.path, sensor.elevations_deg, reach)
+    if hidden:
+        log.warning("the %s sees %g..%g deg up and down: the first route in %s runs into %s, which stays out of that "
+                    "view from everywhere the route goes before it, so the planners learn of %s too late (it climbs "
+                    "or sinks onto %s); a LiDAR with a wider vertical view sees %s (--set lidar.model=mid360)",
+                    lidar.model, min(sensor.elevations_deg), max(sensor.elevations_deg), world.name,
+                    ", ".join(hidden), *(["it"] * 3 if len(hidden) == 1 else ["them"] * 3))
+    return hidden
 
 
 def finite_or_none(value: float):

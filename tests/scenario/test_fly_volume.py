@@ -94,3 +94,22 @@ def test_over_terrain_at_least_min_agl_up_and_landed_on_the_knoll():
     assert res["landed_at"][2] == pytest.approx(knoll, abs=0.05)  # on the knoll's top, not the valley floor
     assert np.hypot(*np.subtract(res["landed_at"][:2], world.goal[:2])) < 0.5
     assert "AVOID_DYNAMIC" not in res["modes"]
+
+
+def test_agpf_sim_names_an_eave_its_lidar_cannot_see_before_the_route_climbs_into_it(tmp_path):
+    """A route that climbs steeply into an unknown eave: the VLP-16 (+-15 deg) does not see it in time, and
+    `agpf sim` says so before flying (result `unseen_by_lidar`); the Mid-360 (-7..+52 deg) sees it and flies clear."""
+    import json
+
+    world = {"name": "eave", "bounds": {"min": [0, 0], "max": [16, 10]}, "altitude": 2.0, "ceiling": 8.0,
+             "start": [2, 5, 2], "goal": [11, 5, 6.0], "obstacles": [
+                 {"id": "building", "shape": "box", "center": [11, 5, 2.5], "size": [4, 6, 5]},
+                 {"id": "eave", "shape": "box", "center": [7.75, 5, 5.0], "size": [2.5, 6, 0.2], "known": False}]}
+    path = tmp_path / "eave.json"
+    path.write_text(json.dumps(world))
+    code, res, err = run_cli("sim", "--world", path, "--set", "lidar.model=vlp16")
+    assert res["unseen_by_lidar"] == ["eave"] and "mid360" in err
+    assert code == 1 and res["collided"]  # the limit it warned of (docs/algorithm.md §5.2): no look-around yet
+    code, res, err = run_cli("sim", "--world", path, "--set", "lidar.model=mid360")
+    assert code == 0 and "unseen_by_lidar" not in res
+    assert res["reached_goal"] and not res["collided"] and res["min_clearance_m"] > res["collision_threshold_m"]
