@@ -57,6 +57,7 @@ TRACK_RGBA = {"r": 0.9, "g": 0.1, "b": 0.7, "a": 0.6}
 TEXT_RGBA = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 HEADING_RGBA = {"r": 0.0, "g": 0.85, "b": 0.95, "a": 1.0}
 FENCE_RGBA = {"r": 0.9, "g": 0.1, "b": 0.1, "a": 0.9}
+TERRAIN_RGBA = {"r": 0.62, "g": 0.45, "b": 0.27, "a": 1.0}
 CIRCLE_POINTS = 48  # a fence circle's outline
 VEHICLE_RADIUS_M = 0.3  # the body drawn (planner_local's vehicle_radius_m)
 VEHICLE_EVERY_NS = 1_000_000_000  # the vehicle marker, locked to its frame, is sent again every second
@@ -131,6 +132,17 @@ def _arrow(x, y, z, yaw: float, length: float, color: dict, diameter: float = 0.
 
 def _sphere(x, y, z, d: float, color: dict) -> dict:
     return {"pose": _pose(x, y, z), "size": _vec(d, d, d), "color": color}
+
+
+def _terrain_boxes(terrain: dict) -> list:
+    """A world file's terrain as its boxes (shared.world.model.Terrain); none when it is malformed."""
+    from shared.world.model import Terrain
+
+    try:
+        return Terrain(np.asarray(terrain["origin"], float), float(terrain["cell_m"]),
+                       np.asarray(terrain["heights"], float)).boxes()
+    except (KeyError, TypeError, ValueError):
+        return []
 
 
 def _heat(u: float) -> dict:
@@ -412,8 +424,12 @@ class FoxgloveDeriver:
                 continue  # drawn from sim/truth where it is now
             kind, prim = _primitive(o, o["center"], KNOWN_RGBA if o.get("known", True) else UNKNOWN_RGBA)
             prims[kind].append(prim)
-        return [("foxglove/obstacles", "foxglove.SceneUpdate",
-                 {"deletions": [], "entities": [_entity(t, "static", **prims)]})]
+        entities = [_entity(t, "static", **prims)]
+        if isinstance(world.get("terrain"), dict):  # its boxes, as the world file's parser makes them
+            cubes = [_primitive({"shape": "box", "size": [float(v) for v in o.size]}, [float(v) for v in o.center],
+                                TERRAIN_RGBA)[1] for o in _terrain_boxes(world["terrain"])]
+            entities.append(_entity(t, "terrain", cubes=cubes))
+        return [("foxglove/obstacles", "foxglove.SceneUpdate", {"deletions": [], "entities": entities})]
 
     def _fence(self, vid: str, msg: dict, t: dict) -> tuple[str, str, dict]:
         """The geofence's areas as outlines at the ground and at the flight altitude (exclusions thicker)."""

@@ -406,3 +406,20 @@ def test_the_geofence_is_drawn_as_outlines_valid_in_json_and_protobuf():
     if SCHEMA_DIR is not None:
         official_validator("foxglove.SceneUpdate").validate(update)
     assert len(encode("foxglove.SceneUpdate", update)) > 0
+
+
+def test_a_worlds_terrain_is_drawn_as_its_boxes_valid_in_json_and_protobuf():
+    from runtime.foxglove import FoxgloveDeriver
+    from runtime.foxglove_protobuf import encode
+    from shared.world.model import is_terrain, load_world, world_document
+
+    doc = world_document("valley")
+    [(_, _, update)] = FoxgloveDeriver().derive("agpf/uav0/world/known", {"world": doc}, 0)
+    terrain = next(e for e in update["entities"] if e["id"] == "terrain")
+    boxes = [o for o in load_world("valley").obstacles if is_terrain(o)]
+    assert len(terrain["cubes"]) == len(boxes)
+    top = max(c["pose"]["position"]["z"] + c["size"]["z"] / 2 for c in terrain["cubes"])
+    assert top == max(o.z_range[1] for o in boxes)  # the ridge's crest, 4.25 m
+    if SCHEMA_DIR is not None:
+        official_validator("foxglove.SceneUpdate").validate(update)
+    assert len(encode("foxglove.SceneUpdate", update)) > 0
