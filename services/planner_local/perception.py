@@ -90,7 +90,8 @@ class PerceptionParams:
     radius_alpha: float = 0.2  # the radius estimate's smoothing (exponential, per measurement)
     max_tracks: int = 64  # at most this many tracks at once (no new one is born beyond it)
     voxel_m: float = 0.2  # the voxel map of a 3-D LiDAR's clouds (world/voxels): its voxels' side
-    voxel_range_m: float = 8.0  # ... and how far along each ray it is updated (a longer ray clears up to there)
+    voxel_range_m: float = 12.0  # ... and how far along each ray it is updated (a longer ray clears up to there):
+    #                              a VLP-16's lowest and highest channels (+-15 deg) reach 3.1 m below and above
 
     def validate(self) -> "PerceptionParams":
         for name in ("gap_m", "max_extent_m", "meas_std_m", "occluded_std_factor", "accel_std_mps2",
