@@ -63,6 +63,8 @@ bench: setup
 	$(BIN)/agpf bench scenarios --suite 3d --n 200 --seed 0 --set global.dims=2 --no-baseline --results $(RESULTS)
 	$(BIN)/agpf bench scenarios --suite heights --n 200 --seed 0 --no-baseline --results $(RESULTS)
 	$(BIN)/agpf bench scenarios --suite heights --n 200 --seed 0 --set noise=realistic --no-baseline --results $(RESULTS)
+	$(BIN)/agpf bench scenarios --suite terrain --n 100 --seed 0 --no-baseline --results $(RESULTS)
+	$(BIN)/agpf bench scenarios --suite terrain --n 100 --seed 0 --set noise=realistic --no-baseline --results $(RESULTS)
 	$(BIN)/agpf bench replan --results $(RESULTS)
 	$(BIN)/agpf bench speed --n 50 --results $(RESULTS)
 	$(BIN)/agpf bench perception --n 20 --results $(RESULTS)

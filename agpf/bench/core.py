@@ -174,6 +174,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     from shared.world.model import parse_world
 
     from agpf.mission.simulate import warm_up as warm_up_loop
+    from shared.world.sight import out_of_view
 
     if suite in ("3d", "heights", "terrain") and not any(item.split("=")[0].strip() == "lidar.model"
                                               for item in settings_list or []):
@@ -189,6 +190,8 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
             else SUITES[suite](seed + i)
         world = parse_world(doc)
         hindsight = hindsight_route_m(doc, volume.flies_volume(world))
+        # what a 3-D LiDAR's vertical view hides from the first route (agpf sim warns of it): a failure's cause
+        hidden = out_of_view(world, settings) if volume.flies_volume(world) else []
         for planner in rows:
             run = run_sim(world, planner, settings)
             res = run.result
@@ -198,6 +201,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
                 "encounters": [{**e, "seed": seed + i} for e in
                                encounters(world, run.trajectory, cruise)],
                 "reached": res["reached_goal"], "collided": res["collided"], "flown_m": res["path_length_m"],
+                "out_of_view": hidden,
                 "min_clearance_m": res["min_clearance_m"],
                 "length_ratio": res["path_length_m"] / res["first_global_length_m"] if res["reached_goal"] else None,
                 "hindsight_ratio": res["path_length_m"] / hindsight if res["reached_goal"] and hindsight else None,
@@ -228,7 +232,9 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
             "handler_errors": {str(r["seed"]): r["handler_errors"] for r in rs if r["handler_errors"]},  # bugs
             "flown_m": {str(r["seed"]): r["flown_m"] for r in rs if r["reached"]},  # per seed: compare two runs
             "time_limits": [r["seed"] for r in rs if r["reason"].startswith("time limit")],
+            "out_of_view": {str(r["seed"]): r["out_of_view"] for r in rs if r["out_of_view"]},
             "failures": [{"seed": r["seed"], "reason": r["reason"], "collided": r["collided"],
+                          "out_of_view": r["out_of_view"],
                           "encounters": [e for e in r["encounters"] if e["touched"] or e["min_gap_m"] < 0.1]}
                          for r in rs if not r["reached"] or r["collided"]],
         }
@@ -270,11 +276,16 @@ def _print_scenarios(out: dict) -> None:
     errors = a.get("handler_errors") or {}
     lines.append(f"{'handlers that raised':28s}{sum(errors.values()):>12d}" + (f"  (seeds {', '.join(errors)})"
                                                                                if errors else ""))
+    hidden = a.get("out_of_view") or {}
+    if hidden:
+        lines.append(f"{'first route out of view':28s}{len(hidden):>12d}  (seeds {', '.join(hidden)}: obstacles the "
+                     "LiDAR's vertical view hides)")
     if "encounters" in a:
         lines += ["AGPF's encounters with moving obstacles (gap: closest surface to body, planar; course: on a "
                   "collision course when first seen)"] + format_summary(a["encounters"])
     for f_ in a["failures"]:
-        lines.append(f"  failed seed {f_['seed']}: {f_['reason']}{' (collision)' if f_['collided'] else ''}; "
+        lines.append(f"  failed seed {f_['seed']}: {f_['reason']}{' (collision)' if f_['collided'] else ''}"
+                     + (f" (out of view: {', '.join(f_['out_of_view'])})" if f_.get("out_of_view") else "") + "; "
                      + ", ".join(f"{e['id']} from {e['bearing_deg']:.0f} deg at {e['speed_ratio']:.1f} x, ttc "
                                  f"{'—' if e['ttc_s'] is None else e['ttc_s']} s, gap {e['min_gap_m']:.2f} m "
                                  f"at t {e['closest_t_s']:.1f} s" for e in f_["encounters"]))
@@ -372,6 +383,7 @@ def bench_local(runs: int = 5, seed: int = 7) -> dict:
     from shared.world.model import parse_world
 
     from agpf.mission.simulate import warm_up as warm_up_loop
+    from shared.world.sight import out_of_view
 
     warm_up_loop()
     cycles: dict[str, list[float]] = {}

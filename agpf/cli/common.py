@@ -69,19 +69,11 @@ def warn_unseen(world, settings) -> list[str]:
 
 
 def _out_of_view(world, settings, lidar) -> list[str]:
-    """Warn of the unknown obstacles a 3-D flight's first route runs into that its 3-D LiDAR's vertical field of
-    view does not show before (shared/world/sight.py); returns their ids."""
-    from shared.planning.volume import VolumeMap
-    from shared.world.sight import unseen_on_route
+    """Warn of `out_of_view`'s obstacles; returns their ids."""
+    from shared.world.sight import out_of_view
 
-    params, replan, volume = settings.get("global")
+    hidden = out_of_view(world, settings)
     sensor = lidar.spinning
-    route = VolumeMap(world, params, volume, replan.observed_margin_m, replan.replan_engine).plan(
-        [*world.start[:2], world.altitude_m], [*world.goal[:2], world.goal_height(world.goal)])
-    if not route.success:
-        return []
-    reach = min(sensor.range_m, settings.get("perception").voxel_range_m)
-    hidden = unseen_on_route(world, route.path, sensor.elevations_deg, reach)
     if hidden:
         log.warning("the %s sees %g..%g deg up and down: the first route in %s runs into %s, which stays out of that "
                     "view from everywhere the route goes before it, so the planners learn of %s too late (it climbs "

@@ -77,3 +77,26 @@ def unseen_on_route(world, route: np.ndarray, elevations_deg, range_m: float, lo
         if not ((dist <= range_m) & (elevation >= lo) & (elevation <= hi)).any():
             out.append(o.id)
     return out
+
+
+def unseen_on_first_route(world, params, volume, margin_m: float, engine: str, elevations_deg,
+                          range_m: float) -> list[str]:
+    """`unseen_on_route` along the route planner_global flies first (shared.planning.volume.VolumeMap with its
+    settings: planner params, volume params, observed margin, replan engine): from the start at the altitude to
+    the goal at the height it is flown to. None when there is no route."""
+    from shared.planning.volume import VolumeMap
+
+    route = VolumeMap(world, params, volume, margin_m, engine).plan(
+        [*world.start[:2], world.altitude_m], [*world.goal[:2], world.goal_height(world.goal)])
+    return unseen_on_route(world, route.path, elevations_deg, range_m) if route.success else []
+
+
+def out_of_view(world, settings) -> list[str]:
+    """`unseen_on_first_route` with a flight's settings tree (services.settings: global, lidar, perception), the
+    range the voxel map records; none with a planar LiDAR."""
+    params, replan, volume = settings.get("global")
+    sensor = settings.get("lidar").spinning
+    if sensor is None:
+        return []
+    return unseen_on_first_route(world, params, volume, replan.observed_margin_m, replan.replan_engine,
+                                 sensor.elevations_deg, min(sensor.range_m, settings.get("perception").voxel_range_m))
