@@ -118,7 +118,7 @@ class LocalNode:
     # state of t, whatever the order in which different keys arrive. Scans and global paths wait in bounded rings
     # until the tick (a flood cannot queue up work, a repeated message cannot push a new one out); a fleet's other
     # vehicles' states too (cooperative tracks, fleet.share_states)
-    TRIGGERS = (Trigger("state", "tick", then="after_plan"),)  # the voxel map once plan and setpoint are out
+    TRIGGERS = (Trigger("state", "tick", then="after_plan"),)  # layers ahead, voxel map: after plan and setpoint
     BATCHED = {"scan": 8, "global": 4, "cloud": 4}
     PEERS = ("agpf/*/vehicle/state", "on_peer_state")
 
