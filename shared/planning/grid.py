@@ -69,7 +69,7 @@ def rasterize(obstacles: tuple[Obstacle, ...] | list[Obstacle], bounds_min, boun
     for obstacle in obstacles:
         if obstacle.band_height(altitude_m, band_m, t_s) is None:  # above or below the band
             continue
-        cut = _footprint(obstacle, origin, shape, cell_m, inflate_m, lambda x, y: obstacle.band_sdf(
+        cut = _section_cells(obstacle, origin, shape, cell_m, inflate_m, lambda x, y: obstacle.band_sdf(
             x, y, altitude_m, band_m, t_s), t_s)
         if cut is not None:
             window, occ, infl = cut
@@ -85,7 +85,7 @@ def _lattice(bounds_min, bounds_max, cell_m: float) -> tuple[np.ndarray, tuple[i
     return origin, (ny, nx)
 
 
-def _footprint(obstacle: Obstacle, origin, shape, cell_m: float, inflate_m: float, sdf, t_s: float = 0.0):
+def _section_cells(obstacle: Obstacle, origin, shape, cell_m: float, inflate_m: float, sdf, t_s: float = 0.0):
     """The window of cells an obstacle's section can reach, and its occupied and inflated cells there (sdf(x, y):
     the section's signed distance); None when the window misses the grid."""
     ny, nx = shape
@@ -119,7 +119,7 @@ class BandRaster:
         for o in obstacles:
             if o.shape == "sphere":
                 continue
-            cut = _footprint(o, self.origin, self.shape, cell_m, inflate_m,
+            cut = _section_cells(o, self.origin, self.shape, cell_m, inflate_m,
                              lambda x, y, o=o: o.section_sdf(x, y, float(o.center[2])))
             if cut is not None:
                 self.prisms.append(cut)
