@@ -249,6 +249,7 @@ def test_live_replay_keeps_the_flights_timing_not_the_recorders():
     assert rp.replay_live(burst, bus, rate=20.0, keys=["agpf/**"]) == 6
     times = [t for t, _ in bus.sent]
     assert [k for _, k in bus.sent] == [m.key for m in burst]
-    gaps = [b - a for a, b in zip(times, times[1:])]
-    assert gaps[0] >= 0.1 / 20 - 1e-4 and gaps[1] >= 0.1 / 20 - 1e-4  # sleeps never end early
+    since = [t - times[0] for t in times]  # each message is due at its stamp's offset from the first (/ rate)
+    # never early; the schedule is absolute, so after a late message the next wait is shorter (gaps may be)
+    assert since[1] >= 0.1 / 20 - 1e-4 and since[2] >= 0.2 / 20 - 1e-4
     assert times[-1] - times[0] >= (0.2 + rp.MAX_STEP_S) / 20 - 1e-4
