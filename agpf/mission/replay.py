@@ -335,6 +335,8 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
                 if key not in peer_index:
                     peer_index[key] = _index([x for x in messages if x.key == key], key)
                 fed &= feed(key, peer_index[key], r, lambda msg, peer=r["vid"]: node.on_peer_state(peer, msg))
+            if "scan" in refs and refs["scan"] is None:  # the cycle had no scan: neither has the replay's
+                node.forget_scans()
             for name, suffix, handler in other_feeds:
                 if refs.get(name) is not None:
                     fed &= feed(suffix, index[suffix], refs[name], getattr(node, handler))

@@ -202,6 +202,10 @@ class LocalNode:
     def on_scan(self, msg: dict) -> str | None:
         return self._keep(self._scans, msg, m.scan_from_payload)
 
+    def forget_scans(self) -> None:
+        """Drop the scans held (replay: a recorded cycle that names no scan had none to take)."""
+        self._scans.clear()
+
     def on_cloud(self, msg: dict) -> str | None:
         """A 3-D LiDAR's cloud, for the tracks beside the flight band and the voxel map (the band itself comes as
         the scan)."""
