@@ -67,10 +67,10 @@ def unseen_on_route(world, route: np.ndarray, elevations_deg, range_m: float, lo
         if o.known or o.is_moving:
             continue
         near = Clearance([o])
-        hits = [i for i, p in enumerate(dense) if near.point(p) <= reach_m]
-        if not hits:
+        hit = next((i for i, p in enumerate(dense) if near.point(p) <= reach_m), None)  # where it runs into it
+        if hit is None:
             continue
-        before = dense[: max(int(np.searchsorted(s, s[hits[0]] - look_m, side="right")), 1)]
+        before = dense[: max(int(np.searchsorted(s, s[hit] - look_m, side="right")), 1)]
         d = surface_points(o)[None, :, :] - before[:, None, :]
         dist = np.linalg.norm(d, axis=2)
         elevation = np.arctan2(d[:, :, 2], np.hypot(d[:, :, 0], d[:, :, 1]))
