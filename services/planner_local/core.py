@@ -37,7 +37,7 @@ from services.planner_local.paths import PathMaker
 from services.planner_local.plan import Decision, LocalPlan, PlannerInputs, path_profile
 from services.planner_local.static_avoidance import StaticAvoidance
 from services.planner_local.tracking import GlobalPathTracker
-from services.planner_local.vertical import HeightProfile, Vertical
+from services.planner_local.vertical import SLICE_M, HeightProfile, Vertical
 from shared.errors import ParameterError
 from shared.planning.fields import cloud_from_points
 from shared.planning.grid import Grid
@@ -75,6 +75,7 @@ class _LocalPlannerBase:
         self.profile: HeightProfile | None = None  # the 3-D global path's heights (None: the plane's altitude)
         self._z_ref = self.altitude_m  # this cycle's setpoint height (3-D flight)
         self._slice = None  # the known layers' key (3-D flight: those of the heights flown)
+        self._span = (altitude_m, altitude_m)  # the heights the body spans (3-D flight: vehicle to setpoint)
         self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
@@ -98,7 +99,8 @@ class _LocalPlannerBase:
         last = self._continued(inputs.t_s)
         ref = last.height_at(inputs.t_s)[0] if last is not None else z
         self._z_ref = min(max(ref, z - P.z_tol_m), z + P.z_tol_m)
-        key, layers = self.vertical.slices.layers(min(z, self._z_ref), max(z, self._z_ref))
+        self._span = (min(z, self._z_ref), max(z, self._z_ref))
+        key, layers = self.vertical.slices.layers(*self._span)
         if key != self._slice:
             self._slice = key
             self._use_layers(layers)
@@ -108,10 +110,10 @@ class _LocalPlannerBase:
         next slice up or down, so that a cycle seldom builds its own (called after the cycle's plan is out)."""
         if self._slice is None or abs(vz) < 0.05:
             return
-        k0, k1 = self._slice
-        step = 1 if vz > 0 else -1
-        self.vertical.slices.build(k0 + step, k1 + step)
-        self.vertical.slices.build(*((k0, k1 + 1) if vz > 0 else (k0 - 1, k1)))
+        lo, hi = self._span
+        step = SLICE_M if vz > 0 else -SLICE_M
+        self.vertical.slices.build(lo + step, hi + step)
+        self.vertical.slices.build(*((lo, hi + step) if vz > 0 else (lo + step, hi)))
 
     def _use_layers(self, layers: KnownLayers) -> None:
         """Plan on the known map's layers of another height band."""

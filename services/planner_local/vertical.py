@@ -12,7 +12,7 @@ in the horizontal plane, with the height taken from the path:
   the vehicle climbs or sinks to is clamped to the free stretch of its column that holds it: it never climbs
   into a deck above it because the path rises again beyond it.
 - `KnownSlices`: the known map's layers (local_grid.KnownLayers) for the heights the body spans now, between
-  the vehicle and its setpoint (quantised to SLICE_M, cached): the obstacles the local planner avoids in the
+  the vehicle and its setpoint (cached by the obstacles they hold): the obstacles the local planner avoids in the
   plane are those at the height it flies. The LiDAR's scan is taken at the vehicle's height in any case (a
   3-D LiDAR's flight band follows the vehicle), and the envelope bounds the speed by its returns.
 """
@@ -29,7 +29,7 @@ from shared.planning.grid import BandRaster
 from shared.planning.grid3d import voxelize
 from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M
 
-SLICE_M = 0.25  # the known map's layers are cut for heights on this lattice
+SLICE_M = 0.25  # spheres' known layers are cut on this height lattice; the layers built ahead lie a step on
 COLUMN_CELL_M = 0.2  # the known obstacles' voxels of the column check
 
 
@@ -106,20 +106,26 @@ class KnownSlices:
         self._cache: dict[tuple[int, int], KnownLayers] = {}
         self._raster = BandRaster(world.known_static, world.bounds_min, world.bounds_max, cell_m, inflate_m)
 
-    def layers(self, z_lo: float, z_hi: float) -> tuple[tuple[int, int], KnownLayers]:
-        """The known layers of every obstacle met by a body whose centre is between z_lo and z_hi (its key)."""
-        k0 = int(math.floor((z_lo - FLIGHT_BAND_M) / SLICE_M))
-        k1 = int(math.ceil((z_hi + FLIGHT_BAND_M) / SLICE_M))
-        return (k0, k1), self.build(k0, k1)
+    def layers(self, z_lo: float, z_hi: float) -> tuple[tuple, KnownLayers]:
+        """The known layers of every obstacle met by a body whose centre is between z_lo and z_hi (FLIGHT_BAND_M
+        below and above), and their key (BandRaster.key: the boxes exactly, spheres on the SLICE_M lattice).
 
-    def build(self, k0: int, k1: int) -> KnownLayers:
-        """The layers from k0 to k1 slices (cached)."""
-        key = (k0, k1)
+        [decision] The band was cut outward to the SLICE_M lattice for every obstacle: up to 0.25 m of terrain
+        below the body counted as met. Over a goal flown at min_agl 0.62 m above a terrace (at 4.2 m, the lattice's
+        band began at 3.5 m, the terrace's top) the goal's own cell was an obstacle, and the vehicle held 0.45 m
+        short of it for 372 s (terrain suite, seed 83)."""
+        key = self._raster.key(z_lo - FLIGHT_BAND_M, z_hi + FLIGHT_BAND_M, SLICE_M)
+        return key, self._build(key)
+
+    def build(self, z_lo: float, z_hi: float) -> None:
+        """Build (and cache) the layers of the heights z_lo..z_hi ahead of the cycle that asks for them."""
+        self.layers(z_lo, z_hi)
+
+    def _build(self, key: tuple) -> KnownLayers:
         if key not in self._cache:
             if len(self._cache) > 64:
                 self._cache.clear()
-            mid, half = 0.5 * (k0 + k1) * SLICE_M, 0.5 * (k1 - k0) * SLICE_M
-            self._cache[key] = KnownLayers.build(self._raster.grid(mid, half), self.danger_m)
+            self._cache[key] = KnownLayers.build(self._raster.grid_of(key), self.danger_m)
         return self._cache[key]
 
 

@@ -127,9 +127,28 @@ class BandRaster:
         self.z = np.array(z, dtype=float).reshape(-1, 2)
 
     def grid(self, z: float, band_m: float) -> Grid:
-        g = rasterize(self.spheres, *self.bounds, z, self.cell_m, self.inflate_m, band_m=band_m)
         meets = np.nonzero((self.z[:, 0] <= z + band_m) & (self.z[:, 1] >= z - band_m))[0]
-        for i in meets:
+        return self._grid(meets, z, band_m)
+
+    def key(self, lo: float, hi: float, step: float) -> tuple:
+        """What the layers of the height band [lo, hi] hold, as a cache key (`grid_of`): the boxes and cylinders
+        that reach into it (exactly: one whose top or bottom face is at an edge stays out) and, in a world with
+        spheres, the band widened outward to the `step` lattice (a sphere's section changes with the height)."""
+        prisms = tuple(np.nonzero((self.z[:, 0] < hi) & (self.z[:, 1] > lo))[0].tolist())
+        band = (math.floor(lo / step), math.ceil(hi / step)) if self.spheres else None
+        return prisms, band, step
+
+    def grid_of(self, key: tuple) -> Grid:
+        """The Grid of a `key`."""
+        prisms, band, step = key
+        z, half = (0.5 * (band[0] + band[1]) * step, 0.5 * (band[1] - band[0]) * step) if band else (0.0, -1.0)
+        return self._grid(prisms, z, half)
+
+    def _grid(self, prisms, z: float, band_m: float) -> Grid:
+        """The spheres of band z +- band_m (none when band_m < 0) and the prisms of index `prisms`."""
+        g = rasterize(self.spheres if band_m >= 0 else (), *self.bounds, z, self.cell_m, self.inflate_m,
+                      band_m=max(band_m, 0.0))
+        for i in prisms:
             window, occ, infl = self.prisms[i]
             g.occupied[window] |= occ
             g.inflated[window] |= infl

@@ -5,7 +5,7 @@ import numpy as np
 from services.planner_local.plan import LocalPlan
 from services.planner_local.tracking import GlobalPathTracker
 from services.planner_local.params import LocalParams
-from services.planner_local.vertical import Column, HeightProfile, passed_by
+from services.planner_local.vertical import Column, HeightProfile, KnownSlices, passed_by
 from shared.voxels import VoxelMap
 from shared.world.model import parse_world
 
@@ -35,6 +35,25 @@ def test_the_column_keeps_the_vehicle_under_a_deck_and_above_a_block():
     assert column.clamp([8, 3], 2.0, 0.2) >= 1.0 + 0.4 - 1e-6  # over the block (top 1 m)
     assert column.clamp([1, 1], 2.0, 9.0) <= 6.0 - 0.3 + 1e-6  # the ceiling less the body
     assert column.clamp([1, 1], 2.0, 0.0) >= world.floor_m
+
+
+def test_the_known_layers_hold_what_the_body_meets_and_not_the_terrace_it_flies_over():
+    """A body at min_agl 0.62 m over a terrace (top 3.5 m) beside a higher one (4.5 m): the higher terrace is an
+    obstacle of its layers, its own terrace is not (the layers were cut on a 0.25 m lattice, which began at 3.5 m
+    and took the terrace under the goal of terrain seed 83 for an obstacle)."""
+    world = parse_world({"name": "t", "bounds": {"min": [0, 0], "max": [6, 6]}, "altitude": 5.5, "ceiling": 8.0,
+                         "min_agl": 0.62, "start": [1, 1, 5.5], "goal": [3, 2.4, 0], "obstacles": [],
+                         "terrain": {"origin": [0, 0], "cell_m": 1.0,
+                                     "heights": [[3.5] * 6] * 3 + [[4.5] * 6] * 3}})
+    slices = KnownSlices(world, 0.1, 0.5, 0.4)
+    z = 3.5 + 0.62 + 0.076  # where the vehicle of seed 83 held
+    _, layers = slices.layers(z, z)
+    occupied = layers.grid.occupied
+    x = 30
+    assert not occupied[:30, x].any()  # y < 3 m: the terrace under the body
+    assert occupied[30:, x].all()  # y > 3 m: the higher one, 0.88 m above the body's centre
+    _, low = slices.layers(3.5 + 0.3, 3.5 + 0.3)  # a body whose band reaches into the terrace under it
+    assert low.grid.occupied[:30, x].all()
 
 
 def test_a_return_the_path_passes_over_is_passed_and_one_at_its_height_is_not():

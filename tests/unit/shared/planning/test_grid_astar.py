@@ -107,3 +107,8 @@ def test_band_raster_is_rasterize_at_every_height():
                 a = rasterize(w.known_static, w.bounds_min, w.bounds_max, z, 0.1, 0.5, band_m=band)
                 b = raster.grid(z, band)
                 assert np.array_equal(a.occupied, b.occupied) and np.array_equal(a.inflated, b.inflated)
+                if not raster.spheres:  # a band by key: valley's boxes exactly, at heights off its 0.25 m
+                    z2 = z + 0.1  # lattice (where a face on the band's edge stays out of the key's)
+                    a = rasterize(w.known_static, w.bounds_min, w.bounds_max, z2, 0.1, 0.5, band_m=band)
+                    c = raster.grid_of(raster.key(z2 - band, z2 + band, 0.25))
+                    assert np.array_equal(a.occupied, c.occupied) and np.array_equal(a.inflated, c.inflated)
