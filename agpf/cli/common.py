@@ -36,6 +36,13 @@ def emit(result: dict) -> None:
 jsonable = json_default  # numpy values in a result: the messages' own rule
 
 
+def warn_limits(world) -> list[str]:
+    """Warn (before a flight) of what of the world file is flown otherwise than it asks (World.limits)."""
+    for why in world.limits:
+        log.warning("%s: %s", world.name, why)
+    return list(world.limits)
+
+
 def warn_unseen(world, settings) -> list[str]:
     """Warn (before a flight) of the unknown obstacles the LiDAR cannot see: the planar LiDAR's reach into the flight
     band without crossing the scan plane (docs/algorithm.md §3.1); a 3-D LiDAR's, in 3-D flight, stay out of its

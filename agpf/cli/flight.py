@@ -6,7 +6,8 @@ import json
 import re
 from pathlib import Path
 
-from agpf.cli.common import EXIT_FAILED, EXIT_OK, InputError, add_settings_args, emit, jsonable, log, warn_unseen
+from agpf.cli.common import (EXIT_FAILED, EXIT_OK, InputError, add_settings_args, emit, jsonable, log, warn_limits,
+                             warn_unseen)
 from runtime.bus import DEFAULT_ENDPOINT
 
 
@@ -17,7 +18,7 @@ def cmd_sim(args) -> int:
 
     world = load_world(args.world)
     settings = parse_tree(args.set + ([f"local.planner={args.planner}"] if args.planner else []), args.settings)
-    unseen = warn_unseen(world, settings)
+    unseen, limited = warn_unseen(world, settings), warn_limits(world)
     warm_up()
     recording = None
     if args.record:
@@ -31,6 +32,8 @@ def cmd_sim(args) -> int:
     res = run.result
     if unseen:
         res["unseen_by_lidar"] = unseen
+    if limited:
+        res["world_limited"] = limited
     if recording is not None:
         res["record"] = str(args.record)
         log.info("%d messages recorded to %s", recording.count, args.record)
@@ -102,7 +105,7 @@ def cmd_up(args) -> int:
         if v not in world.vids or not world.vehicles:
             raise InputError("--elsewhere", f"{v!r} is not a vehicle of world {world.name!r} ({', '.join(world.vids)})")
     settings = parse_tree(args.set, args.settings)
-    unseen = warn_unseen(world, settings)
+    unseen, limited = warn_unseen(world, settings), warn_limits(world)
     res = run_up(world, world_arg, args.rate, args.record, args.autopilot, args.timeout, args.listen,
                  settings=settings.items(), secure=args.secure, view_port=args.view, workers=args.local_workers,
                  elsewhere=elsewhere, gcs_port=args.gcs)
@@ -112,6 +115,8 @@ def cmd_up(args) -> int:
              "n/a" if res["min_clearance_m"] is None else f"{res['min_clearance_m']:.2f}", res["wall_s"])
     if unseen:
         res["unseen_by_lidar"] = unseen
+    if limited:
+        res["world_limited"] = limited
     log_fleet(res)
     emit(res)
     return EXIT_OK if res["reached_goal"] and not res["collided"] else EXIT_FAILED

@@ -190,6 +190,11 @@ FLIGHT_BAND_M = VEHICLE_RADIUS_M + 0.15
 # (quad.MPC_Z_VEL_MAX_*), and the most planner_local asks of a vehicle that does not name its own
 Z_VEL_MAX_UP_MPS, Z_VEL_MAX_DN_MPS = 3.0, 1.5
 DEFAULT_FLOOR_M = 0.5  # 3-D flight's lowest height of the body's centre (a world's `floor`; `min_agl`'s default)
+# [decision] the lowest `floor` and `min_agl` flown: the flight band's (the body and its 0.15 m), so that the
+# ground under the vehicle stays out of its planners' band. Lower, the body touched the ground (a goal 0.2 m above
+# the terrain "lies in an obstacle"), or the local planner took the ground under it for an obstacle; a world that
+# asks for less is flown at this, and says so (World.limits)
+MIN_FLOOR_M = FLIGHT_BAND_M
 DEFAULT_HEADROOM_M = 4.0  # 3-D flight's ceiling above the altitude when a world names none
 GROUND_STEP_M = 0.3  # a surface this far above the vehicle's centre still carries it (it sinks onto a roof)
 
@@ -282,6 +287,7 @@ class World:
     geofence: Fence = Fence()  # the fence plan the internal autopilot boots with (the world's `geofence`)
     terrain: Terrain | None = None  # known ground as a height field (its boxes are among `obstacles`)
     min_agl_m: float = DEFAULT_FLOOR_M  # 3-D flight: the body's centre at least this high above the terrain
+    limits: tuple[str, ...] = ()  # what of the file is flown otherwise than it asks, and why (MIN_FLOOR_M)
 
     def floor_at(self, x, y) -> np.ndarray:
         """The lowest height (m) of the body's centre at points (x, y) in 3-D flight, but to take off and land:
@@ -475,14 +481,20 @@ def parse_world(doc: Any, source: str = "world") -> World:
     terrain = _terrain(doc, seen)
     if terrain is not None:
         obstacles += terrain.boxes()
+    floors, limits = {}, []
+    for name, default in (("floor", DEFAULT_FLOOR_M), ("min_agl", DEFAULT_FLOOR_M)):
+        floors[name] = max(float(doc.get(name, default)), MIN_FLOOR_M)
+        if floors[name] > float(doc.get(name, default)):
+            limits.append(f"world.{name} {float(doc[name]):g} m is flown at {MIN_FLOOR_M:g} m: lower, the "
+                          f"{VEHICLE_RADIUS_M:g} m body comes within 0.15 m of the ground")
     world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
                   start=specs[0].start, goal=specs[0].goal, obstacles=tuple(obstacles),
                   description=doc.get("description", ""), document=doc,
                   vehicles=tuple(specs) if "vehicles" in doc else (),
-                  floor_m=float(doc.get("floor", DEFAULT_FLOOR_M)),
+                  floor_m=floors["floor"],
                   ceiling_m=None if "ceiling" not in doc else float(doc["ceiling"]), geo=geo_frame(doc),
                   geofence=Fence.from_payload(_geofence(doc)), terrain=terrain,
-                  min_agl_m=float(doc.get("min_agl", DEFAULT_FLOOR_M)))
+                  min_agl_m=floors["min_agl"], limits=tuple(limits))
     if world.ceiling_m is not None and world.top_m <= world.floor_m + 2 * VEHICLE_RADIUS_M:
         raise WorldError("world.ceiling", f"{world.top_m:g} m leaves no room above the floor ({world.floor_m:g} m) "
                                           f"for the vehicle's {2 * VEHICLE_RADIUS_M:g} m body")

@@ -62,6 +62,15 @@ def test_the_floor_follows_the_terrain_by_min_agl_and_a_goal_on_it_is_landed_on(
     assert world.ground_at(1.5, 1.5, 2.2) == pytest.approx(2.0)  # the vehicle rests on the terrain
 
 
+def test_a_floor_or_min_agl_the_body_cannot_fly_is_limited_and_said():
+    world = parse_world(_doc([[2.0] * 4] * 4, min_agl=0.2, floor=0.1))
+    assert world.min_agl_m == pytest.approx(0.45) and world.floor_m == pytest.approx(0.45)
+    assert float(world.floor_at(1.5, 1.5)) == pytest.approx(2.45)  # not 2.2: the body within 0.1 m of the ground
+    assert [w.split()[0] for w in world.limits] == ["world.floor", "world.min_agl"]
+    assert "0.2 m is flown at 0.45 m" in world.limits[1]
+    assert parse_world(_doc([[2.0]], min_agl=0.45)).limits == ()
+
+
 @pytest.mark.parametrize("change, field, words", [
     (lambda d: d["terrain"]["heights"].append([1.0]), "world.terrain.heights", "same number"),
     (lambda d: d["terrain"].update(cell_m=0), "world.terrain.cell_m", "0"),
