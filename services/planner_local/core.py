@@ -50,6 +50,7 @@ __all__ = ["MODES", "PLANNERS", "APFLocalPlanner", "Case", "LocalParams", "Local
            "PlannerInputs", "Scan", "Scenario", "local_planner", "u_do"]
 
 TURN_ONTO_M = 1.0  # a new path is flyable from a speed at which turning onto it swings the vehicle this wide at most
+STILL_LOOK_MPS = 0.2  # slower than this, the LiDAR sees nothing new below the vehicle (_sink_seen)
 
 
 class _LocalPlannerBase:
@@ -76,6 +77,7 @@ class _LocalPlannerBase:
         self._z_ref = self.altitude_m  # this cycle's setpoint height (3-D flight)
         self._slice = None  # the known layers' key (3-D flight: those of the heights flown)
         self._span = (altitude_m, altitude_m)  # the heights the body spans (3-D flight: vehicle to setpoint)
+        self._unseen_still_s = 0.0  # how long the vehicle has stood still, kept from sinking into unseen space
         self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
@@ -129,7 +131,30 @@ class _LocalPlannerBase:
             return self._z_ref
         want = self.profile.goal_z if d.mode == Mode.GOAL_REACHED else \
             self.profile.ahead(self.path.progress, self.params.z_lead_m)
-        return self.vertical.column.clamp(np.asarray(inputs.position, dtype=float)[:2], self._z_ref, want)
+        xy = np.asarray(inputs.position, dtype=float)[:2]
+        return self._sink_seen(inputs, xy, self.vertical.column.clamp(xy, self._z_ref, want))
+
+    def _sink_seen(self, inputs: PlannerInputs, xy: np.ndarray, z_target: float) -> float:
+        """[decision] A height target below the vehicle, raised to what it may sink to through voxels a ray has
+        reached (Column.seen_down_to): a 3-D LiDAR does not see below its lowest beam (-15 deg for a VLP-16), and
+        a path that comes down at 45 deg off a hill sank onto a canopy no ray had hit (terrain suite, seed 67). It
+        flies on at its height while the space below comes into view. Standing still, nothing more comes into
+        view: after unseen_wait_s so, it sinks as before (blind below the lowest beam).
+
+        Off by default (unseen_wait_s = 0): sensor_sim's LiDAR has no ground, so a ray that meets nothing returns
+        nothing and clears nothing, and over open ground the space below stays unseen: seed 67 then flies at
+        the hill's height to its goal and sinks there (reached, 0.92 m), built-ins too (docs/algorithm.md §5.2)."""
+        P = self.params
+        z_from = min(float(inputs.position[2]), self._z_ref)
+        seen = self.vertical.column.seen_down_to(xy, z_from, z_target) if z_target < z_from else z_target
+        if seen <= z_target + 1e-6:
+            self._unseen_still_s = 0.0
+            return z_target
+        if math.hypot(*np.asarray(inputs.velocity, dtype=float)[:2]) < STILL_LOOK_MPS:
+            self._unseen_still_s += P.plan_period_s
+        if self._unseen_still_s >= P.unseen_wait_s:
+            return z_target
+        return seen
 
     def step(self, inputs: PlannerInputs) -> LocalPlan:
         P = self.params

@@ -73,17 +73,45 @@ class Column:
         zs = g.origin[2] + (np.nonzero(column)[0] + 0.5) * g.cell_m
         vm = self.voxels() if self.voxels is not None else None
         if vm is not None:
-            r = self.clearance_m
-            xs = np.arange(xy[0] - r, xy[0] + r + 1e-9, vm.cell_m)
-            ys = np.arange(xy[1] - r, xy[1] + r + 1e-9, vm.cell_m)
             z = np.arange(vm.lo[2] + 0.5 * vm.cell_m, vm.lo[2] + vm.shape[2] * vm.cell_m, vm.cell_m)
-            X, Y, Z = np.meshgrid(xs, ys, z, indexing="ij")
-            pts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
-            keep = np.hypot(pts[:, 0] - xy[0], pts[:, 1] - xy[1]) <= r
-            hit = pts[keep][vm.occupied_at(pts[keep])]
+            pts = self._disc(vm, xy, z).reshape(-1, 3)
+            hit = pts[vm.occupied_at(pts)]
             if len(hit):
                 zs = np.concatenate([zs, hit[:, 2] - self.clearance_m, hit[:, 2] + self.clearance_m])
         return zs
+
+    def _disc(self, vm, xy, z: np.ndarray) -> np.ndarray:
+        """Points (len(z), K, 3) on the voxel map's lattice within the clearance across xy, at each height z."""
+        r = self.clearance_m
+        xs = np.arange(xy[0] - r, xy[0] + r + 1e-9, vm.cell_m)
+        ys = np.arange(xy[1] - r, xy[1] + r + 1e-9, vm.cell_m)
+        X, Y = (a.ravel() for a in np.meshgrid(xs, ys, indexing="ij"))
+        keep = np.hypot(X - xy[0], Y - xy[1]) <= r
+        X, Y = X[keep], Y[keep]
+        return np.stack([np.broadcast_to(X, (len(z), len(X))), np.broadcast_to(Y, (len(z), len(X))),
+                         np.broadcast_to(np.asarray(z, dtype=float)[:, None], (len(z), len(X)))], axis=-1)
+
+    def seen_down_to(self, xy, z_from: float, z_to: float) -> float:
+        """The lowest height, z_to or above, to which the body's centre at xy may sink from z_from through space
+        the 3-D LiDAR has seen: every voxel within the clearance across, from the body's underside at z_from down
+        to FLIGHT_BAND_M below that height, observed (free, or an obstacle, which `clamp` keeps off). z_to
+        without a voxel map."""
+        vm = self.voxels() if self.voxels is not None else None
+        if vm is None or z_to >= z_from:
+            return z_to
+        c = vm.cell_m
+        top, bottom = z_from - VEHICLE_RADIUS_M, max(z_to - FLIGHT_BAND_M, float(vm.lo[2]))
+        z = np.arange(top - 0.5 * c, bottom - c, -c)  # the voxel levels from under the body down
+        if len(z) == 0:
+            return z_to
+        pts = self._disc(vm, xy, z)
+        cells = np.floor((pts.reshape(-1, 3) - vm.lo) / c).astype(np.int64)
+        unseen = (vm.log_odds(cells) == 0).reshape(len(z), -1).any(axis=1)
+        if not unseen.any():
+            return z_to
+        k = int(np.argmax(unseen))  # the highest level with a voxel no ray has reached
+        level_top = float(vm.lo[2]) + (math.floor((z[k] - vm.lo[2]) / c) + 1) * c
+        return max(z_to, min(z_from, level_top + FLIGHT_BAND_M))
 
     def clamp(self, xy, z_now: float, z_want: float) -> float:
         """z_want, within the floor, the ceiling and the free stretch of the column at xy that holds z_now."""

@@ -56,6 +56,24 @@ def test_the_known_layers_hold_what_the_body_meets_and_not_the_terrace_it_flies_
     assert low.grid.occupied[:30, x].all()
 
 
+def test_the_height_sinks_only_through_voxels_a_ray_has_reached():
+    world = _world([])
+    vm = VoxelMap([-12, -7, 0], [30, 20, 6], 0.2, 12.0)  # wide: a ray that leaves the map is dropped whole
+    el, az = np.meshgrid(np.radians(np.arange(-15, 0, 2)), np.radians(np.arange(-40, 40.1, 0.5)))
+    rays = np.column_stack([(np.cos(el) * np.cos(az)).ravel(), (np.cos(el) * np.sin(az)).ravel(), np.sin(el).ravel()])
+    for x in np.arange(-10.0, 5.01, 0.1):  # a VLP-16's beams below the horizon, flying along y = 3 at 4 m
+        origin = np.array([x, 3.0, 4.0])
+        vm.integrate(origin, origin + rays * ((4.0 - 1.0) / -rays[:, 2:]))  # onto a deck at 1 m
+    column = Column(world, 0.4, lambda: vm)
+    z = column.seen_down_to([5, 3], 4.0, 0.5)
+    assert 1.0 + 0.45 - 1e-6 <= z <= 1.2 + 0.45 + 1e-6  # down to the deck (seen), no further (under it: unseen)
+    assert column.seen_down_to([0, 12], 4.0, 0.5) == 4.0  # 9 m aside: out of the beams' 40 deg each way
+    near = column.seen_down_to([-7, 3], 4.0, 0.5)  # 3 m into the flight: 3 m x tan 15 deg = 0.8 m down seen
+    assert abs((near - 0.45) - (4.0 - 0.8)) <= 0.2  # its band's underside no lower than that
+    assert column.seen_down_to([5, 3], 4.0, 4.5) == 4.5  # a climb is not its business
+    assert Column(world, 0.4).seen_down_to([8, 3], 4.0, 0.5) == 0.5  # no voxel map (planar LiDAR): as asked
+
+
 def test_a_return_the_path_passes_over_is_passed_and_one_at_its_height_is_not():
     vm = VoxelMap([0, 0, 0], [10, 6, 6], 0.2)
     wall = np.array([[5.0, y, z] for y in np.arange(0.1, 6, 0.2) for z in np.arange(0.1, 1.9, 0.2)])
