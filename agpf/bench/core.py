@@ -157,6 +157,24 @@ def _stats(values, *pcts) -> dict:
     return {f"p{p}": float(np.percentile(a, p)) for p in pcts}
 
 
+def _progress(rows: dict, done: int, n: int, elapsed_s: float) -> str:
+    """One line of a scenario bench's progress: per planner the goals reached and collisions, AGPF's failed seeds
+    so far, the time taken and the time left at this pace."""
+    def why(r: dict) -> str:
+        return "collision" if r["collided"] else "time limit" if "time limit" in r["reason"] else r["reason"][:40]
+
+    parts = []
+    for planner, rs in rows.items():
+        part = (f"{planner.upper()} {sum(r['reached'] and not r['collided'] for r in rs)} reached, "
+                f"{sum(r['collided'] for r in rs)} collisions")
+        failed = [f"{r['seed']} ({why(r)})" for r in rs if r["collided"] or not r["reached"]]
+        if planner == "agpf" and failed:
+            part += f", failed seeds {', '.join(failed[:8])}{' ...' if len(failed) > 8 else ''}"
+        parts.append(part)
+    left = elapsed_s / done * (n - done)
+    return f"{done}/{n} scenarios ({elapsed_s / 60:.0f} min, ~{left / 60:.0f} min left): " + "; ".join(parts)
+
+
 def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, suite: str = "wide",
                     baseline: bool = True) -> dict:
     """AGPF and the APF baseline side by side on n seeded random closed-loop scenarios of a suite
@@ -184,6 +202,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     warm_up_loop()
     rows = {"agpf": [], "apf": []} if baseline else {"agpf": []}
     volume = settings.get("global")[2]
+    started = said = time.monotonic()
     for i in range(n):
         # the movers are timed to meet the vehicle at its cruise
         doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in ("movers", "3d", "heights", "terrain") \
@@ -207,12 +226,9 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
                 "hindsight_ratio": res["path_length_m"] / hindsight if res["reached_goal"] and hindsight else None,
                 "replans": len(res["replans"]), "handler_errors": res.get("handler_errors", 0),
                 "cycles_s": [c for mode, c in run.cycles if mode != "GOAL_REACHED"], "speed_x": res["sim_clock_s"] / max(res["wall_s"], 1e-9)})
-        if (i + 1) % 10 == 0 or i + 1 == n:
-            done = rows["agpf"]
-            base = rows.get("apf", [])
-            log.info("%d/%d scenarios: AGPF %d reached, %d collisions; APF %d reached, %d collisions", i + 1, n,
-                     sum(r["reached"] and not r["collided"] for r in done), sum(r["collided"] for r in done),
-                     sum(r["reached"] and not r["collided"] for r in base), sum(r["collided"] for r in base))
+        if (i + 1) % 10 == 0 or i + 1 == n or time.monotonic() - said > 60.0:
+            said = time.monotonic()
+            log.info("%s", _progress(rows, i + 1, n, said - started))
     out = {"bench": "scenarios", "suite": suite, "n": n, "seed": seed,
            "with_moving_obstacle": sum(r["moving"] for r in rows["agpf"]),
            "settings": settings_list or []}
