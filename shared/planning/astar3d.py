@@ -62,17 +62,24 @@ def _h(x, y, z, gx, gy, gz, climb):
 
 
 @njit(cache=True)
-def _search(blocked, start, goal, climb, moves, lengths, corners, state, g, parent, mark, pos, gen, keys, nodes):
-    """A* over `blocked[iz, iy, ix] == False` (the workspace as astar._search's, flat with a border).
-    Returns (voxels (N, 3) of (ix, iy, iz), cost, expanded, the heap arrays)."""
+def _search(blocked, allowed, start, goal, climb, moves, lengths, corners, state, g, parent, mark, pos, gen, keys,
+            nodes):
+    """A* over `blocked[iz, iy, ix] == False` (the workspace as astar._search's, flat with a border), within
+    `allowed` (a grid at twice the voxel: a voxel is searched when its coarse voxel is allowed; of shape
+    (0, 0, 0): everywhere). Returns (voxels (N, 3) of (ix, iy, iz), cost, expanded, the heap arrays)."""
     nz, ny, nx = blocked.shape
     wx, wy = nx + 2, ny + 2
     plane = wx * wy
+    corridor = allowed.shape[0] > 0
     for z in range(nz):
         for y in range(ny):
             row = (z + 1) * plane + (y + 1) * wx + 1
-            for x in range(nx):
-                state[row + x] = 0 if blocked[z, y, x] else 1
+            if corridor:
+                for x in range(nx):
+                    state[row + x] = 0 if blocked[z, y, x] or not allowed[z >> 1, y >> 1, x >> 1] else 1
+            else:
+                for x in range(nx):
+                    state[row + x] = 0 if blocked[z, y, x] else 1
     offsets = moves[:, 0] + moves[:, 1] * wx + moves[:, 2] * plane
     corner_off = corners[:, :, 0] + corners[:, :, 1] * wx + corners[:, :, 2] * plane
     climbs = np.abs(moves[:, 2]) * climb
@@ -171,10 +178,14 @@ class Workspace3d:
 _WORKSPACE = Workspace3d()
 
 
+_EVERYWHERE = np.zeros((0, 0, 0), dtype=np.bool_)
+
+
 def astar3d(blocked: np.ndarray, start, goal, climb_cost: float = 0.0,
-            workspace: Workspace3d | None = None) -> tuple[np.ndarray, float, int]:
-    """Optimal 26-connected path over `blocked[iz, iy, ix] == False` from voxel start (ix, iy, iz) to goal;
-    returns (voxels (N, 3) of (ix, iy, iz), cost in voxels, expansions). Raises NoPath."""
+            workspace: Workspace3d | None = None, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float, int]:
+    """Optimal 26-connected path over `blocked[iz, iy, ix] == False` from voxel start (ix, iy, iz) to goal
+    (within `allowed`: a grid at twice the voxel, corridor_astar3d's); returns (voxels (N, 3) of (ix, iy, iz),
+    cost in voxels, expansions). Raises NoPath."""
     if not climb_cost >= 0:
         raise ValueError(f"climb_cost must be >= 0, got {climb_cost}")
     blocked = np.ascontiguousarray(blocked, dtype=np.bool_)
@@ -184,9 +195,10 @@ def astar3d(blocked: np.ndarray, start, goal, climb_cost: float = 0.0,
         if blocked[int(v[2]), int(v[1]), int(v[0])]:
             raise NoPath(f"the {name} voxel {tuple(int(c) for c in v)} is blocked")
     w = (workspace or _WORKSPACE).get(blocked.shape)
+    allowed = _EVERYWHERE if allowed is None else np.ascontiguousarray(allowed, dtype=np.bool_)
     cells, cost, expanded, w.keys, w.nodes = _search(
-        blocked, np.asarray(start, np.int64), np.asarray(goal, np.int64), float(climb_cost), MOVES, LENGTHS,
-        CORNERS, w.state, w.g, w.parent, w.mark, w.pos, w.gen, w.keys, w.nodes)
+        blocked, allowed, np.asarray(start, np.int64), np.asarray(goal, np.int64), float(climb_cost), MOVES,
+        LENGTHS, CORNERS, w.state, w.g, w.parent, w.mark, w.pos, w.gen, w.keys, w.nodes)
     if len(cells) == 0:
         raise NoPath(f"no path from voxel {tuple(start)} to voxel {tuple(goal)} ({expanded} voxels searched)")
     return cells, float(cost), int(expanded)
@@ -224,10 +236,8 @@ def corridor_astar3d(blocked: np.ndarray, start, goal, climb_cost: float = 0.0, 
     for x, y, z in guide:
         allowed[max(z - radius, 0):z + radius + 1, max(y - radius, 0):y + radius + 1,
                 max(x - radius, 0):x + radius + 1] = True
-    nz, ny, nx = blocked.shape
-    fine = np.repeat(np.repeat(np.repeat(allowed, 2, axis=0), 2, axis=1), 2, axis=2)[:nz, :ny, :nx]
     try:
-        cells, cost, n_fine = astar3d(blocked | ~fine, start, goal, climb_cost, workspace)
+        cells, cost, n_fine = astar3d(blocked, start, goal, climb_cost, workspace, allowed)
     except NoPath:
         return astar3d(blocked, start, goal, climb_cost, workspace)
     return cells, cost, n_coarse + n_fine
