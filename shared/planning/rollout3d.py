@@ -33,14 +33,34 @@ class SurfaceCloud:
     weight: float  # each point's share of the field
 
 
+@njit(cache=True)
+def _surface_voxels(occ) -> np.ndarray:
+    """The occupied voxels (ix, iy, iz) with a free face or on the grid's border, in C order of occ[iz, iy, ix]
+    (one pass to count, one to fill: no grid-sized temporaries, whose fresh pages cost more than the loop)."""
+    nz, ny, nx = occ.shape
+    out = np.empty((0, 3), np.int64)
+    for fill in range(2):
+        n = 0
+        for z in range(nz):
+            for y in range(ny):
+                for x in range(nx):
+                    if not occ[z, y, x]:
+                        continue
+                    if 0 < z < nz - 1 and 0 < y < ny - 1 and 0 < x < nx - 1 and occ[z - 1, y, x] \
+                            and occ[z + 1, y, x] and occ[z, y - 1, x] and occ[z, y + 1, x] and occ[z, y, x - 1] \
+                            and occ[z, y, x + 1]:
+                        continue
+                    if fill:
+                        out[n, 0], out[n, 1], out[n, 2] = x, y, z
+                    n += 1
+        if not fill:
+            out = np.empty((n, 3), np.int64)
+    return out
+
+
 def surface_cloud(grid: VoxelGrid, d_O: float, spacing_m: float = 0.1) -> SurfaceCloud:
     occ = grid.occupied
-    inner = np.zeros_like(occ)
-    inner[1:-1, 1:-1, 1:-1] = (occ[1:-1, 1:-1, 1:-1] & occ[:-2, 1:-1, 1:-1] & occ[2:, 1:-1, 1:-1]
-                               & occ[1:-1, :-2, 1:-1] & occ[1:-1, 2:, 1:-1] & occ[1:-1, 1:-1, :-2]
-                               & occ[1:-1, 1:-1, 2:])
-    iz, iy, ix = np.nonzero(occ & ~inner)
-    pts = grid.centres(np.column_stack([ix, iy, iz]))
+    pts = grid.centres(_surface_voxels(np.ascontiguousarray(occ)))
     origin = grid.origin.astype(float)
     extent = np.array(occ.shape[::-1]) * grid.cell_m
     shape = tuple(int(v) for v in np.maximum(np.ceil(extent / d_O), 1).astype(int))
