@@ -43,6 +43,19 @@ class VoxelGrid:
         return self.occupied.nbytes + self.inflated.nbytes
 
 
+def dilate_cube(occupied: np.ndarray) -> np.ndarray:
+    """The voxels within one voxel of an occupied one, diagonals included (scipy's binary_dilation with a
+    3 x 3 x 3 cube, as three one-axis passes: 0.18 s against 1.4 s on 19 M voxels)."""
+    out = occupied
+    for axis in range(3):
+        src, out = out, out.copy()
+        lo, hi = [slice(None)] * 3, [slice(None)] * 3
+        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+        out[tuple(hi)] |= src[tuple(lo)]
+        out[tuple(lo)] |= src[tuple(hi)]
+    return out
+
+
 def voxelize(obstacles, bounds_min, bounds_max, cell_m: float = 0.25, inflate_m: float = 0.5,
              t_s: float = 0.0) -> VoxelGrid:
     """The obstacles (posed at t_s) in a grid from bounds_min to bounds_max (3-D, m). A box or cylinder has one

@@ -112,7 +112,8 @@ def _rollout3d(start, goal, wps, pts, bstart, borigin, bm, nbx, nby, nbz, w, occ
             break
         best, best_d2 = p, np.inf  # progress: the nearest waypoint among p .. p + window
         for j in range(p, min(p + window + 1, wps.shape[0])):
-            d2 = np.sum((wps[j] - x) ** 2)
+            e0, e1, e2 = wps[j, 0] - x[0], wps[j, 1] - x[1], wps[j, 2] - x[2]
+            d2 = e0 * e0 + e1 * e1 + e2 * e2
             if d2 < best_d2:
                 best, best_d2 = j, d2
         p = best
@@ -121,10 +122,12 @@ def _rollout3d(start, goal, wps, pts, bstart, borigin, bm, nbx, nby, nbz, w, occ
             q = p + 1  # level with or past waypoint p
         att = np.zeros(3)
         found = False
-        for j in range(q, wps.shape[0]):
-            rho = wps[j] - x
-            if np.sum(rho * rho) <= d_A * d_A:
-                att += K_A * rho
+        for j in range(q, wps.shape[0]):  # (in scalars: a vector per waypoint and step was most of the time)
+            r0, r1, r2 = wps[j, 0] - x[0], wps[j, 1] - x[1], wps[j, 2] - x[2]
+            if r0 * r0 + r1 * r1 + r2 * r2 <= d_A * d_A:
+                att[0] += K_A * r0
+                att[1] += K_A * r1
+                att[2] += K_A * r2
                 found = True
         if not found:
             att = K_A * (wps[q] - x)

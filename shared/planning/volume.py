@@ -20,13 +20,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import binary_dilation, distance_transform_edt
+from scipy.ndimage import distance_transform_edt
 
 from shared.errors import NoPath, ParameterError
 from shared.fence import distance_to_outside
 from shared.planning.astar3d import Workspace3d, astar3d, corridor_astar3d
 from shared.planning.dstar_lite import DStarLite
-from shared.planning.grid3d import VoxelGrid, voxelize
+from shared.planning.grid3d import VoxelGrid, dilate_cube, voxelize
 from shared.planning.params import PlannerParams
 from shared.planning.planners import Result, path_length, step_budget
 from shared.planning.rollout3d import rollout3d, surface_cloud
@@ -83,7 +83,7 @@ class VolumeMap:
         self._voxels_key = None  # the observed map's grid (origin, cell, shape)
         self._seen = np.zeros((0, 0, 0), dtype=bool)  # its occupied voxels, [i, j, k]
         # a voxel of a known obstacle's surface may fall a voxel outside its own: the known map's too
-        self._near_known = binary_dilation(g.occupied, np.ones((3, 3, 3), dtype=bool)) if g.occupied.any() \
+        self._near_known = dilate_cube(g.occupied) if g.occupied.any() \
             else np.zeros(g.shape, dtype=bool)
         self.fence_out = np.zeros(g.shape[1:], dtype=bool)  # (ny, nx) columns the geofence does not allow
         self._fence_zone = np.zeros(g.shape[1:], dtype=bool)  # ... and those within reach_m of one
@@ -205,15 +205,16 @@ class VolumeMap:
         v = tuple(int(c) for c in np.clip(g.voxel_of(p), 0, np.array(g.shape[::-1]) - 1))
         if self.fence_out[v[1], v[0]]:
             raise NoPath(f"the {name} ({', '.join(f'{c:.2f}' for c in p)}) lies outside the geofence")
-        solid = g.occupied | self.observed | self.fence_out[None, :, :]
-        if solid[v[2], v[1], v[0]]:
-            raise NoPath(f"the {name} ({', '.join(f'{c:.2f}' for c in p)}) lies in an obstacle")
         n = int(math.ceil(self.params.inflate_m / g.cell_m)) + 1
         sl = tuple(slice(max(v[2 - a] - n, 0), min(v[2 - a] + n + 1, blocked.shape[a])) for a in range(3))
+        # the window's solid voxels only (a grid-sized OR cost more in fresh pages than the whole search)
+        solid = g.occupied[sl] | self.observed[sl] | self.fence_out[None, sl[1], sl[2]]
+        if solid[v[2] - sl[0].start, v[1] - sl[1].start, v[0] - sl[2].start]:
+            raise NoPath(f"the {name} ({', '.join(f'{c:.2f}' for c in p)}) lies in an obstacle")
         zz, yy, xx = np.mgrid[sl]
         ball = (xx - v[0]) ** 2 + (yy - v[1]) ** 2 + (zz - v[2]) ** 2 <= n * n
         window = blocked[sl]
-        window[ball & ~solid[sl] & ~np.broadcast_to(self._out_of_band, blocked.shape)[sl]] = False
+        window[ball & ~solid & ~np.broadcast_to(self._out_of_band, blocked.shape)[sl]] = False
         blocked[v[2], v[1], v[0]] = False  # the vehicle stands there (on the ground, below the floor: take-off)
         return v
 
@@ -247,7 +248,7 @@ class VolumeMap:
         wps = self.known.centres(cells)
         wps[0] = start
         P = self.params
-        solid = self.known.occupied | self.observed
+        solid = self.known.occupied | self.observed if self.observed.any() else self.known.occupied
         cloud = surface_cloud(VoxelGrid(self.known.origin, self.known.cell_m, solid, self.known.inflated,
                                         self.known.inflate_m), P.d_O, P.cloud_spacing_m)
         # the geofence stops the rollout like an obstacle, but does not repel (as the 2-D route's observed cells)

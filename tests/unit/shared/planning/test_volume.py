@@ -142,3 +142,14 @@ def test_over_terrain_the_route_keeps_min_agl_above_the_ground_and_lands_the_goa
     crest = world.terrain.heights[:, 14:19].max(axis=1).min()  # the ridge's lowest crest (its saddle, 2.25 m)
     assert pts[:, 2].max() >= crest + world.min_agl_m - 0.5 * vm.known.cell_m  # over it, min_agl above
     assert _clearance(world, r.path) > VEHICLE_RADIUS_M
+
+
+def test_the_cube_dilation_is_scipys():
+    from scipy.ndimage import binary_dilation
+
+    from shared.planning.grid3d import dilate_cube
+
+    rng = np.random.default_rng(2)
+    for shape in ((1, 1, 1), (3, 4, 5), (9, 17, 12)):
+        occ = rng.random(shape) < 0.05
+        assert np.array_equal(dilate_cube(occ), binary_dilation(occ, np.ones((3, 3, 3), dtype=bool)))
