@@ -117,11 +117,40 @@ def bench_3d(seed: int = 0, climb_cost: float = 0.5) -> dict:
                           "guided_first_s": guided_cold["median_s"], "guided_median_s": guided_warm["median_s"],
                           "guided_expanded": guided_n, "guided_cost_over_optimal": guided_cost / cost,
                           "plan_guided_s": sum(t["median_s"] for t in (t_map, guided_cold, t_surface, t_roll))})
+    service = [_service_plan(seed, cell, climb_cost, {"across": world.goal, "rooftop": roof}) for cell in CELLS_M]
     replans = [bench_3d_replan(world, cell, climb_cost, seed) for cell in CELLS_M]
     _print(cases, seed, climb_cost)
+    _print_service(service)
     _print_replans(replans)
     return {"bench": "3d", "seed": seed, "climb_cost": climb_cost, "world": world.name, "cases": cases,
-            "replans": replans}
+            "service": service, "replans": replans}
+
+
+def _service_plan(seed: int, cell: float, climb_cost: float, goals: dict) -> dict:
+    """What planner_global itself does on the city (ceiling 30 m): its VolumeMap built from the world file, then
+    the first plan of each goal (guided search, surface, rollout) and the same plan again."""
+    from shared.planning.volume import VolumeMap, VolumeParams
+
+    world = parse_world({**city_doc(seed), "ceiling": CEILING_M})
+    vm, build = timed(lambda: VolumeMap(world, PlannerParams(), VolumeParams(voxel_m=cell, climb_cost=climb_cost)), 1)
+    out = {"cell_m": cell, "build_s": build["median_s"], "plans": []}
+    for name, goal in goals.items():
+        result, first = timed(lambda: vm.plan(world.start, goal), 1)
+        _, again = timed(lambda: vm.plan(world.start, goal), 1)
+        out["plans"].append({"goal": name, "first_s": first["median_s"], "again_s": again["median_s"],
+                             "reason": result.reason, "success": bool(result.success)})
+    return out
+
+
+def _print_service(service: list[dict]) -> None:
+    out = sys.stderr
+    print(f"\nplanner_global's VolumeMap (the world file to the first path: what a mission waits for)\n"
+          f"{'voxel':>6} {'build':>7} {'goal':>8} {'first plan':>11} {'again':>7} {'build + first':>14}  result",
+          file=out)
+    for c in service:
+        for p in c["plans"]:
+            print(f"{c['cell_m']:5.2f}m {c['build_s']:6.2f}s {p['goal']:>8} {p['first_s']:10.2f}s {p['again_s']:6.2f}s"
+                  f" {c['build_s'] + p['first_s']:13.2f}s  {p['reason']}", file=out)
 
 
 def _discovery(rng, doc: dict, route: np.ndarray, at: int, n: int):
