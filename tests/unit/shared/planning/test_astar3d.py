@@ -115,3 +115,23 @@ def test_the_coarse_grid_blocks_a_voxel_when_any_of_its_eight_is_blocked(shape):
     assert coarse.shape == tuple((v + 1) // 2 for v in shape)
     for k, j, i in np.ndindex(*coarse.shape):
         assert coarse[k, j, i] == blocked[2 * k:2 * k + 2, 2 * j:2 * j + 2, 2 * i:2 * i + 2].any()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_search_within_a_coarse_corridor_is_the_search_of_the_grid_with_the_rest_blocked(seed):
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((9, 21, 23)) < 0.2  # odd sides: the corridor's last coarse voxels are cut off
+    allowed = rng.random((5, 11, 12)) < 0.7
+    start, goal = (1, 1, 1), (21, 19, 7)
+    blocked[1, 1, 1] = blocked[7, 19, 21] = False
+    allowed[0, 0, 0] = allowed[3, 9, 10] = True
+    fine = np.repeat(np.repeat(np.repeat(allowed, 2, axis=0), 2, axis=1), 2, axis=2)[:9, :21, :23]
+    try:
+        want = astar3d(blocked | ~fine, start, goal, 0.5)
+    except NoPath:
+        with pytest.raises(NoPath):
+            astar3d(blocked, start, goal, 0.5, allowed=allowed)
+        return
+    cells, cost, expanded = astar3d(blocked, start, goal, 0.5, allowed=allowed)
+    assert np.array_equal(cells, want[0]) and cost == want[1] and expanded == want[2]
+    assert fine[cells[:, 2], cells[:, 1], cells[:, 0]].all()
