@@ -133,7 +133,7 @@ def cmd_autopilot(args) -> int:
     world = load_world(args.world)
     if not args.rate > 0:
         raise InputError("--rate", f"must be > 0, got {args.rate}")
-    home = (float(world.start[0]), float(world.start[1]), 0.0)
+    home = tuple(float(v) for v in world.boot_position)
     link = None
     if args.gcs_port is not None:  # PX4 SITL's ground-station link beside the offboard one
         from services.vehicle_sim.mavlink_link import LinkSet, UdpMavlink

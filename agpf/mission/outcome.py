@@ -205,7 +205,9 @@ class MissionOutcome:
             elif not on_ground:
                 self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
             ground = self.world.ground_at(p[0], p[1], p[2])
-            if p[2] - ground < 0.5 * self.world.altitude_m and (ground == 0.0 or self.landing or msg.get("landed")):
+            taking_off = self.mission_t0 is None or t < self.mission_t0  # (from the ground, or from terrain)
+            if p[2] - ground < 0.5 * self.world.altitude_m and (ground == 0.0 or self.landing or msg.get("landed")
+                                                                 or taking_off):
                 return  # near the ground (or landing on a roof): take-off and touch-down are not checked
             self.flown = True
             self.last_t = t

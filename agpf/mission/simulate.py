@@ -65,7 +65,7 @@ class SimVehicle:
                  fleet: bool):
         S, bus = settings, system.bus
         self.vid, self.world = vid, world
-        origin = np.array([world.start[0], world.start[1], 0.0])
+        origin = world.boot_position
         sysid = instance + 1  # PX4 multi-vehicle: MAV_SYS_ID = instance + 1
         autopilot_end, companion_end = MemoryMavlink.pair((sysid, 1), (255, 191))
         self.autopilot = InternalAutopilot(home_enu=origin, quad_params=S.get("quad"), link=autopilot_end,

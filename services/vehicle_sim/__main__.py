@@ -48,7 +48,7 @@ def main(ctx) -> int:
     for vid in ctx.vids:
         vctx = ctx.for_vehicle(vid)
         world, sysid = vctx.world, vctx.instance + 1
-        origin = np.array([world.start[0], world.start[1], 0.0])
+        origin = world.boot_position
         if spec == "internal":
             client = OffboardClient(local_port=0, origin_enu=origin, target_system=sysid)
             link = UdpMavlink(0, client.link.local_port, sysid, 1)

@@ -317,6 +317,13 @@ class World:
         return any(abs(float(v.goal[2]) - self.altitude_m) > 0.05 and float(v.goal[2]) >= self.floor_m
                    for v in (self.vehicles or (self,)))
 
+    @property
+    def boot_position(self) -> np.ndarray:
+        """Where the vehicle stands before it takes off, the autopilot's local origin: under its start, on what
+        is there below the start's height (the ground, the terrain, a known block)."""
+        x, y = float(self.start[0]), float(self.start[1])
+        return np.array([x, y, self.ground_at(x, y, float(self.start[2]))])
+
     def ground_at(self, x: float, y: float, z: float) -> float:
         """The height of the surface the vehicle would rest on at (x, y), from height z: the highest top of a
         static obstacle under (x, y) that is at most GROUND_STEP_M above z (a roof), else 0 (the ground)."""

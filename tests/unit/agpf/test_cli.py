@@ -113,3 +113,17 @@ def test_bench_scenarios_runs_agpf_and_apf_side_by_side():
     assert result["agpf"]["collisions"] == 0 and result["agpf"]["success_rate"] == 1.0
     assert result["agpf"]["replans"]["p50"] >= 1
     assert "success (goal, no collision)" in err and "hindsight" in err
+
+
+def test_sim_flies_a_min_agl_the_body_cannot_keep_at_the_least_it_can_and_says_so(tmp_path):
+    """... and a start on the terrain boots there (it booted at z 0, inside the terrain: a collision at take-off)."""
+    world = {"name": "lowagl", "bounds": {"min": [0, 0], "max": [8, 4]}, "altitude": 2.0, "min_agl": 0.2,
+             "start": [1, 2, 2], "goal": [7, 2, 0], "obstacles": [],
+             "terrain": {"origin": [0, 0], "cell_m": 1.0, "heights": [[0.5] * 8] * 4}}
+    path = tmp_path / "lowagl.json"
+    path.write_text(json.dumps(world))
+    code, result, err = run_cli("sim", "--world", path)
+    assert "world.min_agl 0.2 m is flown at 0.45 m" in err
+    assert result["world_limited"] == ["world.min_agl 0.2 m is flown at 0.45 m: lower, the 0.3 m body comes "
+                                       "within 0.15 m of the ground"]
+    assert code == 0 and result["reached_goal"] and not result["collided"]
