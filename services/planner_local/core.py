@@ -145,6 +145,8 @@ class _LocalPlannerBase:
         nothing and clears nothing, and over open ground the space below stays unseen: seed 67 then flies at
         the hill's height to its goal and sinks there (reached, 0.92 m), built-ins too (docs/algorithm.md §5.2)."""
         P = self.params
+        if P.unseen_wait_s <= 0.0:
+            return z_target
         z_from = min(float(inputs.position[2]), self._z_ref)
         seen = self.vertical.column.seen_down_to(xy, z_from, z_target) if z_target < z_from else z_target
         if seen <= z_target + 1e-6:
