@@ -108,7 +108,8 @@ class BandRaster:
     """`rasterize` of the same static obstacles for many bands (the local planner's layers as its height
     changes): a box's or a cylinder's section is the same at every height it has, so its cells are found once,
     and a band only gathers those of the obstacles it meets; a sphere's are found for each band. The same Grid as
-    rasterize(obstacles, bounds_min, bounds_max, z, cell_m, inflate_m, band_m=band_m)."""
+    rasterize(obstacles, bounds_min, bounds_max, z, cell_m, inflate_m, band_m=band_m) for the band's boxes and
+    cylinders (`key`, `grid_of`)."""
 
     def __init__(self, obstacles, bounds_min, bounds_max, cell_m: float, inflate_m: float):
         self.bounds, self.cell_m, self.inflate_m = (bounds_min, bounds_max), cell_m, inflate_m
@@ -126,10 +127,6 @@ class BandRaster:
                 z.append(o.z_range)
         self.z = np.array(z, dtype=float).reshape(-1, 2)
 
-    def grid(self, z: float, band_m: float) -> Grid:
-        meets = np.nonzero((self.z[:, 0] <= z + band_m) & (self.z[:, 1] >= z - band_m))[0]
-        return self._grid(meets, z, band_m)
-
     def key(self, lo: float, hi: float, step: float) -> tuple:
         """What the layers of the height band [lo, hi] hold, as a cache key (`grid_of`): the boxes and cylinders
         that reach into it (exactly: one whose top or bottom face is at an edge stays out) and, in a world with
@@ -139,15 +136,13 @@ class BandRaster:
         return prisms, band, step
 
     def grid_of(self, key: tuple) -> Grid:
-        """The Grid of a `key`."""
+        """The Grid of a `key`: the spheres of its lattice band and its boxes' and cylinders' cells."""
         prisms, band, step = key
-        z, half = (0.5 * (band[0] + band[1]) * step, 0.5 * (band[1] - band[0]) * step) if band else (0.0, -1.0)
-        return self._grid(prisms, z, half)
-
-    def _grid(self, prisms, z: float, band_m: float) -> Grid:
-        """The spheres of band z +- band_m (none when band_m < 0) and the prisms of index `prisms`."""
-        g = rasterize(self.spheres if band_m >= 0 else (), *self.bounds, z, self.cell_m, self.inflate_m,
-                      band_m=max(band_m, 0.0))
+        if band is None:
+            g = rasterize((), *self.bounds, 0.0, self.cell_m, self.inflate_m)
+        else:
+            g = rasterize(self.spheres, *self.bounds, 0.5 * (band[0] + band[1]) * step, self.cell_m, self.inflate_m,
+                          band_m=0.5 * (band[1] - band[0]) * step)
         for i in prisms:
             window, occ, infl = self.prisms[i]
             g.occupied[window] |= occ

@@ -83,6 +83,8 @@ def test_astar_no_corner_cutting():
 
 
 def test_band_raster_is_rasterize_at_every_height():
+    """The layers by key (planner_local's) are rasterize's: boxes and cylinders (yawed) in the band, spheres in its
+    band on the lattice."""
     from shared.planning.grid import BandRaster
     from shared.world.model import load_world
 
@@ -102,13 +104,17 @@ def test_band_raster_is_rasterize_at_every_height():
                          "start": [0, 0, 2], "goal": [12, 12, 2], "obstacles": obstacles})
     for w in (world, load_world("valley")):
         raster = BandRaster(w.known_static, w.bounds_min, w.bounds_max, 0.1, 0.5)
-        for z in np.linspace(0.0, 5.0, 21):
+        prisms = [o for o in w.known_static if o.shape != "sphere"]
+        spheres = [o for o in w.known_static if o.shape == "sphere"]
+        for z in np.linspace(0.0, 5.0, 21) + 0.1:  # off valley's 0.25 m lattice of heights: no face on an edge
             for band in (0.2, 0.45, 1.3):
-                a = rasterize(w.known_static, w.bounds_min, w.bounds_max, z, 0.1, 0.5, band_m=band)
-                b = raster.grid(z, band)
-                assert np.array_equal(a.occupied, b.occupied) and np.array_equal(a.inflated, b.inflated)
-                if not raster.spheres:  # a band by key: valley's boxes exactly, at heights off its 0.25 m
-                    z2 = z + 0.1  # lattice (where a face on the band's edge stays out of the key's)
-                    a = rasterize(w.known_static, w.bounds_min, w.bounds_max, z2, 0.1, 0.5, band_m=band)
-                    c = raster.grid_of(raster.key(z2 - band, z2 + band, 0.25))
-                    assert np.array_equal(a.occupied, c.occupied) and np.array_equal(a.inflated, c.inflated)
+                b = raster.grid_of(raster.key(z - band, z + band, 0.25))
+                a = rasterize(prisms, w.bounds_min, w.bounds_max, z, 0.1, 0.5, band_m=band)
+                occupied, inflated = a.occupied.copy(), a.inflated.copy()
+                if spheres:  # the spheres of the band widened out to the lattice
+                    k0, k1 = np.floor((z - band) / 0.25), np.ceil((z + band) / 0.25)
+                    sph = rasterize(spheres, w.bounds_min, w.bounds_max, 0.125 * (k0 + k1), 0.1, 0.5,
+                                    band_m=0.125 * (k1 - k0))
+                    occupied |= sph.occupied
+                    inflated |= sph.inflated
+                assert np.array_equal(occupied, b.occupied) and np.array_equal(inflated, b.inflated)
