@@ -230,10 +230,13 @@ class VoxelMap:
         out[ok] = self.pool[slots[ok], loc[:, 0], loc[:, 1], loc[:, 2]]
         return out
 
+    def log_odds_at(self, xyz) -> np.ndarray:
+        """The log-odds of the voxels holding the points xyz (n, 3) (0: no ray reached it)."""
+        return self.log_odds(np.floor(self._grid(np.asarray(xyz, dtype=float).reshape(-1, 3))).astype(np.int64))
+
     def occupied_at(self, xyz) -> np.ndarray:
         """Whether the voxels holding the points xyz (n, 3) are occupied."""
-        cells = np.floor(self._grid(np.asarray(xyz, dtype=float).reshape(-1, 3))).astype(np.int64)
-        return self.log_odds(cells) > 0
+        return self.log_odds_at(xyz) > 0
 
     def occupied(self) -> np.ndarray:
         """Every occupied voxel (i, j, k)."""

@@ -104,9 +104,7 @@ class Column:
         z = np.arange(top - 0.5 * c, bottom - c, -c)  # the voxel levels from under the body down
         if len(z) == 0:
             return z_to
-        pts = self._disc(vm, xy, z)
-        cells = np.floor((pts.reshape(-1, 3) - vm.lo) / c).astype(np.int64)
-        unseen = (vm.log_odds(cells) == 0).reshape(len(z), -1).any(axis=1)
+        unseen = (vm.log_odds_at(self._disc(vm, xy, z)) == 0).reshape(len(z), -1).any(axis=1)
         if not unseen.any():
             return z_to
         k = int(np.argmax(unseen))  # the highest level with a voxel no ray has reached
