@@ -489,10 +489,11 @@ def parse_world(doc: Any, source: str = "world") -> World:
     if terrain is not None:
         obstacles += terrain.boxes()
     floors, limits = {}, []
-    for name, default in (("floor", DEFAULT_FLOOR_M), ("min_agl", DEFAULT_FLOOR_M)):
-        floors[name] = max(float(doc.get(name, default)), MIN_FLOOR_M)
-        if floors[name] > float(doc.get(name, default)):
-            limits.append(f"world.{name} {float(doc[name]):g} m is flown at {MIN_FLOOR_M:g} m: lower, the "
+    for name in ("floor", "min_agl"):
+        asked = float(doc.get(name, DEFAULT_FLOOR_M))
+        floors[name] = max(asked, MIN_FLOOR_M)
+        if asked < MIN_FLOOR_M:
+            limits.append(f"world.{name} {asked:g} m is flown at {MIN_FLOOR_M:g} m: lower, the "
                           f"{VEHICLE_RADIUS_M:g} m body comes within 0.15 m of the ground")
     world = World(name=doc["name"], bounds_min=bmin, bounds_max=bmax, altitude_m=float(doc["altitude"]),
                   start=specs[0].start, goal=specs[0].goal, obstacles=tuple(obstacles),
