@@ -179,19 +179,33 @@ class VoxelMap:
             self.table[bi, bj, bk] = self.blocks
             self.blocks += 1
 
-    def integrate(self, origin, points) -> tuple[np.ndarray, np.ndarray]:
+    def integrate(self, origin, points, ground_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One scan: `points` (n, 3) in the world frame, seen from `origin`. Returns the voxels (i, j, k) that
-        became occupied and those that became free (net over the scan)."""
+        became occupied and those that became free (net over the scan).
+
+        With `ground_m`, a point below that height is the ground's (octomap_server's ground filter): its ray
+        clears space down to it, its end voxel included, and marks nothing. The ground's rays are many and
+        close (a VLP-16 puts ~10^4 on the ground within 12 m), so one ray per end voxel is walked."""
         origin = np.asarray(origin, dtype=float)
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         rel = points - origin
         dist = np.linalg.norm(rel, axis=1)
         hit = dist <= self.max_range_m
         ends = np.where(hit[:, None], points, origin + rel * (self.max_range_m / np.maximum(dist, 1e-9))[:, None])
+        ground = np.zeros(len(points), dtype=bool) if ground_m is None else points[:, 2] < ground_m
         o, e = self._grid(origin), self._grid(ends)
         lo, hi = np.zeros(3), np.asarray(self.shape, dtype=float) - 1e-6
         if not np.all((o >= lo) & (o <= hi)):
             return np.zeros((0, 3), np.int64), np.zeros((0, 3), np.int64)  # the sensor is off the map
+        if ground.any():
+            e[ground, 2] = np.maximum(e[ground, 2], 1e-6)  # (a return just under the map's floor: its lowest voxel)
+            hit &= ~ground
+            keep = ~ground
+            voxel = np.floor(e[ground]).astype(np.int64)
+            _, first = np.unique(voxel[:, 0] * (self.shape[1] * self.shape[2]) + voxel[:, 1] * self.shape[2]
+                                 + voxel[:, 2], return_index=True)
+            keep[np.flatnonzero(ground)[first]] = True
+            e, hit = e[keep], hit[keep]
         inside = np.all((e >= lo) & (e <= hi), axis=1)  # [decision] a ray that leaves the map is dropped whole
         e, hit = e[inside], hit[inside]
         missing = np.empty((self.table.size, 3), np.int64)

@@ -491,7 +491,7 @@ def _clouds(world, spots) -> dict:
             t0 = time.perf_counter()
             cloud = lidar.cloud(0.0, (x, y, world.altitude_m))
             t1 = time.perf_counter()
-            band_scan(cloud, params)
+            band_scan(cloud, params, height_m=world.altitude_m)
             cloud_s.append(t1 - t0)
             both_s.append(time.perf_counter() - t0)
             points.append(len(cloud))
@@ -506,6 +506,7 @@ def _voxel_figures(world, spots) -> dict:
     from services.sensor_sim.lidar3d import CloudSim
     from shared.lidar import LidarParams
     from shared.voxels import VoxelMap, memory_bytes
+    from shared.world.model import GROUND_M
 
     lidar = CloudSim(world, LidarParams(model="vlp16"))
     clouds = [(np.array([x, y, world.altitude_m]), lidar.cloud(0.0, (x, y, world.altitude_m)).astype(float))
@@ -514,11 +515,11 @@ def _voxel_figures(world, spots) -> dict:
     out = {"update_ms": {}, "memory_100x100x20_m": {c: memory_bytes([100, 100, 20], c) for c in (0.1, 0.2)}}
     for cell in (0.1, 0.2):
         vm = VoxelMap([*world.bounds_min, 0.0], size, cell)
-        vm.integrate(clouds[0][0], clouds[0][1] + clouds[0][0])  # warm: the kernels and the first blocks
+        vm.integrate(clouds[0][0], clouds[0][1] + clouds[0][0], GROUND_M)  # warm: the kernels and the first blocks
         times = []
         for at, pts in clouds:
             t0 = time.perf_counter()
-            vm.integrate(at, pts + at)
+            vm.integrate(at, pts + at, GROUND_M)  # the ground's returns as planner_local takes them
             times.append(time.perf_counter() - t0)
         out["update_ms"][cell] = {**latency_summary(np.asarray(times) * 1e3), "blocks": vm.blocks,
                                   "memory_mb": vm.memory_bytes / 1e6, "scans": len(clouds)}
@@ -635,7 +636,7 @@ def bench_pipeline(cycles: int = 1000, topology: str = "client", lidar_model: st
                 ranges = lidar.scan(t_scan, pos)
             else:
                 points = cloud_sim.cloud(t_scan, pos)
-                ranges = band_scan(points, params)
+                ranges = band_scan(points, params, height_m=float(pos[2]))
                 cloud = m.cloud_payload(t_scan, 0, points, pos, 0.0, params.spinning.range_m)
             got.clear()
             arrived["want"] = t

@@ -271,5 +271,5 @@ def warm_up() -> None:
 
     params = LidarParams(model="vlp16")  # the 3-D LiDAR's kernels: one cloud, its band, the voxel map
     cloud = CloudSim(world, params).cloud(0.0, world.start)
-    band_scan(cloud, params)
+    band_scan(cloud, params, height_m=float(world.start[2]))
     VoxelMap([0.0, 0.0, 0.0], [8.0, 4.0, 3.0]).integrate(world.start, cloud.astype(float) + world.start)

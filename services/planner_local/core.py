@@ -78,6 +78,7 @@ class _LocalPlannerBase:
         self._slice = None  # the known layers' key (3-D flight: those of the heights flown)
         self._span = (altitude_m, altitude_m)  # the heights the body spans (3-D flight: vehicle to setpoint)
         self._unseen_still_s = 0.0  # how long the vehicle has stood still, kept from sinking into unseen space
+        self._kept_z: float | None = None  # the height it is kept at above its target so (the last cycle's)
         self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
@@ -141,10 +142,10 @@ class _LocalPlannerBase:
         flies on at its height while the space below comes into view. Standing still, nothing more comes into
         view: after unseen_wait_s so, it sinks as before (blind below the lowest beam).
 
-        Off by default (unseen_wait_s = 0): sensor_sim's LiDAR has no ground, so a ray that meets nothing returns
-        nothing and clears nothing, and over open ground the space below stays unseen: seed 67 then flies at
-        the hill's height to its goal and sinks there (reached, 0.92 m), built-ins too (docs/algorithm.md §5.2)."""
+        The ground's returns clear the space above it (shared.voxels: ground_m), so over open ground the vehicle
+        sinks as the slope ahead comes into view; unseen_wait_s = 0 sinks blind (docs/algorithm.md §5.2)."""
         P = self.params
+        self._kept_z = None
         if P.unseen_wait_s <= 0.0:
             return z_target
         z_from = min(float(inputs.position[2]), self._z_ref)
@@ -156,6 +157,7 @@ class _LocalPlannerBase:
             self._unseen_still_s += P.plan_period_s
         if self._unseen_still_s >= P.unseen_wait_s:
             return z_target
+        self._kept_z = seen
         return seen
 
     def step(self, inputs: PlannerInputs) -> LocalPlan:
@@ -362,7 +364,7 @@ class LocalPlanner(_LocalPlannerBase):
         all_hits = hits
         if self.profile is not None:  # 3-D flight: what the path passes over or under is no obstacle of the plan
             passed = self.vertical.passed(self.path, self.profile, hits, P.danger_m + FLIGHT_BAND_M - P.vehicle_radius_m,
-                                          P.map_size_m / 2)
+                                          P.map_size_m / 2, self._kept_z)
             hits = hits[~passed]
             static_hits = None if inputs.static_hits is None else inputs.static_hits[~passed]
             inputs = dataclasses.replace(inputs, static_hits=static_hits)

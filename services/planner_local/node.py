@@ -49,7 +49,7 @@ from shared.settings import group
 from shared.planning.planners import KnownMap
 from shared.timeline import Timeline
 from shared.types import Scan, Setpoint
-from shared.world.model import FLIGHT_BAND_M, Z_VEL_MAX_DN_MPS, Z_VEL_MAX_UP_MPS
+from shared.world.model import FLIGHT_BAND_M, GROUND_M, Z_VEL_MAX_DN_MPS, Z_VEL_MAX_UP_MPS
 
 log = logging.getLogger("agpf.planner_local")
 
@@ -377,7 +377,8 @@ class LocalNode:
             taken.append((msg, np.asarray(msg["points"], dtype=float).reshape(-1, 3)))
         P = self.core.params
         for msg, p in taken:
-            beyond = p[np.abs(p[:, 2]) > FLIGHT_BAND_M]
+            height = float(msg["position"][2])
+            beyond = p[(np.abs(p[:, 2]) > FLIGHT_BAND_M) & (p[:, 2] >= GROUND_M - height)]  # (not the ground's)
             ranges = band_scan(beyond, self._approach_params, FLIGHT_BAND_M + APPROACH_M)
             stamp, position = float(msg["stamp"]), np.asarray(msg["position"], dtype=float)
             scan = Scan(stamp, ranges, self._beam_angles, position, float(msg["yaw_rad"]), self._approach_params.range_m)
@@ -431,7 +432,7 @@ class LocalNode:
             self.voxels.mark_known(self.world.known_static)
         added, removed = [], []
         for msg, p in taken:
-            a, r = self.voxels.integrate(msg["position"], world_points(msg, p))
+            a, r = self.voxels.integrate(msg["position"], world_points(msg, p), GROUND_M)
             added.append(a)
             removed.append(r)
         v = self.voxels

@@ -109,7 +109,7 @@ class LocalParams:
     z_brake_mps2: float = 2.0  # vertical braking the envelope counts on (2/3 of PX4's MPC_ACC_DOWN_MAX, 3)
     z_lead_m: float = 1.0  # the height flown is the path's this far (horizontally) ahead
     z_tol_m: float = 0.3  # the setpoint's height stays within this of the vehicle's
-    unseen_wait_s: float = 0.0  # > 0: a 3-D LiDAR's flight sinks only through seen voxels, or after standing this long
+    unseen_wait_s: float = 2.0  # > 0: a 3-D LiDAR's flight sinks only through seen voxels, or after standing this long
 
     def validate(self) -> "LocalParams":
         for f in dataclasses.fields(self):

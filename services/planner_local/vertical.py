@@ -191,14 +191,22 @@ class Vertical:
     column: Column
 
     def passed(self, tracker, profile: HeightProfile, pts: np.ndarray, clearance_m: float,
-               reach_m: float) -> np.ndarray:
+               reach_m: float, at_least_m: float | None = None) -> np.ndarray:
         """Which of the scan's returns (K, 2) the 3-D path passes over or under (`passed_by`, at
-        `planned_heights`): not obstacles of the plan. The envelope still bounds the speed by every return,
-        so the vehicle only comes near one at the height the path passes it."""
+        `planned_heights`, raised to at_least_m: the height the vehicle is kept at when it may not sink to the
+        path's): not obstacles of the plan. The envelope still bounds the speed by every return, so the vehicle
+        only comes near one at the height the path passes it.
+
+        [decision] Judged at the path's height alone, a return the path passes under was passed while the
+        vehicle, kept from sinking back after a low wall (`local.unseen_wait_s`), flew 0.35 m above the path into
+        it (3d suite, seed 59)."""
         vm = self.column.voxels() if self.column.voxels is not None else None
         if vm is None or len(pts) == 0:
             return np.zeros(len(pts), dtype=bool)
-        return passed_by(vm, pts, planned_heights(tracker, profile, pts, reach_m), clearance_m)
+        heights = planned_heights(tracker, profile, pts, reach_m)
+        if at_least_m is not None:
+            heights = np.maximum(heights, at_least_m)
+        return passed_by(vm, pts, heights, clearance_m)
 
     @classmethod
     def build(cls, world, known_grid, danger_m: float, voxels=None) -> "Vertical":

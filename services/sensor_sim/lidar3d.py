@@ -7,7 +7,8 @@ frame, a vertical cylinder by its circle and its caps, a sphere by its quadratic
 FCL's AABB tree culls what lies beyond the sensor's range (LidarSim.candidates);
 each remaining obstacle then tests only the rays of the angular window its
 bounding cylinder subtends, so a scan costs what the obstacles cover, not
-rays x obstacles.
+rays x obstacles. The ground (z = 0) returns too, as a real LiDAR's rays below the horizon do: a ray
+that meets no obstacle before it meets the ground ends there, within the sensor's range.
 
 `band_scan` turns a cloud into the scan the planners read: per azimuth bin the
 nearest horizontal range of the points within the flight band (sensor height
@@ -25,7 +26,7 @@ from numba import njit
 
 from services.sensor_sim.lidar import LidarSim, measured
 from shared.lidar import LidarParams
-from shared.world.model import FLIGHT_BAND_M, VEHICLE_RADIUS_M, World
+from shared.world.model import FLIGHT_BAND_M, GROUND_M, VEHICLE_RADIUS_M, World
 
 BOX, CYLINDER, SPHERE = 0, 1, 2
 
@@ -141,14 +142,14 @@ def cast_rings(rows, origin, az0: float, daz: float, n_az: int, el, cos_el, sin_
 
 
 @njit(cache=True)
-def band_bins(points, n_bins: int, angle_min: float, increment: float, band_m: float, out) -> None:
+def band_bins(points, n_bins: int, angle_min: float, increment: float, band_m: float, z_min: float, out) -> None:
     """Per bin of heading angle (bin k centred on angle_min + k increment) the nearest horizontal range of the
-    points (sensor frame: x ahead, y left, z up) with |z| <= band_m, into out (kept where smaller). Bins that
-    go round the circle wrap; a narrower field of view drops the points outside it."""
+    points (sensor frame: x ahead, y left, z up) with |z| <= band_m and z >= z_min, into out (kept where smaller).
+    Bins that go round the circle wrap; a narrower field of view drops the points outside it."""
     wrap = n_bins * increment >= 2.0 * math.pi - 1e-9
     for p in range(points.shape[0]):
         x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        if abs(z) > band_m:
+        if abs(z) > band_m or z < z_min:
             continue
         r = math.hypot(x, y)
         rel = (math.atan2(y, x) - angle_min) % (2.0 * math.pi)
@@ -210,12 +211,21 @@ class CloudSim:
             peer_rows[:, 1:4] = np.asarray(peers, dtype=float)
             peer_rows[:, 4] = VEHICLE_RADIUS_M
             rows = np.vstack([rows, peer_rows])
-        out = np.full((len(self.el), self.n_az), np.inf)
+        out = np.repeat(self._ground_ranges(float(origin[2]))[:, None], self.n_az, axis=1)
         az0 = -math.pi + shift
         cast_rings(rows, origin, az0 + yaw_rad, self.daz, self.n_az, self.el, self.cos_el, self.sin_el,
                    self.sensor.range_m, out)
         out[out > self.sensor.range_m] = np.inf
         return out, az0
+
+    def _ground_ranges(self, height_m: float) -> np.ndarray:
+        """Per channel, the range along which its rays meet the ground (z = 0) from height_m; inf for a channel
+        at or above the horizon, and within the body (VEHICLE_RADIUS_M: the vehicle standing on the ground hides
+        the ground from its own sensor)."""
+        with np.errstate(divide="ignore"):
+            t = np.where(self.sin_el < 0.0, -height_m / np.minimum(self.sin_el, -1e-12), np.inf)
+        t[t < VEHICLE_RADIUS_M] = np.inf
+        return t
 
     def cloud(self, t_s: float, position, yaw_rad: float = 0.0, rng: np.random.Generator | None = None,
               peers=()) -> np.ndarray:
@@ -231,11 +241,14 @@ class CloudSim:
             np.float32)
 
 
-def band_scan(points: np.ndarray, params: LidarParams, band_m: float = FLIGHT_BAND_M) -> np.ndarray:
+def band_scan(points: np.ndarray, params: LidarParams, band_m: float = FLIGHT_BAND_M,
+              height_m: float | None = None) -> np.ndarray:
     """The planar scan of a cloud's flight band (`band_scan` above): params' bins, inf where no point within
-    band_m of the sensor's height lies nearer than range_m."""
+    band_m of the sensor's height lies nearer than range_m. With the sensor's height (height_m), the ground's
+    returns (below GROUND_M) are no obstacle of it, as a ground filter beside pointcloud_to_laserscan drops them."""
     out = np.full(params.n_beams, np.inf)
+    z_min = -np.inf if height_m is None else GROUND_M - height_m
     band_bins(np.asarray(points, dtype=np.float64), params.n_beams, math.radians(params.angle_min_deg),
-              math.radians(params.angle_increment_deg), band_m, out)
+              math.radians(params.angle_increment_deg), band_m, z_min, out)
     out[out > params.range_m] = np.inf
     return out

@@ -113,7 +113,7 @@ class SensorNode:
         else:  # the cloud, and its flight band as the planners' scan
             points = self.lidar.cloud(world_t, at, true["yaw_rad"], self.rng, others)
             out.append((CLOUD, m.cloud_payload(t, 0, points, est, self.state["yaw_rad"], p.spinning.range_m)))
-            ranges = band_scan(points, p)
+            ranges = band_scan(points, p, height_m=float(est[2]))
         angles = p.beam_angles_rad()
         out.append((SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
                                          self.state["yaw_rad"], p.range_m)))

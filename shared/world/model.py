@@ -195,6 +195,9 @@ DEFAULT_FLOOR_M = 0.5  # 3-D flight's lowest height of the body's centre (a worl
 # the terrain "lies in an obstacle"), or the local planner took the ground under it for an obstacle; a world that
 # asks for less is flown at this, and says so (World.limits)
 MIN_FLOOR_M = FLIGHT_BAND_M
+# a LiDAR return below this height is the ground's (z = 0), not an obstacle's: the lowest the body's underside
+# goes (MIN_FLOOR_M - VEHICLE_RADIUS_M), so that nothing taken for ground can reach the body
+GROUND_M = MIN_FLOOR_M - VEHICLE_RADIUS_M
 DEFAULT_HEADROOM_M = 4.0  # 3-D flight's ceiling above the altitude when a world names none
 GROUND_STEP_M = 0.3  # a surface this far above the vehicle's centre still carries it (it sinks onto a roof)
 

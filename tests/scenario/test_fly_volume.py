@@ -118,13 +118,13 @@ def test_agpf_sim_names_an_eave_its_lidar_cannot_see_before_the_route_climbs_int
 @pytest.mark.slow  # make test-heavy: two VLP-16 flights of ~25 s wall each
 def test_sinking_only_through_seen_space_keeps_terrain_seed_67_off_the_canopy_it_never_saw():
     """Terrain suite seed 67: the route comes down off a hill at ~45 deg onto a canopy no VLP-16 ray hits. As it
-    sinks blind (the default) the vehicle hits it; with local.unseen_wait_s it sinks only through seen voxels and
-    reaches the goal clear (docs/algorithm.md §5.2)."""
+    sinks blind (local.unseen_wait_s=0) the vehicle hits it; by default it sinks only through seen voxels (the
+    ground's returns show the slope ahead) and reaches the goal clear (docs/algorithm.md §5.2)."""
     from shared.world.generate import terrain_scenario_doc
     from shared.world.model import parse_world
 
     world = parse_world(terrain_scenario_doc(67))
-    blind = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
+    blind = run_sim(world, None, parse_tree(["lidar.model=vlp16", "local.unseen_wait_s=0"])).result
     assert blind["collided"]  # the known limit, measured: blind below -15 deg
-    seen = run_sim(world, None, parse_tree(["lidar.model=vlp16", "local.unseen_wait_s=2"])).result
+    seen = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
     assert seen["reached_goal"] and not seen["collided"] and seen["min_clearance_m"] > 0.5

@@ -10,7 +10,7 @@ from services.sensor_sim.lidar3d import CloudSim
 from shared.lidar import LidarParams
 from shared.voxels import BLOCK, KNOWN, VoxelMap, memory_bytes
 from shared.world.geometry import Clearance
-from shared.world.model import load_world, parse_world
+from shared.world.model import GROUND_M, load_world, parse_world
 
 
 def world_points(lidar, at, t=0.0):
@@ -22,7 +22,7 @@ def test_occupied_voxels_lie_on_the_surfaces_and_the_pipe_above_the_plane_is_in_
     lidar = CloudSim(world, LidarParams(model="vlp16"))
     vm = VoxelMap([0, 0, 0], [14, 10, 5], 0.1)
     for x in (2.0, 3.0, 4.0, 5.0):
-        vm.integrate((x, 5.0, 2.0), world_points(lidar, np.array([x, 5.0, 2.0])))
+        vm.integrate((x, 5.0, 2.0), world_points(lidar, np.array([x, 5.0, 2.0])), GROUND_M)
     occupied = vm.occupied()
     assert len(occupied) > 50 and vm.skipped == 0
     clearance = Clearance(world.obstacles)
@@ -102,3 +102,20 @@ def test_a_voxel_outside_the_map_is_unknown_not_another_blocks():
     outside = [[-0.1, 0.1, 0.1], [4.1, 3.9, 3.9], [0.1, -3.9, 0.1], [3.9, 3.9, 40.0]]
     assert (vm.log_odds(np.floor(np.array(outside) / 0.2).astype(int)) == 0).all()
     assert not vm.occupied_at(outside).any()
+
+
+def test_the_grounds_returns_clear_the_space_above_it_and_mark_nothing():
+    world = parse_world({"name": "open", "bounds": {"min": [0, 0], "max": [20, 20]}, "altitude": 1.0,
+                         "start": [10, 10, 1], "goal": [15, 10, 1], "obstacles": []})
+    lidar = CloudSim(world, LidarParams(model="vlp16"))
+    at = np.array([10.0, 10.0, 1.0])
+    points = world_points(lidar, at)
+    assert len(points) > 5000 and np.abs(points[:, 2]).max() < 0.05  # every return is the ground's
+    vm = VoxelMap([-10, -10, 0], [40, 40, 3], 0.2, max_range_m=12.0)  # (a ray leaving the map is dropped)
+    added, _ = vm.integrate(at, points, GROUND_M)
+    assert len(added) == 0 and len(vm.occupied()) == 0
+    # the air the rays crossed is seen free, down to the ground 4 m ahead (the -15 deg channel meets it at 3.7 m)
+    below = [[14.0, 10.0, z] for z in (0.1, 0.3, 0.5, 0.7, 0.9)]
+    assert np.all(vm.log_odds_at(below) < 0)
+    taken_for_obstacles = VoxelMap([0, 0, 0], [20, 20, 3], 0.2, max_range_m=12.0)
+    assert len(taken_for_obstacles.integrate(at, points)[0]) > 500  # without the filter: a ring of obstacles

@@ -1,11 +1,13 @@
 """The local planner's height in a 3-D flight (services/planner_local/vertical.py and plan.py)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from services.planner_local.plan import LocalPlan
 from services.planner_local.tracking import GlobalPathTracker
 from services.planner_local.params import LocalParams
-from services.planner_local.vertical import Column, HeightProfile, KnownSlices, passed_by
+from services.planner_local.vertical import Column, HeightProfile, KnownSlices, Vertical, passed_by
 from shared.voxels import VoxelMap
 from shared.world.model import parse_world
 
@@ -81,6 +83,22 @@ def test_a_return_the_path_passes_over_is_passed_and_one_at_its_height_is_not():
     pts = np.array([[5.0, 3.0], [5.0, 2.0]])
     assert passed_by(vm, pts, np.array([3.0, 3.0]), 0.55).all()  # the path crosses it at 3 m: over it
     assert not passed_by(vm, pts, np.array([2.0, 2.0]), 0.55).any()  # at 2 m: the body would touch it
+
+
+def test_a_beam_the_path_passes_under_is_no_longer_passed_while_the_vehicle_is_kept_above_the_path():
+    """3d suite seed 59: kept from sinking back after a low wall, the vehicle flew above its path into the beam the
+    path passes under. The returns are judged at the height it is kept at too."""
+    world = _world([])
+    vm = VoxelMap([0, 0, 0], [10, 6, 6], 0.2)
+    beam = np.array([[5.0, y, z] for y in np.arange(0.1, 6, 0.2) for z in (1.7, 1.9)])  # underside 1.6 m
+    vm.integrate([1, 3, 1.8], beam)
+    path = np.array([[1.0, 3.0, 0.8], [9.0, 3.0, 0.8]])
+    tracker = GlobalPathTracker(LocalParams())
+    tracker.set_path(path)
+    vertical = Vertical.build(world, SimpleNamespace(cell_m=0.1, inflate_m=0.5), 0.5, lambda: vm)
+    profile, pts = HeightProfile(tracker.s, path, 0.1), np.array([[5.0, 3.0]])
+    assert vertical.passed(tracker, profile, pts, 0.65, 5.0).all()  # at the path's 0.8 m: under it
+    assert not vertical.passed(tracker, profile, pts, 0.65, 5.0, at_least_m=1.4).any()  # kept at 1.4 m: into it
 
 
 def test_the_setpoint_climbs_at_the_climb_rate_and_eases_into_its_height():

@@ -1,5 +1,6 @@
-"""3-D LiDAR core: ranges against an independent oracle (FCL sphere tracing) on scenes above and below the
-sensor, every model's pattern, the flight band that a planar LiDAR cannot see."""
+"""3-D LiDAR core: ranges against an independent oracle (FCL sphere tracing, and the ground plane) on scenes above
+and below the sensor, every model's pattern, the flight band that a planar LiDAR cannot see, the ground's returns
+that are no obstacle of it."""
 
 import math
 
@@ -52,6 +53,9 @@ def test_every_sampled_ray_matches_fcl_sphere_tracing_in_3d(seed):
         el, az = lidar.el[i], az0 + yaw + j * lidar.daz
         d = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
         expected = sphere_trace(clearance, pos, d, 12.0)
+        ground = -pos[2] / d[2] if d[2] < 0 else math.inf  # the ground (z = 0), within the sensor's range
+        if math.isinf(expected) and ground <= SPINNING["os1-32"].range_m:
+            expected = ground
         r = ranges[i, j]
         if math.isinf(expected) or math.isinf(r):
             assert math.isinf(expected) and math.isinf(r), (i, j, r, expected)  # the scene lies within 12 m
@@ -74,7 +78,7 @@ def test_each_model_casts_its_pattern_and_points_lie_on_surfaces(model):
     assert len(points) == np.isfinite(ranges).sum() > 100
     clearance = Clearance(world.obstacles)
     for p in points[:: max(len(points) // 50, 1)]:  # quantised to 0.1 m along the ray: within 5 cm of a surface
-        assert clearance.point(pos + p) <= 0.05 + 1e-6
+        assert min(clearance.point(pos + p), abs(pos[2] + p[2])) <= 0.05 + 1e-6  # an obstacle's, or the ground's
     elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
     assert sensor.elevations_deg[0] - 0.5 <= elevation.min() and elevation.max() <= sensor.elevations_deg[-1] + 0.5
 
@@ -117,3 +121,21 @@ def test_the_mid360_pattern_shifts_from_scan_to_scan():
     lidar = CloudSim(world, LidarParams(model="mid360"))
     first, second = (lidar.cloud(0.0, (0.0, 0.0, 3.0)) for _ in range(2))
     assert len(first) and len(second) and not np.array_equal(first[:10], second[:10])
+
+
+def test_the_ground_returns_below_the_horizon_and_is_no_obstacle_of_the_band_scan():
+    world = parse_world({"name": "open", "bounds": {"min": [-20, -20], "max": [20, 20]}, "altitude": 0.45,
+                         "start": [0, 0, 0.45], "goal": [5, 0, 0.45], "obstacles": []})
+    params = LidarParams(model="vlp16")
+    lidar = CloudSim(world, params)
+    at = np.array([0.0, 0.0, 0.45])  # the lowest flight (MIN_FLOOR_M): the ground lies at the band's edge
+    ranges, _ = lidar.true_ranges(0.0, at)
+    below = np.asarray(SPINNING["vlp16"].elevations_deg) < 0
+    assert np.isfinite(ranges[below]).all() and np.isinf(ranges[~below]).all()
+    expected = 0.45 / np.sin(np.radians(-np.asarray(SPINNING["vlp16"].elevations_deg)[below]))
+    assert np.allclose(ranges[below], expected[:, None])
+    points = lidar.cloud(0.0, at)
+    assert np.isfinite(band_scan(points, params)).any()  # taken at its height alone, the ground is in the band
+    assert np.isinf(band_scan(points, params, height_m=0.45)).all()
+    on_ground = lidar.true_ranges(0.0, np.array([0.0, 0.0, 0.0]))[0]
+    assert np.isinf(on_ground).all()  # standing on the ground, its body hides it
