@@ -82,6 +82,7 @@ class VolumeMap:
         self._observed_zone = np.zeros(g.shape, dtype=bool)  # their protective zone (kept by _update_zone)
         self._voxels_key = None  # the observed map's grid (origin, cell, shape)
         self._seen = np.zeros((0, 0, 0), dtype=bool)  # its occupied voxels, [i, j, k]
+        self._counts = np.zeros(self.known.shape, dtype=np.int32)  # per plan voxel: the seen voxels it holds
         # a voxel of a known obstacle's surface may fall a voxel outside its own: the known map's too
         self._near_known = dilate_cube(g.occupied) if g.occupied.any() \
             else np.zeros(g.shape, dtype=bool)
@@ -100,40 +101,72 @@ class VolumeMap:
     def apply(self, origin, cell_m: float, shape, added, removed, full: bool = False) -> bool:
         """A `world/voxels` message (voxels (i, j, k) of its own grid: origin, cell, shape (nx, ny, nz)); returns
         whether the plan's map changed. The known obstacles' voxels in it (and their surface's, a voxel off) are
-        the known map's."""
+        the known map's.
+
+        Each plan voxel counts the seen voxels whose centres it holds; a message changes the counts of the voxels
+        it names only (a full message: of those whose state it changes), so that an update costs what it names,
+        not the grid (rebuilt from every seen voxel, it took ~24 ms a message on valley's 1 M voxels)."""
         key = (tuple(float(v) for v in origin), float(cell_m), tuple(int(v) for v in shape))
         if key != self._voxels_key:  # another map (a restart): the new one only
             self._voxels_key, self._seen = key, np.zeros(key[2], dtype=bool)
+            self._counts = np.zeros(self.known.shape, dtype=np.int32)
             full = True
         seen = self._seen
-        for cells, value in ((removed, False), (added, True)):
+
+        def inside(cells) -> np.ndarray:
             c = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
-            c = c[np.all((c >= 0) & (c < np.array(seen.shape)), axis=1)]
-            if full and value:
-                seen[:] = False
-            seen[c[:, 0], c[:, 1], c[:, 2]] = value
+            return c[np.all((c >= 0) & (c < np.array(seen.shape)), axis=1)]
+
+        if full:
+            now = np.zeros_like(seen)
+            c = inside(added)
+            now[c[:, 0], c[:, 1], c[:, 2]] = True
+            on, off = np.argwhere(now & ~seen), np.argwhere(seen & ~now)
+        else:
+            def flat_unique(cells):
+                c = inside(cells)
+                return np.unique(np.ravel_multi_index(c.T, seen.shape)) if len(c) else np.zeros(0, np.int64)
+            new, gone = flat_unique(added), flat_unique(removed)  # (the added win: they go after the removed)
+            flat = seen.ravel()
+            gone = gone[flat[gone] & ~np.isin(gone, new)]
+            new = new[~flat[new]]
+            on = np.column_stack(np.unravel_index(new, seen.shape)) if len(new) else np.zeros((0, 3), np.int64)
+            off = np.column_stack(np.unravel_index(gone, seen.shape)) if len(gone) else np.zeros((0, 3), np.int64)
+        seen[on[:, 0], on[:, 1], on[:, 2]] = True
+        seen[off[:, 0], off[:, 1], off[:, 2]] = False
+        touched = []
+        for cells, delta in ((on, 1), (off, -1)):
+            idx = self._plan_voxels(key, cells)
+            np.add.at(self._counts, (idx[:, 0], idx[:, 1], idx[:, 2]), delta)
+            touched.append(idx)
+        idx = np.unique(np.concatenate(touched), axis=0)
+        if not len(idx):
+            return False
+        z, y, x = idx[:, 0], idx[:, 1], idx[:, 2]
+        value = (self._counts[z, y, x] > 0) & ~self._near_known[z, y, x]
+        changed = value != self.observed[z, y, x]
+        if not changed.any():
+            return False
+        self.observed[z[changed], y[changed], x[changed]] = value[changed]
+        self._update_zone(idx[changed])
+        return True
+
+    def _plan_voxels(self, key: tuple, cells: np.ndarray) -> np.ndarray:
+        """The plan's voxels (k, j, i) holding the centres of the observed map's voxels (i, j, k), those in the grid."""
         g = self.known
-        centres = np.asarray(key[0]) + (np.argwhere(seen) + 0.5) * key[1]
+        centres = np.asarray(key[0]) + (cells + 0.5) * key[1]
         idx = np.floor((centres - g.origin) / g.cell_m).astype(np.int64)
         nz, ny, nx = g.shape
         ok = np.all((idx >= 0) & (idx < np.array([nx, ny, nz])), axis=1)
-        observed = np.zeros(g.shape, dtype=bool)
-        observed[idx[ok, 2], idx[ok, 1], idx[ok, 0]] = True
-        observed &= ~self._near_known
-        diff = observed != self.observed
-        if not diff.any():
-            return False
-        self.observed = observed
-        self._update_zone(diff)
-        return True
+        return idx[ok][:, ::-1]
 
-    def _update_zone(self, diff: np.ndarray) -> None:
-        """The protective zone recomputed where `diff` (voxels turned on or off) can change it: a distance
-        transform over their bounding box grown by the zone's reach, twice (the voxels it reaches, and the observed
-        ones that reach those), so an update costs what the change's neighbourhood holds, not the grid."""
+    def _update_zone(self, changed: np.ndarray) -> None:
+        """The protective zone recomputed where the `changed` voxels (k, j, i: turned on or off) can change it: a
+        distance transform over their bounding box grown by the zone's reach, twice (the voxels it reaches, and the
+        observed ones that reach those), so an update costs what the change's neighbourhood holds, not the grid."""
         r = int(math.ceil(self.reach_m / self.known.cell_m)) + 1
-        lo, hi = np.argwhere(diff).min(axis=0), np.argwhere(diff).max(axis=0) + 1
-        shape = np.array(diff.shape)
+        lo, hi = changed.min(axis=0), changed.max(axis=0) + 1
+        shape = np.array(self.observed.shape)
         inner_lo, inner_hi = np.maximum(lo - r, 0), np.minimum(hi + r, shape)
         outer_lo, outer_hi = np.maximum(inner_lo - r, 0), np.minimum(inner_hi + r, shape)
         outer = tuple(slice(a, b) for a, b in zip(outer_lo, outer_hi))

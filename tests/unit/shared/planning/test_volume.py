@@ -153,3 +153,39 @@ def test_the_cube_dilation_is_scipys():
     for shape in ((1, 1, 1), (3, 4, 5), (9, 17, 12)):
         occ = rng.random(shape) < 0.05
         assert np.array_equal(dilate_cube(occ), binary_dilation(occ, np.ones((3, 3, 3), dtype=bool)))
+
+
+def test_each_voxels_message_leaves_the_map_a_rebuild_from_every_seen_voxel_would():
+    """The plan's map is updated by the voxels a message names; after random messages (added, removed, both at
+    once, full) it equals the map built from scratch from the voxels seen, and so does its protective zone."""
+    from scipy.ndimage import distance_transform_edt
+
+    world = _world([{"id": "k", "shape": "box", "center": [3, 4, 1.0], "size": [1, 1, 2], "known": True}],
+                   ceiling=5.0)
+    vm = VolumeMap(world, PlannerParams(), VolumeParams())
+    shape, cell = (60, 40, 25), 0.2
+    rng = np.random.default_rng(3)
+    seen = np.zeros(shape, dtype=bool)
+    g = vm.known
+    for n in range(40):
+        full = n % 9 == 0
+        lo = rng.integers(0, [50, 30, 15])
+        cells = lo + rng.integers(0, 10, (int(rng.integers(1, 300)), 3))
+        added = cells[: len(cells) // 2]
+        removed = cells[len(cells) // 3:]  # overlapping the added: those stay seen
+        if full:
+            seen[:] = False
+            seen[tuple(added.T)] = True
+            vm.apply([0, 0, 0], cell, shape, added, [], full=True)
+        else:
+            seen[tuple(removed.T)] = False
+            seen[tuple(added.T)] = True
+            vm.apply([0, 0, 0], cell, shape, added, removed)
+        expected = np.zeros(g.shape, dtype=bool)
+        idx = np.floor(((np.argwhere(seen) + 0.5) * cell - g.origin) / g.cell_m).astype(int)
+        ok = np.all((idx >= 0) & (idx < np.array(g.shape[::-1])), axis=1)
+        expected[idx[ok, 2], idx[ok, 1], idx[ok, 0]] = True
+        expected &= ~vm._near_known
+        assert np.array_equal(vm.observed, expected), n
+        zone = distance_transform_edt(~expected) * g.cell_m <= vm.reach_m if expected.any() else expected
+        assert np.array_equal(vm._observed_zone, zone), n
