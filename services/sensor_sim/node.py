@@ -68,6 +68,7 @@ class SensorNode:
         self.truth: dict | None = None  # where the rays leave from
         self._next = 0.0
         self._due: float | None = None  # the tick accepted by on_clock, for tick()
+        self._static_truth: list | None = None  # the static obstacles' agpf/sim/truth entries (None: a mover's)
 
     def on_state(self, msg: dict) -> str | None:
         self.state = msg
@@ -118,7 +119,15 @@ class SensorNode:
         out.append((SCAN, m.scan_payload(t, 0, ranges, float(angles[0]), math.radians(p.angle_increment_deg), est,
                                          self.state["yaw_rad"], p.range_m)))
         if self.obstacle_truth:
-            out.append((TRUTH, {"stamp": t, "obstacles": [
-                {"id": o.id, "position": o.center_at(world_t).tolist(), "velocity": o.velocity_at(world_t).tolist()}
-                for o in self.world.obstacles]}))
+            out.append((TRUTH, {"stamp": t, "obstacles": self._obstacle_truth(world_t)}))
         return out
+
+    def _obstacle_truth(self, world_t: float) -> list[dict]:
+        """Every obstacle's pose and velocity at world time world_t, in the world's order (the static ones' entries
+        made once: a terrain of 200 boxes cost 2 ms a scan)."""
+        if self._static_truth is None:
+            self._static_truth = [None if o.is_moving else {"id": o.id, "position": o.center_at(0.0).tolist(),
+                                                            "velocity": [0.0, 0.0, 0.0]} for o in self.world.obstacles]
+        return [entry or {"id": o.id, "position": o.center_at(world_t).tolist(),
+                          "velocity": o.velocity_at(world_t).tolist()}
+                for o, entry in zip(self.world.obstacles, self._static_truth)]
