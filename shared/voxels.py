@@ -115,16 +115,67 @@ def _update(table, pool, i: int, j: int, k: int, delta: int, events, n_ev: int):
 @njit(cache=True)
 def _integrate(table, pool, origin, ends, hit, events) -> tuple:
     """Misses along every segment, then a hit at each end marked `hit`; each change of occupancy appended to
-    events (i, j, k, now occupied). Returns (events written, voxels skipped in unallocated blocks)."""
-    longest = int(np.max(np.abs(ends - origin))) * 3 + 8 if ends.shape[0] else 8
-    cells = np.empty((longest, 3), np.int64)
+    events (i, j, k, now occupied). Returns (events written, voxels skipped in unallocated blocks).
+
+    The misses walk each segment (Amanatides & Woo, as `_walk`) and update as they go, the block's slot looked up
+    only when the walk enters another block."""
     n_ev, skipped = 0, 0
+    nbi, nbj, nbk = table.shape[0], table.shape[1], table.shape[2]
     for r in range(ends.shape[0]):
-        n = _walk(origin, ends[r], cells, longest)
-        last = n - 1 if hit[r] else n  # the end voxel of a return is hit below, not cleared
-        for c in range(last):
-            n_ev, missed = _update(table, pool, cells[c, 0], cells[c, 1], cells[c, 2], -L_MISS, events, n_ev)
-            skipped += missed
+        ox, oy, oz = origin[0], origin[1], origin[2]
+        ex, ey, ez = ends[r, 0], ends[r, 1], ends[r, 2]
+        i, j, k = int(math.floor(ox)), int(math.floor(oy)), int(math.floor(oz))
+        ei, ej, ek = int(math.floor(ex)), int(math.floor(ey)), int(math.floor(ez))
+        d0, d1, d2 = ex - ox, ey - oy, ez - oz
+        si = 1 if d0 > 0 else -1
+        sj = 1 if d1 > 0 else -1
+        sk = 1 if d2 > 0 else -1
+        t_dx = abs(1.0 / d0) if d0 != 0 else np.inf
+        t_dy = abs(1.0 / d1) if d1 != 0 else np.inf
+        t_dz = abs(1.0 / d2) if d2 != 0 else np.inf
+        t_x = ((i + 1 - ox) if d0 > 0 else (ox - i)) * t_dx if d0 != 0 else np.inf
+        t_y = ((j + 1 - oy) if d1 > 0 else (oy - j)) * t_dy if d1 != 0 else np.inf
+        t_z = ((k + 1 - oz) if d2 > 0 else (oz - k)) * t_dz if d2 != 0 else np.inf
+        block = (-1, -1, -1)
+        s = -1
+        while True:
+            # the walk's last voxel (the end's, or where it leaves the segment) is a return's: hit below, not missed
+            if i == ei and j == ej and k == ek:
+                step = -1
+            elif t_x <= t_y and t_x <= t_z:
+                step = 0 if t_x <= 1.0 else -1
+            elif t_y <= t_z:
+                step = 1 if t_y <= 1.0 else -1
+            else:
+                step = 2 if t_z <= 1.0 else -1
+            if step >= 0 or not hit[r]:
+                b = (i // BLOCK, j // BLOCK, k // BLOCK)
+                if b != block:
+                    block = b
+                    s = table[b[0], b[1], b[2]] if 0 <= i and 0 <= j and 0 <= k and b[0] < nbi and b[1] < nbj \
+                        and b[2] < nbk else -1
+                if s < 0:
+                    skipped += 1
+                else:
+                    li, lj, lk = i % BLOCK, j % BLOCK, k % BLOCK
+                    v = pool[s, li, lj, lk]
+                    if v != KNOWN:
+                        w = max(v - L_MISS, L_MIN)
+                        pool[s, li, lj, lk] = w
+                        if v > 0 and w <= 0 and n_ev < events.shape[0]:
+                            events[n_ev, 0], events[n_ev, 1], events[n_ev, 2], events[n_ev, 3] = i, j, k, 0
+                            n_ev += 1
+            if step < 0:
+                break
+            if step == 0:
+                i += si
+                t_x += t_dx
+            elif step == 1:
+                j += sj
+                t_y += t_dy
+            else:
+                k += sk
+                t_z += t_dz
     for r in range(ends.shape[0]):
         if hit[r]:
             i, j, k = int(math.floor(ends[r, 0])), int(math.floor(ends[r, 1])), int(math.floor(ends[r, 2]))
