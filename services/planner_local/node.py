@@ -317,12 +317,12 @@ class LocalNode:
         """The messages of clock tick t (without seq: the publisher numbers them)."""
         if not self.ready(t):
             return []
-        out = []
-        if t + 1e-9 >= self._next:
-            out += self.cycle(t)
+        planned = self.cycle(t) if t + 1e-9 >= self._next else []
+        # [decision] the setpoint goes out first: it is what the vehicle waits for, and the plan's and the tracks'
+        # messages (their encoding and their checks, ~1 ms) come after it, not before
         if self.plan is not None and self.core.global_wps is not None:
-            out.append((SETPOINT, self._safe_setpoint(t)))
-        return out
+            return [(SETPOINT, self._safe_setpoint(t))] + planned
+        return planned
 
     def _safe_setpoint(self, t: float) -> dict:
         """The plan's setpoint at t (`safe_setpoint`); counted when it had to be replaced by a hold."""
