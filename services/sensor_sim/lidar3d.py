@@ -7,14 +7,16 @@ frame, a vertical cylinder by its circle and its caps, a sphere by its quadratic
 FCL's AABB tree culls what lies beyond the sensor's range (LidarSim.candidates);
 each remaining obstacle then tests only the rays of the angular window its
 bounding cylinder subtends, so a scan costs what the obstacles cover, not
-rays x obstacles. The ground (z = 0) returns too, as a real LiDAR's rays below the horizon do: a ray
-that meets no obstacle before it meets the ground ends there, within the sensor's range.
+rays x obstacles. The ground (z = 0) returns too, as a real LiDAR's rays below
+the horizon do: a ray that meets no obstacle before the ground ends there,
+within the sensor's range.
 
 `band_scan` turns a cloud into the scan the planners read: per azimuth bin the
 nearest horizontal range of the points within the flight band (sensor height
 ± FLIGHT_BAND_M), as ROS's pointcloud_to_laserscan does. A beam above the
 vehicle's altitude or a wall below it that reaches into its body is then an
-obstacle of the scan, where the planar LiDAR never sees it.
+obstacle of the scan, where the planar LiDAR never sees it. The ground's returns
+(below GROUND_M) are not: at the lowest floor the ground lies at the band's edge.
 """
 
 from __future__ import annotations
