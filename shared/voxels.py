@@ -248,17 +248,15 @@ class VoxelMap:
         lo, hi = np.zeros(3), np.asarray(self.shape, dtype=float) - 1e-6
         if not np.all((o >= lo) & (o <= hi)):
             return np.zeros((0, 3), np.int64), np.zeros((0, 3), np.int64)  # the sensor is off the map
-        if ground.any():
-            e[ground, 2] = np.maximum(e[ground, 2], 1e-6)  # (a return just under the map's floor: its lowest voxel)
-            hit &= ~ground
-            keep = ~ground
-            voxel = np.floor(e[ground]).astype(np.int64)
-            _, first = np.unique(voxel[:, 0] * (self.shape[1] * self.shape[2]) + voxel[:, 1] * self.shape[2]
-                                 + voxel[:, 2], return_index=True)
-            keep[np.flatnonzero(ground)[first]] = True
-            e, hit = e[keep], hit[keep]
+        e[ground, 2] = np.maximum(e[ground, 2], 1e-6)  # (a return just under the map's floor: its lowest voxel)
+        hit &= ~ground
         inside = np.all((e >= lo) & (e <= hi), axis=1)  # [decision] a ray that leaves the map is dropped whole
-        e, hit = e[inside], hit[inside]
+        e, hit, ground = e[inside], hit[inside], ground[inside]
+        if ground.any():  # one ground ray per end voxel (of the map: an index off it would alias one on it)
+            voxel = np.ravel_multi_index(np.floor(e[ground]).astype(np.int64).T, self.shape)
+            keep = ~ground
+            keep[np.flatnonzero(ground)[np.unique(voxel, return_index=True)[1]]] = True
+            e, hit = e[keep], hit[keep]
         missing = np.empty((self.table.size, 3), np.int64)
         n = _blocks_touched(self.table, o, e, missing)
         if n:

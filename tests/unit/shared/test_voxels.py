@@ -119,3 +119,14 @@ def test_the_grounds_returns_clear_the_space_above_it_and_mark_nothing():
     assert np.all(vm.log_odds_at(below) < 0)
     taken_for_obstacles = VoxelMap([0, 0, 0], [20, 20, 3], 0.2, max_range_m=12.0)
     assert len(taken_for_obstacles.integrate(at, points)[0]) > 500  # without the filter: a ring of obstacles
+
+
+def test_a_ground_ray_off_the_map_does_not_take_the_place_of_one_on_it():
+    """Ground rays are walked one per end voxel; a ray ending off the map (dropped) must not stand for one ending on
+    it whose flat voxel index it aliases (off the +y side, (i, ny + 2) aliased (i + 1, 2))."""
+    vm = VoxelMap([0, 0, 0], [4, 4, 2], 0.2)  # 20 x 20 x 10 voxels
+    origin = [2.0, 2.0, 1.0]
+    off = [0.2 * 10 + 0.1, 0.2 * (20 + 2) + 0.1, 0.05]  # voxel (10, 22, 0): off the map
+    on = [0.2 * 11 + 0.1, 0.2 * 2 + 0.1, 0.05]  # voxel (11, 2, 0), the flat index of (10, 22, 0)
+    vm.integrate(origin, [off, on], GROUND_M)
+    assert vm.log_odds_at([on])[0] < 0  # its ray was walked: the ground's end voxel seen free
