@@ -206,9 +206,11 @@ class MissionOutcome:
                 self.landed, self.landed_at = False, None  # a failsafe landing is followed by a new take-off
             ground = self.world.ground_at(p[0], p[1], p[2])
             taking_off = self.mission_t0 is None or t < self.mission_t0  # (from the ground, or from terrain)
-            if p[2] - ground < 0.5 * self.world.altitude_m and (ground == 0.0 or self.landing or msg.get("landed")
-                                                                 or taking_off):
-                return  # near the ground (or landing on a roof): take-off and touch-down are not checked
+            # [decision] near the ground only while taking off, landing or landed: take-off and touch-down are
+            # not checked. A flight low over open ground is (it was skipped below half the altitude, so a 3-D
+            # route under a mover went unjudged)
+            if p[2] - ground < 0.5 * self.world.altitude_m and (self.landing or msg.get("landed") or taking_off):
+                return
             self.flown = True
             self.last_t = t
             wt = self.world_time(t)

@@ -86,3 +86,17 @@ def test_the_goal_registry_answers_the_newest_goal_on_the_map():
     assert answer() == [8.0, 2.0] and registry.position.tolist() == [8.0, 2.0]
     tool.put({"stamp": 0.0, "position": [1e6, -1e6]})  # off the map: no mission goal, nothing changes
     assert answer() == [8.0, 2.0]
+
+
+def test_a_flight_low_over_open_ground_is_judged_for_collisions():
+    """A 3-D route may fly below half the altitude; only take-off, landing and the ground itself go unjudged."""
+    mission = MissionOutcome(load_world("map3"), "uav0")
+    for k in range(10):  # at altitude, then down to 1 m (below half of map3's 3 m) into the wall's side
+        mission.on_state("k", _state(0.1 * k, (1.0, 1.0, 3.0)))
+    assert not mission.collided
+    mission.on_state("k", _state(1.0, (5.4, 4.6, 1.0)))  # the wall's centre, at 1 m
+    assert mission.collided and mission.min_static < 0.3
+    landing = MissionOutcome(load_world("map3"), "uav0")
+    landing.on_state("k", _state(0.0, (1.0, 1.0, 3.0)))
+    landing.on_state("k", {**_state(0.5, (5.4, 4.6, 1.0)), "mode": "AUTO.LAND"})  # touch-down: not judged
+    assert not landing.collided
