@@ -48,7 +48,7 @@ class Track:
     radius_m: float  # radius of its cross-section
     covariance: np.ndarray | None = None  # (4, 4) of (x, y, vx, vy)
     moving: bool = True
-    z_range_m: tuple[float, float] | None = None  # a 3-D LiDAR's mover off the band: its points' lowest, highest z
+    z_range_m: tuple[float, float] | None = None  # a 3-D LiDAR's mover: its points' lowest, highest z (widened)
     vz_mps: float | None = None  # and its vertical velocity (None: not known yet)
 
     def std(self) -> tuple[float, float] | None:

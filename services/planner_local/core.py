@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from services.planner_local.dynamic_avoidance import DynamicAvoidance, u_do
+from services.planner_local.dynamic_avoidance import Climb, DynamicAvoidance, u_do
 from services.planner_local.envelope import CRAWL_MPS, SpeedEnvelope, delay_s, speed_scaled, v_stop
 from services.planner_local.hold import NO_WAY_BACK, NO_WAY_PAST, PATH_BLOCKED, Hold
 from services.planner_local.local_grid import FenceLayers, KnownLayers, LocalGrid, build_local_grid
@@ -51,6 +51,7 @@ __all__ = ["MODES", "PLANNERS", "APFLocalPlanner", "Case", "LocalParams", "Local
 
 TURN_ONTO_M = 1.0  # a new path is flyable from a speed at which turning onto it swings the vehicle this wide at most
 STILL_LOOK_MPS = 0.2  # slower than this, the LiDAR sees nothing new below the vehicle (_sink_seen)
+DODGE_MIN_M = 0.2  # a height that passes over or under a mover is tried when it is at least this far from the vehicle's
 
 
 class _LocalPlannerBase:
@@ -79,6 +80,8 @@ class _LocalPlannerBase:
         self._span = (altitude_m, altitude_m)  # the heights the body spans (3-D flight: vehicle to setpoint)
         self._unseen_still_s = 0.0  # how long the vehicle has stood still, kept from sinking into unseen space
         self._kept_z: float | None = None  # the height it is kept at above its target so (the last cycle's)
+        self._dodge_z: float | None = None  # the height a dodge of a mover flies to (the last cycle's; None: none)
+        self._dodge: tuple | None = None  # (track, t, height) of the dodge under way, until the mover has passed
         self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
@@ -129,10 +132,16 @@ class _LocalPlannerBase:
         if self.profile is None:
             return None
         if d.mode == Mode.HOLD:
+            self._dodge_z = None
             return self._z_ref
+        xy = np.asarray(inputs.position, dtype=float)[:2]
+        z_dodge = d.z_target if d.z_target is not None else self._dodge_held(inputs, xy)
+        self._dodge_z = z_dodge
+        if z_dodge is not None:  # over or under a mover (dynamic_avoidance.Climb), within the column
+            self._kept_z = None
+            return self.vertical.column.clamp(xy, self._z_ref, z_dodge)
         want = self.profile.goal_z if d.mode == Mode.GOAL_REACHED else \
             self.profile.ahead(self.path.progress, self.params.z_lead_m)
-        xy = np.asarray(inputs.position, dtype=float)[:2]
         return self._sink_seen(inputs, xy, self.vertical.column.clamp(xy, self._z_ref, want))
 
     def _sink_seen(self, inputs: PlannerInputs, xy: np.ndarray, z_target: float) -> float:
@@ -244,7 +253,8 @@ class _LocalPlannerBase:
             kept = self._profile(rest, d, speed, inputs, kept_limits)
             if kept and self._start_limit(kept, sent) > start + 1e-6:
                 d = Decision(Mode(last.mode), rest, Scenario(last.scenario), Case(last.case), last.local_target,
-                             last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed")
+                             last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed",
+                             z_target=d.z_target)
                 path, profile, limits = rest, kept, kept_limits
         self.mode = d.mode
         z_target = self._height_target(inputs, d)
@@ -290,6 +300,49 @@ class _LocalPlannerBase:
             return P.climb_mps, P.sink_mps
         stop = float(v_stop(abs(z_target - self._z_ref), P.z_brake_mps2, delay_s(P)))
         return min(P.climb_mps, stop), min(P.sink_mps, stop)
+
+    def _dodge_held(self, inputs: PlannerInputs, xy: np.ndarray) -> float | None:
+        """The height of the dodge under way while its mover (its last track, predicted on at its velocity) has
+        not passed: it still approaches, or it is within danger_m + dyn_margin_m across; None once it has (or
+        after twice dyn_horizon_s).
+
+        [decision] Above a sphere, the vehicle's band no longer holds it: its track ended there, the cycle
+        planned on the route's height again, and the vehicle sank back onto it (0.36 m in the corridor)."""
+        if self._dodge is None:
+            return None
+        P = self.params
+        track, t0, z = self._dodge
+        age = inputs.t_s - t0
+        rho = xy - (np.asarray(track.position, dtype=float) + age * np.asarray(track.velocity, dtype=float))
+        v_rel = np.asarray(track.velocity, dtype=float) - np.asarray(inputs.velocity, dtype=float)[:2]
+        near = math.hypot(*rho) - track.radius_m < P.danger_m + P.dyn_margin_m
+        if age > 2.0 * P.dyn_horizon_s or not (near or float(rho @ v_rel) > 0.0):
+            self._dodge = None
+            return None
+        return z
+
+    def _climb(self, inputs: PlannerInputs, xy: np.ndarray, track) -> Climb | None:
+        """3-D flight: the heights that pass over and under a mover whose heights the 3-D LiDAR measured (its top
+        and underside, each danger_m + dyn_margin_m beyond), within the free stretch of the vehicle's column,
+        sinking only through space seen (`unseen_wait_s`); None when there is no such height."""
+        P = self.params
+        if self.profile is None or not P.dodge_vertical or track.z_range_m is None:
+            return None
+        lo, hi = track.z_range_m
+        z, need, column = float(inputs.position[2]), P.danger_m + P.dyn_margin_m, self.vertical.column
+        heights = []
+        up = column.clamp(xy, self._z_ref, hi + need)
+        if up > z + DODGE_MIN_M:
+            heights.append(up)
+        down = column.clamp(xy, self._z_ref, lo - need)
+        if P.unseen_wait_s > 0.0 and down < z:
+            down = column.seen_down_to(xy, min(z, self._z_ref), down)
+        if down < z - DODGE_MIN_M:
+            heights.append(down)
+        if not heights:
+            return None
+        return Climb(z, float(inputs.velocity[2]), tuple(heights), P.climb_mps, P.sink_mps, P.z_brake_mps2,
+                     dodging=self._dodge is not None)
 
     def _start_speed(self, inputs: PlannerInputs, d: Decision) -> float:
         """The speed a new plan starts from: what the last plan commands now.
@@ -364,7 +417,8 @@ class LocalPlanner(_LocalPlannerBase):
         all_hits = hits
         if self.profile is not None:  # 3-D flight: what the path passes over or under is no obstacle of the plan
             passed = self.vertical.passed(self.path, self.profile, hits, P.danger_m + FLIGHT_BAND_M - P.vehicle_radius_m,
-                                          P.map_size_m / 2, self._kept_z)
+                                          P.map_size_m / 2, self._kept_z,
+                                          None if self._dodge_z is None else (float(inputs.position[2]), self._dodge_z))
             hits = hits[~passed]
             static_hits = None if inputs.static_hits is None else inputs.static_hits[~passed]
             inputs = dataclasses.replace(inputs, static_hits=static_hits)
@@ -393,8 +447,13 @@ class LocalPlanner(_LocalPlannerBase):
         threat, u_here = self.dynamic.threat(xy, v_meas, inputs.tracks)
         if threat is not None:
             forward = self.path.forward(xy, v_meas)
-            for target in self.dynamic.targets(xy, v_meas, threat, grid, forward):
+            climb = self._climb(inputs, xy, threat)
+            for target, z in self.dynamic.targets(xy, v_meas, threat, grid, forward, climb):
                 d = via_astar(target, Mode.AVOID_DYNAMIC, Scenario.DYNAMIC)
+                if d is not None and z is not None:  # 3-D flight: over or under the mover
+                    way = "over" if z > float(inputs.position[2]) else "under"
+                    d = dataclasses.replace(d, z_target=z, reason=f"{way} the moving obstacle; {d.reason}")
+                    self._dodge = (threat, inputs.t_s, z)
                 if d is not None:
                     return d, u_here
             evasion = self.dynamic.evasion(xy, v_meas, threat, grid, forward)

@@ -1,16 +1,21 @@
 """Dynamic avoidance (Scenario 3): the dynamic repulsive field U_DO (Eq. 18), the target of least U_DO on the
-arc of radius d_m ahead (Eq. 19) within the heading constraint c (Eq. 20), and a last-resort evasion."""
+arc of radius d_m ahead (Eq. 19) within the heading constraint c (Eq. 20), and a last-resort evasion.
+
+In a 3-D flight, a mover whose heights the 3-D LiDAR measured may also be passed over or under (`Climb`): each
+heading is then judged at the heights that clear the mover's top and underside too, by the same prediction in
+3-D (docs/algorithm.md §5.2)."""
 
 from __future__ import annotations
 
 import functools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from services.planner_local.local_grid import LocalGrid
 from services.planner_local.params import LocalParams
-from shared.planning.dynamic_field import u_do
+from shared.planning.dynamic_field import field_of, u_do
 from shared.types import Track
 
 
@@ -22,6 +27,41 @@ def _angles_between(a, b: np.ndarray) -> np.ndarray:
 @functools.lru_cache(maxsize=8)
 def _times(horizon_s: float) -> np.ndarray:
     return np.arange(0.0, horizon_s + 1e-9, 0.1)
+
+
+Z_LAG_S = 0.3  # the height's response lags the setpoint's this much more than the plane's (1 / MPC_Z_P, eased)
+
+
+@dataclass(frozen=True)
+class Climb:
+    """A 3-D flight's vertical state and limits, and the heights a dodge may go to (over, under the mover)."""
+
+    z_m: float  # the vehicle's height
+    vz_mps: float  # and vertical velocity
+    heights: tuple[float, ...]  # the heights to try besides the route's, each within the column's free stretch
+    climb_mps: float
+    sink_mps: float
+    accel_mps2: float
+    dodging: bool = False  # the last cycles flew such a height: it is tried before the route's at each step
+
+    def profile(self, t: np.ndarray, lag_s: float) -> np.ndarray:
+        """(H, T) the vehicle's height at times t flying to each of `heights`: after lag_s, towards it at
+        accel_mps2 up to the climb or sink rate, slowing to stop there (as the vertical envelope flies it)."""
+        out = np.empty((len(self.heights), len(t)))
+        dt = float(t[1] - t[0]) if len(t) > 1 else 0.1
+        for k, goal in enumerate(self.heights):
+            z, vz = self.z_m, self.vz_mps
+            for j, tj in enumerate(t):
+                out[k, j] = z
+                if tj < lag_s:
+                    z += vz * dt
+                    continue
+                left = goal - z
+                rate = self.climb_mps if left > 0 else self.sink_mps
+                want = math.copysign(min(rate, math.sqrt(2.0 * self.accel_mps2 * abs(left))), left)
+                vz += max(-self.accel_mps2 * dt, min(self.accel_mps2 * dt, want - vz))
+                z += vz * dt
+        return out
 
 
 class DynamicAvoidance:
@@ -60,23 +100,45 @@ class DynamicAvoidance:
             u_here = max(float(u_do(xy, tr, v, P.d_DO)[0]) for tr in tracks)
         return best, u_here
 
-    def targets(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray) -> list[np.ndarray]:
-        """The arc targets to try, best first.
+    def targets(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray,
+                climb: Climb | None = None) -> list[tuple[np.ndarray, float | None]]:
+        """The arc targets to try, best first, each with the height to fly to (None: the route's).
 
         [decision] A heading within c that the prediction shows safe; else a safe one beyond c (first the
-        forward half plane, then any); only then the least unsafe.
+        forward half plane, then any); only then the least unsafe. In a 3-D flight (`climb`, the mover's heights
+        known) each of these steps first tries the route's height, then passing over or under the mover: in a
+        corridor too narrow to pass a mover beside, a sphere at 1.5 x the vehicle's speed caught it fleeing back.
         """
-        safe_c, unsafe_c = self.arc_targets(xy, v, track, grid, forward, self.params.c_deg)
-        if safe_c:
-            return safe_c + unsafe_c
-        safe_90 = self.arc_targets(xy, v, track, grid, forward, 90.0)[0]
-        if safe_90:
-            return safe_90 + unsafe_c
-        safe_all, unsafe_all = self.arc_targets(xy, v, track, grid, forward, None)
+        P = self.params
+        vertical = climb is not None and len(climb.heights) > 0 and track.z_range_m is not None
+        # [decision] in 3-D, judged over twice the horizon: fleeing along the line of a faster mover looked safe
+        # for 3 s and was caught after them (the corridor), where passing over it stays clear
+        horizon = 2.0 * P.dyn_horizon_s if vertical else P.dyn_horizon_s
+        level_unsafe: list = []
+        dodges_unsafe: list = []
+        for limit in (P.c_deg, 90.0, None):
+            targets, dist = self._arc(xy, v, track, grid, forward, limit, horizon)
+            safe, unsafe = self._split(targets, dist.min(axis=1), self.safe_m(track))
+            if limit == P.c_deg or limit is None:
+                level_unsafe = [(t, None) for t in unsafe]
+            dodges_safe: list = []
+            if vertical and len(targets):
+                dodges_safe, dodges_unsafe = self._dodges(xy, v, targets, dist, track, climb, horizon)
+            # [decision] a dodge under way goes on before the route's height is tried again: the two took turns
+            # cycle by cycle, and the vehicle neither climbed nor fled
+            level_safe = [(t, None) for t in safe]
+            first, then = (dodges_safe, level_safe) if vertical and climb.dodging else (level_safe, dodges_safe)
+            if first or then:
+                return (first or then) + level_unsafe
         # [decision] no heading is safe: the one that misses it most, wherever it points (back the way it came
         # among them). Within c only, a mover that starts across the route close ahead left the vehicle turning
         # along the mover's line (waitstart with a 1.3 s lead)
-        return safe_all + unsafe_all
+        if not dodges_unsafe:
+            return level_unsafe
+        pool = [(float(self._distances(xy, t[None, :], track, v, horizon).min()), t, None) for t, _ in level_unsafe]
+        pool += [(miss, t, z) for (t, z), miss in dodges_unsafe]
+        pool.sort(key=lambda item: -item[0])
+        return [(t, z) for _, t, z in pool[:6]]
 
     def arc_targets(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray,
                     limit_deg: float | None) -> tuple[list, list]:
@@ -85,6 +147,26 @@ class DynamicAvoidance:
 
         Returns (safe, unsafe): safe ones in U_DO order, unsafe ones by decreasing predicted miss.
         """
+        targets, dist = self._arc(xy, v, track, grid, forward, limit_deg)
+        return self._split(targets, dist.min(axis=1), self.safe_m(track))
+
+    def safe_m(self, track: Track) -> float:
+        """The predicted miss (centre to centre) that makes a heading safe."""
+        return track.radius_m + self.params.danger_m + self.params.dyn_margin_m
+
+    @staticmethod
+    def _split(targets: np.ndarray, miss: np.ndarray, safe_m: float) -> tuple[list, list]:
+        """[decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
+        safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss."""
+        safe = list(targets[miss >= safe_m][:6])
+        by_miss = np.argsort(-miss, kind="stable")
+        unsafe = [targets[k] for k in by_miss if miss[k] < safe_m][:6]
+        return safe, unsafe
+
+    def _arc(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray,
+             limit_deg: float | None, horizon_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The arc's free targets (K, 2) by increasing U_DO (one per whole degree of heading), and the predicted
+        horizontal distance (K, T) to the track flying to each (`_distances`)."""
         P = self.params
         base = math.atan2(forward[1], forward[0])
         half = math.pi / 2 if limit_deg is not None else math.pi
@@ -92,7 +174,6 @@ class DynamicAvoidance:
         pts = xy + P.d_m * np.column_stack([np.cos(angles), np.sin(angles)])
         u = P.K_DO * u_do(pts, track, v, P.d_DO)
         limit = math.radians(limit_deg) if limit_deg is not None else math.inf
-        safe_m = track.radius_m + P.danger_m + P.dyn_margin_m
         # [decision] the arc at once, in numpy: a Python loop over its 181 points cost ~3 ms per track and call,
         # and a fleet's vehicles at the centre of cross8 each had several tracks (12 vehicles fell behind)
         order = np.argsort(u, kind="stable")
@@ -109,13 +190,42 @@ class DynamicAvoidance:
         targets, keys = targets[free], keys[free]
         _, first = np.unique(keys, return_index=True)  # one per whole degree of heading, the least U_DO
         targets = targets[np.sort(first)]
-        miss = self.predicted_misses(xy, targets, track, v)
-        # [decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
-        # safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss
-        safe = list(targets[miss >= safe_m][:6])
-        by_miss = np.argsort(-miss, kind="stable")
-        unsafe = [targets[k] for k in by_miss if miss[k] < safe_m][:6]
-        return safe, unsafe
+        return targets, self._distances(xy, targets, track, v, horizon_s)
+
+    def _dodges(self, xy, v, targets: np.ndarray, dist: np.ndarray, track: Track, climb: Climb,
+                horizon_s: float) -> tuple[list, list]:
+        """Each heading (K targets, their horizontal distances (K, T)) at each of the dodge's heights, judged in
+        3-D: ([(target, z)] safe, by least U_DO in 3-D (Eq. 18 from the mover's centre against the relative
+        velocity in 3-D); [((target, z), miss)] unsafe, by decreasing miss).
+
+        [decision] The mover is a vertical cylinder of its radius over its measured heights (widened by the
+        channels' spacing at its range, heights.py), which only grows along its vertical velocity (never taken
+        as moving away); the vehicle's height follows `Climb.profile`. The surface gap is the horizontal one
+        while the heights overlap, else the hypotenuse of the two."""
+        P = self.params
+        r = track.radius_m
+        t = _times(horizon_s)
+        zv = climb.profile(t, P.plan_period_s + Z_LAG_S)  # (H, T)
+        lo, hi = track.z_range_m
+        vz = track.vz_mps or 0.0
+        lo_t, hi_t = lo + min(vz, 0.0) * t, hi + max(vz, 0.0) * t
+        gv = np.maximum(np.maximum(lo_t[None, :] - zv, zv - hi_t[None, :]), 0.0)  # (H, T)
+        gh = dist - r  # (K, T)
+        gap = np.where(gv[:, None, :] > 0.0, np.hypot(np.maximum(gh, 0.0)[None], gv[:, None, :]), gh[None])
+        miss = gap.min(axis=2) + r  # (H, K): as the level miss, centre to centre in the plane's terms
+        # Eq. 18 in 3-D at each target at each height: from the mover's centre, against the relative velocity
+        centre = np.array([*np.asarray(track.position, dtype=float)[:2], 0.5 * (lo + hi)])
+        v_rel = np.array([*(np.asarray(track.velocity, dtype=float)[:2] - np.asarray(v, dtype=float)[:2]),
+                          vz - climb.vz_mps])
+        heights = np.asarray(climb.heights, dtype=float)
+        pts = np.column_stack([np.tile(targets, (len(heights), 1)), np.repeat(heights, len(targets))])
+        u = self.params.K_DO * field_of(pts - centre, v_rel, self.params.d_DO).reshape(len(heights), len(targets))
+        safe_m = self.safe_m(track)
+        order = np.argsort(u, axis=None, kind="stable")  # (h, k) flattened, least U_DO first
+        items = [((targets[k], float(heights[h])), float(miss[h, k])) for h, k in zip(*np.unravel_index(order, u.shape))]
+        safe = [item for item, m in items if m >= safe_m]
+        unsafe = sorted(((item, m) for item, m in items if m < safe_m), key=lambda pair: -pair[1])
+        return safe[:6], unsafe[:6]
 
     def predicted_miss(self, xy, target, track: Track, v=None) -> float:
         """Closest distance (m) to the track's centre within dyn_horizon_s when turning towards `target` from
@@ -124,7 +234,12 @@ class DynamicAvoidance:
         return float(self.predicted_misses(xy, np.asarray(target, dtype=float)[None, :], track, v)[0])
 
     def predicted_misses(self, xy, targets: np.ndarray, track: Track, v=None) -> np.ndarray:
-        """predicted_miss for each of (K, 2) targets.
+        """predicted_miss for each of (K, 2) targets."""
+        return self._distances(xy, targets, track, v).min(axis=1)
+
+    def _distances(self, xy, targets: np.ndarray, track: Track, v=None, horizon_s: float | None = None) -> np.ndarray:
+        """(K, T) the horizontal distance to the track's centre every 0.1 s of the horizon (dyn_horizon_s by
+        default) flying to each of (K, 2) targets, less the track's uncertainty then (grown up to dyn_horizon_s).
 
         [decision] A velocity obstacle over the velocities the vehicle can reach, not the ones it wishes: from
         its velocity v (none given: already at cruise towards the target) it flies on for one planning period,
@@ -137,7 +252,8 @@ class DynamicAvoidance:
         u = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
         want = P.cruise_mps * u  # (K, 2)
         v0 = want if v is None else np.broadcast_to(np.asarray(v, dtype=float)[:2], want.shape)
-        t = _times(P.dyn_horizon_s)  # (T,) every 0.1 s: the closest approach within ~1 cm at 3 m/s relative
+        t = _times(P.dyn_horizon_s if horizon_s is None else horizon_s)  # (T,) every 0.1 s: the closest approach
+        # within ~1 cm at 3 m/s relative
         dv = want - v0
         span = np.hypot(dv[:, 0], dv[:, 1]) / P.envelope_brake_mps2  # how long the change takes
         tau = np.maximum(t[None, :] - P.plan_period_s, 0.0)  # (K, T) after flying on for a period
@@ -151,8 +267,8 @@ class DynamicAvoidance:
         dist = np.sqrt(rx * rx + ry * ry)
         sigma = track.std()
         if sigma is not None:
-            dist -= sigma[0] + sigma[1] * t
-        return dist.min(axis=1)
+            dist -= sigma[0] + sigma[1] * np.minimum(t, P.dyn_horizon_s)
+        return dist
 
     def evasion(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray):
         """Last resort: straight towards the free point of least U_DO on the whole circle, stopping short of any

@@ -1,4 +1,4 @@
-"""Heights of the movers a 3-D LiDAR tracks above and below the flight band (docs/algorithm.md §3.1).
+"""Heights of the movers a 3-D LiDAR tracks, above and below the flight band and in it (docs/algorithm.md §3.1).
 
 The approach perception tracks them in the horizontal plane, as the band's movers are. Each cloud then gives
 each moving track its vertical extent: the height of its points within the track's footprint. The edge that
@@ -29,15 +29,19 @@ class TrackHeights:
     def __init__(self, band_m: float, spacing_rad: float = 0.0):
         """`spacing_rad`: the largest angle between the sensor's adjacent channels."""
         self.band_m, self.spacing = band_m, float(np.tan(spacing_rad))
-        # per track id: (stamp, z_lo, z_hi, gap), heights relative to the sensor, gap to the band (< 0: in it)
+        # per track id: (stamp, z_lo, z_hi, gap): world heights (the sensor's height added), the gap to the band
+        # (< 0: in it)
         self._by_id: dict[str, deque] = {}
 
     def reset(self) -> None:
         self._by_id.clear()
 
-    def observe(self, stamp: float, tracks, xy_world: np.ndarray, z_rel: np.ndarray, sensor_xy=(0.0, 0.0)) -> None:
-        """One cloud's points beyond the band (horizontal world positions, heights relative to the sensor at
-        sensor_xy) for the moving tracks of its approach scan; tracks no longer there are forgotten."""
+    def observe(self, stamp: float, tracks, xy_world: np.ndarray, z_rel: np.ndarray, sensor_xy=(0.0, 0.0),
+                sensor_z: float = 0.0) -> None:
+        """One cloud's points (horizontal world positions, heights relative to the sensor at sensor_xy, sensor_z)
+        for its moving tracks; tracks no longer there are forgotten. [decision] The heights are kept in the
+        world frame, so that a track's vertical velocity is its own, not relative to a vehicle that climbs; its
+        gap to the band is the sensor's."""
         seen = set()
         for tr in tracks:
             near = np.hypot(*(xy_world - np.asarray(tr.position, float)[:2]).T) <= tr.radius_m + FOOTPRINT_M
@@ -51,15 +55,17 @@ class TrackHeights:
                 gap = -self.band_m - hi  # below: the band's underside over its top
             else:
                 gap = -self.band_m  # points above and below: it spans the band
-            gap -= self.spacing * max(float(np.hypot(*(np.asarray(tr.position, float)[:2] - sensor_xy))), 0.0)
-            self._by_id.setdefault(tr.id, deque(maxlen=32)).append((stamp, lo, hi, gap))
+            pad = self.spacing * float(np.hypot(*(np.asarray(tr.position, float)[:2] - sensor_xy)))
+            gap -= pad
+            # its extent widened by the same spacing: the true edges may lie that far beyond the points
+            self._by_id.setdefault(tr.id, deque(maxlen=32)).append((stamp, sensor_z + lo - pad, sensor_z + hi + pad, gap))
             seen.add(tr.id)
         for gone in set(self._by_id) - seen:
             del self._by_id[gone]
 
     def rates(self, track_id: str):
-        """(z_lo, z_hi, vz, gap, closing) of a track's newest sample and last WINDOW_S, or None; vz and closing
-        are None while too few samples say them."""
+        """(z_lo, z_hi, vz, gap, closing) of a track's newest sample (world heights) and last WINDOW_S, or None;
+        vz and closing are None while too few samples say them."""
         samples = self._by_id.get(track_id)
         if samples is None:
             return None
@@ -72,13 +78,14 @@ class TrackHeights:
         vz = slope(0.5 * (recent[:, 1] + recent[:, 2]))
         return lo, hi, vz, gap, -slope(recent[:, 3])
 
-    def annotate(self, tr: Track, sensor_z: float) -> Track:
-        """The track with its vertical extent (world heights) and vertical velocity, where known."""
+    def annotate(self, tr: Track) -> Track:
+        """The track with its vertical extent (world heights, widened by the channels' spacing at its range) and
+        vertical velocity, where known."""
         r = self.rates(tr.id)
         if r is None:
             return tr
         lo, hi, vz, _, _ = r
-        return dataclasses.replace(tr, z_range_m=(sensor_z + lo, sensor_z + hi), vz_mps=vz)
+        return dataclasses.replace(tr, z_range_m=(lo, hi), vz_mps=vz)
 
     def clear_of_band(self, track_id: str, horizon_s: float) -> bool:
         """Surely out of the band over the horizon: its gap, closing at the measured rate (never taken as

@@ -110,6 +110,7 @@ class LocalParams:
     z_lead_m: float = 1.0  # the height flown is the path's this far (horizontally) ahead
     z_tol_m: float = 0.3  # the setpoint's height stays within this of the vehicle's
     unseen_wait_s: float = 2.0  # > 0: a 3-D LiDAR's flight sinks only through seen voxels, or after standing this long
+    dodge_vertical: bool = True  # 3-D flight: a mover whose heights the 3-D LiDAR measures may be passed over or under
 
     def validate(self) -> "LocalParams":
         for f in dataclasses.fields(self):

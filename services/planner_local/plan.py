@@ -48,6 +48,7 @@ class Decision:
     stop_at_end: bool = False  # HOLD: brake to a stop at the end of the path
     brake_mps2: float | None = None  # a HOLD's own deceleration (None: brake_mps2)
     start_speed_mps: float | None = None  # a HOLD's speed at the path's start (None: core._start_speed)
+    z_target: float | None = None  # 3-D flight: a height to climb or sink to instead of the route's (a dodge)
 
 
 @dataclass(frozen=True)

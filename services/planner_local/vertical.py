@@ -191,7 +191,7 @@ class Vertical:
     column: Column
 
     def passed(self, tracker, profile: HeightProfile, pts: np.ndarray, clearance_m: float,
-               reach_m: float, at_least_m: float | None = None) -> np.ndarray:
+               reach_m: float, at_least_m: float | None = None, also_at: tuple | None = None) -> np.ndarray:
         """Which of the scan's returns (K, 2) the 3-D path passes over or under (`passed_by`, at
         `planned_heights`, raised to at_least_m: the height the vehicle is kept at when it may not sink to the
         path's): not obstacles of the plan. The envelope still bounds the speed by every return, so the vehicle
@@ -199,14 +199,18 @@ class Vertical:
 
         [decision] Judged at the path's height alone, a return the path passes under was passed while the
         vehicle, kept from sinking back after a low wall (`local.unseen_wait_s`), flew 0.35 m above the path into
-        it (3d suite, seed 59)."""
+        it (3d suite, seed 59). A dodge of a mover flies off the path's height: a return is then passed only if
+        it is passed at each height of `also_at` too (the vehicle's and the dodge's)."""
         vm = self.column.voxels() if self.column.voxels is not None else None
         if vm is None or len(pts) == 0:
             return np.zeros(len(pts), dtype=bool)
         heights = planned_heights(tracker, profile, pts, reach_m)
         if at_least_m is not None:
             heights = np.maximum(heights, at_least_m)
-        return passed_by(vm, pts, heights, clearance_m)
+        passed = passed_by(vm, pts, heights, clearance_m)
+        for z in also_at or ():
+            passed &= passed_by(vm, pts, np.full(len(pts), z), clearance_m)
+        return passed
 
     @classmethod
     def build(cls, world, known_grid, danger_m: float, voxels=None) -> "Vertical":

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from shared.types import Track
@@ -16,10 +14,15 @@ def u_do(points: np.ndarray, track: Track, v_vehicle: np.ndarray, d_DO: float = 
 
     [decision] U_DO = 1 (its maximum) within d_DO of the obstacle (docs/algorithm.md §3.2).
     """
-    rho = np.atleast_2d(points) - track.position
-    v_rel = track.velocity - v_vehicle[:2]
-    vn = math.hypot(*v_rel)
-    dist = np.hypot(rho[:, 0], rho[:, 1])
+    return field_of(np.atleast_2d(points) - track.position, track.velocity - v_vehicle[:2], d_DO)
+
+
+def field_of(rho: np.ndarray, v_rel: np.ndarray, d_DO: float = D_DO_M) -> np.ndarray:
+    """Eq. 18 from the offsets rho_DO,i = x_i - x_DO (K, n) and the relative velocity v_VDO = v_DO - v_V (n,), in
+    the plane (n = 2) or in 3-D (n = 3, a 3-D flight's dodge over or under a mover)."""
+    v_rel = np.asarray(v_rel, dtype=float)
+    vn = float(np.linalg.norm(v_rel))
+    dist = np.linalg.norm(rho, axis=1)
     if vn < 1e-9:
         out = np.zeros(len(rho))
     else:

@@ -1,6 +1,9 @@
 """3-D flight (issue: fly the volume): the vehicle climbs onto a roof, over a low wall and under a deck, where
 the plane's flight went round them or could not get there."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -128,3 +131,26 @@ def test_sinking_only_through_seen_space_keeps_terrain_seed_67_off_the_canopy_it
     assert blind["collided"]  # the known limit, measured: blind below -15 deg
     seen = run_sim(world, None, parse_tree(["lidar.model=vlp16"])).result
     assert seen["reached_goal"] and not seen["collided"] and seen["min_clearance_m"] > 0.5
+
+
+CORRIDOR = Path(__file__).parents[1] / "data" / "corridor.json"
+
+
+def test_over_a_mover_in_a_corridor_too_narrow_to_pass_it_beside():
+    world = load_world(str(CORRIDOR))
+    run = run_sim(world, None, parse_tree(["lidar.model=vlp16"]))
+    res = run.result
+    assert res["reached_goal"] and not res["collided"] and res["handler_errors"] == 0
+    assert res["min_dynamic_distance_m"] > 0.5  # from the body's centre to the sphere's surface
+    sphere = next(o for o in world.obstacles if o.id == "d1")
+    top = sphere.center[2] + sphere.radius
+    assert run.trajectory[:, 3].max() > top + VEHICLE_RADIUS_M + 0.3  # over it, with room
+    assert np.abs(run.trajectory[:, 2] - world.start[1]).max() < 0.5  # in the corridor all along
+
+
+@pytest.mark.slow
+def test_in_the_corridor_the_plane_has_no_way_out():
+    """The same flight with the vertical dodge off: fleeing back along the corridor, the sphere catches it."""
+    world = load_world(str(CORRIDOR))
+    res = run_sim(world, None, parse_tree(["lidar.model=vlp16", "local.dodge_vertical=false"])).result
+    assert res["collided"]

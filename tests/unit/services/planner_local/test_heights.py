@@ -21,7 +21,7 @@ def _fly(zs, dt=0.1, spacing_deg=0.0, range_m=5.0):
     verdicts = []
     for k, z in enumerate(zs):
         p = _sphere_points((range_m, 0.0), z)
-        heights.observe(k * dt, [tr], p[:, :2], p[:, 2])
+        heights.observe(k * dt, [tr], p[:, :2], p[:, 2], sensor_z=3.0)
         verdicts.append(heights.clear_of_band("t1", 3.0))
     return heights, tr, verdicts
 
@@ -29,8 +29,8 @@ def _fly(zs, dt=0.1, spacing_deg=0.0, range_m=5.0):
 def test_a_mover_steady_well_above_the_band_is_clear_once_its_rate_is_known():
     heights, tr, verdicts = _fly([1.6] * 8)  # its underside 0.75 m over the band
     assert verdicts[:3] == [False] * 3 and verdicts[-1]  # unknown rate: a threat, until measured
-    lo, hi = heights.annotate(tr, 3.0).z_range_m
-    assert 4.15 < lo < 4.25 and 4.95 < hi < 5.05 and abs(heights.annotate(tr, 3.0).vz_mps) < 0.05
+    lo, hi = heights.annotate(tr).z_range_m
+    assert 4.15 < lo < 4.25 and 4.95 < hi < 5.05 and abs(heights.annotate(tr).vz_mps) < 0.05
 
 
 def test_the_channels_spacing_at_its_range_counts_against_the_gap():
@@ -52,3 +52,27 @@ def test_a_mover_coming_down_or_spanning_the_band_is_a_threat():
     assert not heights.clear_of_band("t2", 3.0)
     heights.observe(1.0, [], np.zeros((0, 2)), np.zeros(0))  # a track no longer there is forgotten
     assert heights.rates("t2") is None
+
+
+def test_a_level_mover_seen_from_a_climbing_vehicle_has_no_vertical_velocity_of_its_own():
+    heights = TrackHeights(BAND)
+    tr = Track("t3", np.array([5.0, 0.0]), np.array([-1.0, 0.0]), 0.4)
+    for k in range(8):  # the sphere at 3 m; the sensor climbs 1 m/s from 2 m, so it sinks relative to it
+        sensor_z = 2.0 + 0.1 * k
+        u = np.random.default_rng(k).normal(size=(200, 3))
+        p = u / np.linalg.norm(u, axis=1, keepdims=True) * 0.4 + [5.0, 0.0, 3.0 - sensor_z]
+        heights.observe(k * 0.1, [tr], p[:, :2], p[:, 2], sensor_z=sensor_z)
+    lo, hi = heights.annotate(tr).z_range_m
+    assert 2.55 < lo < 2.65 and 3.35 < hi < 3.45 and abs(heights.annotate(tr).vz_mps) < 0.02
+
+
+def test_a_movers_points_stay_out_of_the_voxel_map_and_the_wall_behind_it_does_not():
+    from services.planner_local.node import off_movers
+
+    sphere = Track("m", np.array([5.0, 0.0]), np.array([-1.5, 0.0]), 0.4, z_range_m=(1.5, 2.5))
+    on_it = np.array([[4.6, 0.0, 2.0], [5.0, 0.3, 2.4], [5.0, 0.0, 1.6]])
+    beside = np.array([[5.0, 1.5, 2.0], [5.0, 0.0, 3.5], [5.0, 0.0, 0.2]])  # a wall across, a deck above, the ground
+    keep = off_movers(np.vstack([on_it, beside]), [sphere], 2.0, 0.3)
+    assert keep.tolist() == [False] * 3 + [True] * 3
+    band_track = Track("b", np.array([5.0, 0.0]), np.array([-1.5, 0.0]), 0.4)  # no heights: the band and 1.5 m beyond
+    assert off_movers(np.array([[5.0, 0.0, 3.5], [5.0, 0.0, 4.5]]), [band_track], 2.0, 0.3).tolist() == [False, True]
