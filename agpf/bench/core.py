@@ -297,7 +297,7 @@ def _print_scenarios(out: dict) -> None:
         lines.append(f"{'first route out of view':28s}{len(hidden):>12d}  (seeds {', '.join(hidden)}: obstacles the "
                      "LiDAR's vertical view hides)")
     if "encounters" in a:
-        lines += ["AGPF's encounters with moving obstacles (gap: closest surface to body, planar; course: on a "
+        lines += ["AGPF's encounters with moving obstacles (gap: closest surface to body, in 3-D for a sphere; course: on a "
                   "collision course when first seen)"] + format_summary(a["encounters"])
     for f_ in a["failures"]:
         lines.append(f"  failed seed {f_['seed']}: {f_['reason']}{' (collision)' if f_['collided'] else ''}"

@@ -46,15 +46,20 @@ def encounters(world: World, trajectory: np.ndarray, cruise_mps: float) -> list[
     t = np.arange(trajectory[0, 0], trajectory[-1, 0], 0.02)
     if trajectory[-1, 0] - t[-1] > 1e-6:  # not twice: the gradient divided by the zero time between the two
         t = np.append(t, trajectory[-1, 0])
-    xy = np.column_stack([np.interp(t, trajectory[:, 0], trajectory[:, k]) for k in (1, 2)])
+    xyz = np.column_stack([np.interp(t, trajectory[:, 0], trajectory[:, k]) for k in (1, 2, 3)])
+    xy = xyz[:, :2]
     vel = np.gradient(xy, t, axis=0)
     rows = []
     for o in world.obstacles:
         if not o.is_moving:
             continue
-        centres = np.array([o.center_at(float(x))[:2] for x in t])
+        centres3 = np.array([o.center_at(float(x)) for x in t])
+        centres = centres3[:, :2]
         dist = np.hypot(*(xy - centres).T)
-        gap = dist - o.section_radius_bound() - VEHICLE_RADIUS_M
+        # [decision] a sphere's gap in 3-D (what the collision judge measures: a flight over it is no contact);
+        # any other mover's across, about the cylinder that holds it
+        gap = (np.linalg.norm(xyz - centres3, axis=1) - o.radius if o.shape == "sphere"
+               else dist - o.section_radius_bound()) - VEHICLE_RADIUS_M
         near = np.nonzero(dist <= SIGHT_M)[0]
         if not len(near):
             continue
