@@ -144,7 +144,7 @@ def register(sub) -> None:
     add_settings_args(p)  # scenarios, speed, perception, fleet --fleet-suite: as for `agpf sim`
     p.add_argument("--results", metavar="DIR", help="also write the result, its table and a stamp (commit, machine, "
                    "date) to DIR/<bench>.json, and DIR/README.md from every result there (make bench: docs/results)")
-    p.add_argument("--suite", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain"],
+    p.add_argument("--suite", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain", "corridors"],
                    default="wide",
                    help="scenarios: the widened random suite (default), issue 3's classic one, blocked (the known "
                         "route closed by unknown walls and fences, another open), movers (1-3 moving obstacles "
@@ -152,8 +152,9 @@ def register(sub) -> None:
                         "(beams, low walls, overhangs, canopies and movers off the scan plane; lidar.model=vlp16 "
                         "unless set), heights (3d's worlds with a ceiling and the goal on a pad 0.5-5 m high) or "
                         "terrain (a height field of hills and ridges, trees, boulders and masts on it, the goal on "
-                        "the ground; lidar.model=vlp16 unless set)")
-    p.add_argument("--kind", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain"],
+                        "the ground; lidar.model=vlp16 unless set), corridors (movers in a corridor too narrow to "
+                        "pass them beside: only over or under; lidar.model=vlp16 unless set)")
+    p.add_argument("--kind", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain", "corridors"],
                    help="scenarios: the same as --suite (--kind blocked)")
     p.add_argument("--no-baseline", action="store_true",
                    help="scenarios: fly AGPF alone, not the APF baseline too (half the time)")

@@ -302,21 +302,29 @@ class _LocalPlannerBase:
         return min(P.climb_mps, stop), min(P.sink_mps, stop)
 
     def _dodge_held(self, inputs: PlannerInputs, xy: np.ndarray) -> float | None:
-        """The height of the dodge under way while its mover (its last track, predicted on at its velocity) has
-        not passed: it still approaches, or it is within danger_m + dyn_margin_m across; None once it has (or
-        after twice dyn_horizon_s).
+        """The height of the dodge under way while its mover has not passed: its last track, predicted on at its
+        velocity, still approaches or is within danger_m + dyn_margin_m across, or that track's own position
+        (where it stopped, or left the band) is, or the vehicle flies towards it within twice that; None once it
+        has (or twice dyn_horizon_s after it was last seen).
 
         [decision] Above a sphere, the vehicle's band no longer holds it: its track ended there, the cycle
-        planned on the route's height again, and the vehicle sank back onto it (0.36 m in the corridor)."""
+        planned on the route's height again, and the vehicle sank back onto it (0.36 m in the corridor). A mover
+        that stops is static (no threat), predicted on it was gone, and the vehicle sank onto it (corridors suite,
+        seed 2: a stopped mover's points were kept out of the voxel map while it moved, and from above the
+        vehicle no longer saw it)."""
         if self._dodge is None:
             return None
         P = self.params
         track, t0, z = self._dodge
         age = inputs.t_s - t0
-        rho = xy - (np.asarray(track.position, dtype=float) + age * np.asarray(track.velocity, dtype=float))
-        v_rel = np.asarray(track.velocity, dtype=float) - np.asarray(inputs.velocity, dtype=float)[:2]
-        near = math.hypot(*rho) - track.radius_m < P.danger_m + P.dyn_margin_m
-        if age > 2.0 * P.dyn_horizon_s or not (near or float(rho @ v_rel) > 0.0):
+        position, velocity = np.asarray(track.position, dtype=float)[:2], np.asarray(track.velocity, dtype=float)[:2]
+        rho = xy - (position + age * velocity)
+        v_rel = velocity - np.asarray(inputs.velocity, dtype=float)[:2]
+        reach = track.radius_m + P.danger_m + P.dyn_margin_m
+        near = math.hypot(*rho) < reach or math.hypot(*(xy - position)) < reach
+        towards = math.hypot(*(xy - position)) < 2.0 * reach and \
+            float((position - xy) @ np.asarray(inputs.velocity, dtype=float)[:2]) > 0.0  # to where it was last seen
+        if age > 2.0 * P.dyn_horizon_s or not (near or towards or float(rho @ v_rel) > 0.0):
             self._dodge = None
             return None
         return z
@@ -331,13 +339,16 @@ class _LocalPlannerBase:
         lo, hi = track.z_range_m
         z, need, column = float(inputs.position[2]), P.danger_m + P.dyn_margin_m, self.vertical.column
         heights = []
+        # [decision] a dodge under way keeps its side: one that turned from over to under half-way up sank back
+        # through the mover's heights into it (corridors suite, seed 0)
+        side = None if self._dodge is None else self._dodge[2] > 0.5 * (lo + hi)
         up = column.clamp(xy, self._z_ref, hi + need)
-        if up > z + DODGE_MIN_M:
+        if up > z + DODGE_MIN_M and side in (None, True):
             heights.append(up)
         down = column.clamp(xy, self._z_ref, lo - need)
         if P.unseen_wait_s > 0.0 and down < z:
             down = column.seen_down_to(xy, min(z, self._z_ref), down)
-        if down < z - DODGE_MIN_M:
+        if down < z - DODGE_MIN_M and side in (None, False):
             heights.append(down)
         if not heights:
             return None
@@ -444,6 +455,10 @@ class LocalPlanner(_LocalPlannerBase):
         # reference's velocity turns with each new plan: the threat came and went cycle by cycle)
         measured = self._measured or inputs
         v_meas = np.asarray(measured.velocity, dtype=float)
+        if self._dodge is not None:  # the dodge's mover as last seen (its id among the tracks)
+            seen = next((tr for tr in inputs.tracks if tr.id == self._dodge[0].id), None)
+            if seen is not None:
+                self._dodge = (seen, inputs.t_s, self._dodge[2])
         threat, u_here = self.dynamic.threat(xy, v_meas, inputs.tracks)
         if threat is not None:
             forward = self.path.forward(xy, v_meas)

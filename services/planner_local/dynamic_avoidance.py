@@ -30,6 +30,7 @@ def _times(horizon_s: float) -> np.ndarray:
 
 
 Z_LAG_S = 0.3  # the height's response lags the setpoint's this much more than the plane's (1 / MPC_Z_P, eased)
+VZ_MIN_MPS = 0.3  # a mover's measured vertical velocity below this is none (the view's change, not its motion)
 
 
 @dataclass(frozen=True)
@@ -207,7 +208,9 @@ class DynamicAvoidance:
         t = _times(horizon_s)
         zv = climb.profile(t, P.plan_period_s + Z_LAG_S)  # (H, T)
         lo, hi = track.z_range_m
-        vz = track.vz_mps or 0.0
+        # [decision] a vertical velocity below VZ_MIN_MPS is taken as none: seen from a vehicle that climbs, the
+        # visible part of a level sphere moves up (its underside hidden), and that "rise" made over look unsafe
+        vz = track.vz_mps if track.vz_mps is not None and abs(track.vz_mps) >= VZ_MIN_MPS else 0.0
         lo_t, hi_t = lo + min(vz, 0.0) * t, hi + max(vz, 0.0) * t
         gv = np.maximum(np.maximum(lo_t[None, :] - zv, zv - hi_t[None, :]), 0.0)  # (H, T)
         gh = dist - r  # (K, T)

@@ -72,23 +72,6 @@ def world_points(cloud: dict, p: np.ndarray) -> np.ndarray:
         np.asarray(cloud["position"], dtype=float)
 
 
-def off_movers(points: np.ndarray, movers, sensor_z: float, exclusion_m: float) -> np.ndarray:
-    """Which of a cloud's points (world frame) are no moving track's: farther across than its radius +
-    exclusion_m, or outside the heights it was tracked at (its points' extent and exclusion_m; without one, the
-    band and APPROACH_M beyond it round the sensor's height).
-
-    [decision] A mover's points stay out of the voxel map, as a moving track's returns stay out of the plane's
-    observed map: mapped, the trail a sphere left down a corridor was an obstacle of the 3-D route, which sank
-    under it (the route's business is the static world; the local planner's is the mover)."""
-    keep = np.ones(len(points), dtype=bool)
-    for tr in movers:
-        across = np.hypot(*(points[:, :2] - np.asarray(tr.position, dtype=float)[:2]).T) <= tr.radius_m + exclusion_m
-        lo, hi = (tr.z_range_m if tr.z_range_m is not None else
-                  (sensor_z - FLIGHT_BAND_M - APPROACH_M, sensor_z + FLIGHT_BAND_M + APPROACH_M))
-        keep &= ~(across & (points[:, 2] >= lo - exclusion_m) & (points[:, 2] <= hi + exclusion_m))
-    return keep
-
-
 def sight_reason(lidar, params) -> str:
     """Why the envelope holds the speed in the open: the range the LiDAR surely sees (LidarParams.sight_m)."""
     if params.sight_m >= params.lidar_range_m - 1e-9:
@@ -214,7 +197,7 @@ class LocalNode:
         self.voxels = None  # a 3-D LiDAR's map (shared.voxels.VoxelMap), made at its first cloud
         self._clouds: deque = deque(maxlen=HISTORY)  # clouds no cycle has taken yet, by stamp
         self._voxels_full_at = 0.0
-        self._unmapped: list[tuple] = []  # (cloud, points, its movers) the cycles took, for map_voxels
+        self._unmapped: list[tuple[dict, np.ndarray]] = []  # clouds the cycles took, for map_voxels
 
     # inputs: each keeps its newest messages by stamp; each returns why it refused one (None: taken)
     def on_scan(self, msg: dict) -> str | None:
@@ -396,7 +379,6 @@ class LocalNode:
             taken.append((msg, np.asarray(msg["points"], dtype=float).reshape(-1, 3)))
         P = self.core.params
         band_movers = self.perceived.moving() if self.perceived is not None else ()
-        mapped = []
         for msg, p in taken:
             height = float(msg["position"][2])
             above_ground = p[:, 2] >= GROUND_M - height
@@ -412,13 +394,12 @@ class LocalNode:
                 around = p[(np.abs(p[:, 2]) <= FLIGHT_BAND_M + APPROACH_M) & above_ground]
                 self.band_heights.observe(stamp, band_movers, world_points(msg, around)[:, :2], around[:, 2],
                                           position[:2], float(position[2]))
-            mapped.append((msg, p, band_movers + tuple(annotated)))
             threats = {tr.id for tr in moving if not self.heights.clear_of_band(tr.id, P.dyn_horizon_s)}
             self._threats = tuple(dataclasses.replace(tr, id=f"off-band-{tr.id}") for tr in annotated
                                   if tr.id in threats)
             out.append((TRACKS, m.tracks_payload(stamp, 0, annotated, cloud_ref=ref(msg), threats=threats)))
         self._clouds_now = [msg for msg, _ in taken]
-        return mapped, out
+        return taken, out
 
     def _approach_layers(self, z: float):
         """The known map of the approach scan's heights (the band and APPROACH_M beyond it, above and below, round
@@ -458,11 +439,11 @@ class LocalNode:
             self.voxels = VoxelMap([lo[0], lo[1], 0.0], [hi[0] - lo[0], hi[1] - lo[1], top], cell, reach)
             self.voxels.mark_known(self.world.known_static)
         added, removed = [], []
-        for msg, p, movers in taken:
-            pts = world_points(msg, p)
-            if movers:
-                pts = pts[off_movers(pts, movers, float(msg["position"][2]), self.core.params.track_exclusion_m)]
-            a, r = self.voxels.integrate(msg["position"], pts, GROUND_M)
+        # [decision] a mover's points are mapped too: kept out while it moved, one that stopped in a corridor was
+        # never mapped (from above, the vehicle no longer saw it), and the vehicle sank onto it; its trail is
+        # cleared by the rays that pass through it later (and the 3-D route may go round it meanwhile)
+        for msg, p in taken:
+            a, r = self.voxels.integrate(msg["position"], world_points(msg, p), GROUND_M)
             added.append(a)
             removed.append(r)
         v = self.voxels

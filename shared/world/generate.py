@@ -913,6 +913,132 @@ def _terrain_obstacle(rng, kind: str, j: int, xy, route_z: float, world) -> list
              "height": _r2(top), "known": False}]
 
 
+CORRIDOR_KINDS = ("door", "overtake", "stop")
+CLIMB_MPS, CLIMB_ACCEL_MPS2 = 1.0, 1.0  # the generator's vertical escape: the climb rate, half the envelope's
+
+
+def _vertical_escape_exists(t, vehicle, mover, radius_m: float, known_at: int, z0: float, floor: float,
+                            top: float, dt: float) -> bool:
+    """Whether a point mass can keep a mover's radius + 0.35 m (in 3-D) by going over or under it: flying the route
+    as expected until REACT_S after the mover is known (index known_at), then braking to a stop at
+    ESCAPE_ACCEL_MPS2 (or flying on) while it climbs or sinks at CLIMB_ACCEL_MPS2 up to CLIMB_MPS, between floor
+    and top (the body's centre). `vehicle`: (T, 2) along the route at times t; `mover`: (T, 3)."""
+    k = min(known_at + int(round(REACT_S / dt)), len(t) - 1)
+    gap = np.linalg.norm(np.column_stack([vehicle, np.full(len(t), z0)]) - mover, axis=1)
+    if gap[:k + 1].min() < radius_m + 0.35:
+        return False  # it touches before the vehicle could act
+    v0 = (vehicle[min(k + 1, len(t) - 1)] - vehicle[k]) / dt
+    speed0 = float(np.hypot(*v0))
+    u = v0 / max(speed0, 1e-9)
+    tau = t[k:] - t[k]
+    for brake in (True, False):
+        stop = np.minimum(tau, speed0 / ESCAPE_ACCEL_MPS2)  # braking, then standing
+        run = speed0 * stop - 0.5 * ESCAPE_ACCEL_MPS2 * stop ** 2 if brake else speed0 * tau
+        xy = vehicle[k] + run[:, None] * u
+        for goal in (top, floor):
+            room = abs(goal - z0)
+            ramp = CLIMB_MPS / CLIMB_ACCEL_MPS2
+            along = np.where(tau < ramp, 0.5 * CLIMB_ACCEL_MPS2 * tau ** 2,
+                             0.5 * CLIMB_MPS * ramp + CLIMB_MPS * (tau - ramp))
+            z = z0 + math.copysign(1.0, goal - z0) * np.minimum(along, room)
+            if np.linalg.norm(np.column_stack([xy, z]) - mover[k:], axis=1).min() >= radius_m + 0.35:
+                return True
+    return False
+
+
+def corridor_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 3.0) -> dict:
+    """The corridors suite (`--suite corridors`): movers in a corridor too narrow to pass them beside, where the
+    only way out is over or under them (a 3-D LiDAR's and 3-D flight's test; with a planar one there is none).
+
+    - A straight corridor 12-20 m long between known walls that reach the ceiling, 1.5 m wide to 1.1 m more than
+      the mover's diameter (r 0.3-0.5 m: no way past it beside); the route at 1.5-2.5 m, the ceiling 2.2-3.2 m
+      above it, the floor at 0.5 m.
+    - 1 or 2 spheres in the flight band, each out of a side door from the space behind the wall, where
+      it waits unseen (the door 1.2 m wider than the sphere), of a kind named in its id (`d0-door`):
+      - `door`: out of a door ahead and head-on down the corridor, at 0.5-1.5 x cruise, when the vehicle is
+        3.5-6 m short of the door;
+      - `overtake`: out of a door behind the vehicle (2-4 m behind it) and after it at 1.3-2 x cruise, catching
+        it in the corridor;
+      - `stop`: out of a door ahead, it stops in the corridor 1-3 s before the vehicle arrives, and stays.
+    - A feasible escape, checked (`_vertical_escape_exists`): from REACT_S after the mover is known (in the
+      corridor and within 5 m, or moving there), a point mass braking at 1 m/s^2 (or flying on) and climbing or
+      sinking at 1 m/s^2 up to 1 m/s keeps 0.35 m from it in 3-D.
+    Deterministic in `seed`."""
+    rng = np.random.default_rng([seed, 29])
+    alt = float(round(rng.uniform(1.5, 2.5), 2))
+    ceiling = float(round(alt + rng.uniform(2.2, 3.2), 2))
+    length = float(round(rng.uniform(12.0, 20.0), 1))
+    x0, x1, yc = 3.0, 3.0 + length, 6.0
+    start, goal = [1.0, yc, alt], [x1 + 2.0, yc, alt]
+    doc = {"name": f"corridors{seed}", "bounds": {"min": [-2.0, 0.0], "max": [x1 + 5.0, 12.0]}, "altitude": alt,
+           "ceiling": ceiling, "start": start, "goal": goal}
+    route = np.array([start[:2], goal[:2]])
+    s = np.array([0.0, goal[0] - start[0]])
+    t, vehicle = _vehicle_on_route(route, s, cruise_mps, 6.0, 0.05)
+    n_movers = int(rng.integers(1, 3))
+    radius = float(round(rng.uniform(0.3, 0.5), 2))
+    width = float(round(rng.uniform(1.5, 2 * radius + 1.1), 2))
+    movers, doors, used = [], [], []
+    for j in range(n_movers):
+        kind = str(rng.choice(CORRIDOR_KINDS))
+        for _try in range(60):
+            side = float(rng.choice([-1.0, 1.0]))
+            room_y = yc + side * (width / 2 + 2.5)
+            z = float(round(alt + rng.uniform(-0.3, 0.3) * radius, 2))
+            if kind == "overtake":
+                door = float(rng.uniform(x0 + 1.5, x0 + 5.0))
+                speed = float(rng.uniform(1.3, 2.0)) * cruise_mps
+                behind = float(rng.uniform(2.0, 4.0))
+                enter_s = _arrival_s(door - start[0] + behind, cruise_mps)
+                end = [x1 + 4.0, yc]
+            else:
+                door = float(rng.uniform(x0 + 6.0, x1 - 1.5))
+                speed = float(rng.uniform(0.5, 1.5)) * cruise_mps
+                short = float(rng.uniform(3.5, 6.0)) if kind == "door" else 0.0
+                enter_s = (_arrival_s(door - start[0] - short, cruise_mps) if kind == "door" else
+                           _arrival_s(door - start[0], cruise_mps) - float(rng.uniform(1.0, 3.0)))
+                end = [-2.0, yc] if kind == "door" else [door, yc]
+            if any(abs(door - d) < 3.0 for d in used) or enter_s < 1.0:
+                continue
+            start_s = enter_s - abs(room_y - yc) / speed
+            if start_s < 0.5:
+                continue
+            waypoints = [[_r2(door), _r2(room_y)], [_r2(door), yc]] + ([[_r2(end[0]), yc]] if kind != "stop" else [])
+            motion = Motion(np.array([[*w, z] for w in waypoints]), speed, start_s)
+            mover = np.array([motion.offset_at(float(x))[0] for x in t])
+            inside = np.abs(mover[:, 1] - yc) <= width / 2
+            near = np.nonzero(inside & (np.hypot(*(vehicle - mover[:, :2]).T) <= LIDAR_RANGE_M))[0]
+            if kind == "overtake":  # it must catch the vehicle before the corridor's end
+                gap = np.hypot(*(vehicle - mover[:, :2]).T)
+                if not len(near) or gap[near[0]:].min() > radius + 0.3 or \
+                        vehicle[near[0] + int(np.argmin(gap[near[0]:])), 0] > x1 - 1.0:
+                    continue
+            if len(near) and not _vertical_escape_exists(t, vehicle, mover, radius, int(near[0]), alt,
+                                                         0.5, ceiling - 0.35, 0.05):
+                continue
+            movers.append({"id": f"d{j}-{kind}", "shape": "sphere", "radius": radius, "known": False,
+                           "center": [_r2(door), _r2(room_y), z],
+                           "motion": {"waypoints": waypoints, "speed": _r2(speed), "start_s": _r2(start_s),
+                                      "loop": False}})
+            doors.append(door)
+            used.append(door)
+            break
+    walls = []
+    for k, side in enumerate((-1.0, 1.0)):
+        y = yc + side * (width / 2 + 0.1)
+        cuts = sorted(d for d, m in zip(doors, movers) if (m["center"][1] - yc) * side > 0)
+        edges = [x0] + [v for d in cuts for v in (d - 0.6 - radius, d + 0.6 + radius)] + [x1]
+        for i in range(0, len(edges), 2):
+            a, b = edges[i], edges[i + 1]
+            if b - a > 0.05:
+                walls.append({"id": f"wall{k}_{i // 2}", "shape": "box", "center": [_r2((a + b) / 2), _r2(y), ceiling / 2],
+                              "size": [_r2(b - a), 0.2, ceiling]})
+    doc["obstacles"] = walls + movers
+    doc["description"] = (f"corridors scenario {seed}: {length:g} m long, {width:g} m wide, route at {alt:g} m, "
+                          f"ceiling {ceiling:g} m; movers {', '.join(m['id'] for m in movers) or 'none'}")
+    return doc
+
+
 SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc,
           "movers": movers_scenario_doc, "3d": volume_scenario_doc, "heights": heights_scenario_doc,
-          "terrain": terrain_scenario_doc}
+          "terrain": terrain_scenario_doc, "corridors": corridor_scenario_doc}

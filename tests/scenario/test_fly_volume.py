@@ -136,7 +136,7 @@ def test_sinking_only_through_seen_space_keeps_terrain_seed_67_off_the_canopy_it
 CORRIDOR = Path(__file__).parents[1] / "data" / "corridor.json"
 
 
-def test_over_a_mover_in_a_corridor_too_narrow_to_pass_it_beside():
+def test_over_a_mover_overtaking_in_a_corridor_too_narrow_to_pass_it_beside():
     world = load_world(str(CORRIDOR))
     run = run_sim(world, None, parse_tree(["lidar.model=vlp16"]))
     res = run.result
@@ -149,8 +149,8 @@ def test_over_a_mover_in_a_corridor_too_narrow_to_pass_it_beside():
 
 
 @pytest.mark.slow
-def test_in_the_corridor_the_plane_has_no_way_out():
-    """The same flight with the vertical dodge off: fleeing back along the corridor, the sphere catches it."""
-    world = load_world(str(CORRIDOR))
-    res = run_sim(world, None, parse_tree(["lidar.model=vlp16", "local.dodge_vertical=false"])).result
+@pytest.mark.parametrize("settings", [["lidar.model=vlp16", "local.dodge_vertical=false"], ["lidar.model=planar"]])
+def test_in_the_corridor_the_plane_has_no_way_out(settings):
+    """The same flight with the dodge off, or with the planar LiDAR (no heights): the sphere catches it."""
+    res = run_sim(load_world(str(CORRIDOR)), None, parse_tree(settings)).result
     assert res["collided"]

@@ -65,14 +65,3 @@ def test_a_level_mover_seen_from_a_climbing_vehicle_has_no_vertical_velocity_of_
     lo, hi = heights.annotate(tr).z_range_m
     assert 2.55 < lo < 2.65 and 3.35 < hi < 3.45 and abs(heights.annotate(tr).vz_mps) < 0.02
 
-
-def test_a_movers_points_stay_out_of_the_voxel_map_and_the_wall_behind_it_does_not():
-    from services.planner_local.node import off_movers
-
-    sphere = Track("m", np.array([5.0, 0.0]), np.array([-1.5, 0.0]), 0.4, z_range_m=(1.5, 2.5))
-    on_it = np.array([[4.6, 0.0, 2.0], [5.0, 0.3, 2.4], [5.0, 0.0, 1.6]])
-    beside = np.array([[5.0, 1.5, 2.0], [5.0, 0.0, 3.5], [5.0, 0.0, 0.2]])  # a wall across, a deck above, the ground
-    keep = off_movers(np.vstack([on_it, beside]), [sphere], 2.0, 0.3)
-    assert keep.tolist() == [False] * 3 + [True] * 3
-    band_track = Track("b", np.array([5.0, 0.0]), np.array([-1.5, 0.0]), 0.4)  # no heights: the band and 1.5 m beyond
-    assert off_movers(np.array([[5.0, 0.0, 3.5], [5.0, 0.0, 4.5]]), [band_track], 2.0, 0.3).tolist() == [False, True]

@@ -56,3 +56,32 @@ def test_the_terrain_suite_stands_its_obstacles_on_the_ground_with_a_way_over():
                                                                        goal).success
         assert np.isclose(goal[2], world.terrain.height_at(*world.goal[:2]) + world.min_agl_m) \
             or goal[2] == world.altitude_m  # on the ground: flown to at the floor there (or the altitude)
+
+
+def test_the_corridors_suite_leaves_no_way_past_a_mover_beside_but_one_over_or_under():
+    import numpy as np
+
+    from shared.world import generate as g
+    from shared.world.model import parse_world
+
+    assert g.corridor_scenario_doc(5) == g.corridor_scenario_doc(5)
+    kinds = set()
+    for seed in range(12):
+        doc = g.corridor_scenario_doc(seed)
+        world = parse_world(doc)
+        movers = [o for o in world.obstacles if o.is_moving]
+        assert movers and world.ceiling_m is not None
+        walls = [o for o in world.obstacles if not o.is_moving]
+        ys = sorted({round(float(o.center[1]), 2) for o in walls})
+        width = ys[-1] - ys[0] - 0.2  # between the walls' inner faces
+        for m in movers:
+            kinds.add(m.id.split("-")[1])
+            assert width / 2 - 0.3 < m.radius + 0.3  # beside it, the body cannot pass
+            assert m.center_at(1e3)[2] == m.center[2]  # level: in the flight band
+    assert kinds == set(g.CORRIDOR_KINDS)
+    # the vertical escape check: a sphere head-on at the vehicle's height, a ceiling just over it, none
+    t = np.arange(0.0, 10.0, 0.05)
+    vehicle = np.column_stack([t, np.zeros_like(t)])
+    mover = np.column_stack([12.0 - t, np.zeros_like(t), np.full_like(t, 2.0)])
+    assert g._vertical_escape_exists(t, vehicle, mover, 0.4, 60, 2.0, 0.5, 4.0, 0.05)
+    assert not g._vertical_escape_exists(t, vehicle, mover, 0.4, 60, 2.0, 1.9, 2.3, 0.05)
