@@ -136,7 +136,12 @@ class _LocalPlannerBase:
             return self._z_ref
         xy = np.asarray(inputs.position, dtype=float)[:2]
         z_dodge = d.z_target if d.z_target is not None else self._dodge_held(inputs, xy)
-        self._dodge_z = z_dodge
+        route_z = self.profile.ahead(self.path.progress, 0.0)
+        # [decision] after a dodge, until the vehicle is back within the band of its route's height, what the
+        # route passes over or under is judged at the vehicle's height too: sinking back from 5 m, a vehicle flew
+        # into an overhang the route passes under (heights suite, seed 47)
+        returning = self._dodge_z is not None and abs(float(inputs.position[2]) - route_z) > FLIGHT_BAND_M
+        self._dodge_z = z_dodge if z_dodge is not None else (float(inputs.position[2]) if returning else None)
         if z_dodge is not None:  # over or under a mover (dynamic_avoidance.Climb), within the column
             self._kept_z = None
             return self.vertical.column.clamp(xy, self._z_ref, z_dodge)
@@ -303,7 +308,7 @@ class _LocalPlannerBase:
 
     def _dodge_held(self, inputs: PlannerInputs, xy: np.ndarray) -> float | None:
         """The height of the dodge under way while its mover has not passed: its last track, predicted on at its
-        velocity, still approaches or is within danger_m + dyn_margin_m across, or that track's own position
+        velocity, still comes (closing to within radius + danger_m + dyn_margin_m) or is within that across, or that track's own position
         (where it stopped, or left the band) is, or the vehicle flies towards it within twice that; None once it
         has (or twice dyn_horizon_s after it was last seen).
 
@@ -324,7 +329,11 @@ class _LocalPlannerBase:
         near = math.hypot(*rho) < reach or math.hypot(*(xy - position)) < reach
         towards = math.hypot(*(xy - position)) < 2.0 * reach and \
             float((position - xy) @ np.asarray(inputs.velocity, dtype=float)[:2]) > 0.0  # to where it was last seen
-        if age > 2.0 * P.dyn_horizon_s or not (near or towards or float(rho @ v_rel) > 0.0):
+        # still coming: closing, and its closest approach (constant velocities) within reach
+        vn2 = float(v_rel @ v_rel)
+        t_cpa = max(float(rho @ v_rel) / vn2, 0.0) if vn2 > 1e-9 else 0.0
+        coming = float(rho @ v_rel) > 0.0 and math.hypot(*(rho - v_rel * t_cpa)) < reach
+        if age > 2.0 * P.dyn_horizon_s or not (near or towards or coming):
             self._dodge = None
             return None
         return z
