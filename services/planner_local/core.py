@@ -308,7 +308,7 @@ class _LocalPlannerBase:
 
     def _dodge_held(self, inputs: PlannerInputs, xy: np.ndarray) -> float | None:
         """The height of the dodge under way while its mover has not passed: its last track, predicted on at its
-        velocity, still comes (closing to within radius + danger_m + dyn_margin_m) or is within that across, or that track's own position
+        velocity, still comes (closing, within R_L) or is within radius + danger_m + dyn_margin_m across, or that track's own position
         (where it stopped, or left the band) is, or the vehicle flies towards it within twice that; None once it
         has (or twice dyn_horizon_s after it was last seen).
 
@@ -329,10 +329,8 @@ class _LocalPlannerBase:
         near = math.hypot(*rho) < reach or math.hypot(*(xy - position)) < reach
         towards = math.hypot(*(xy - position)) < 2.0 * reach and \
             float((position - xy) @ np.asarray(inputs.velocity, dtype=float)[:2]) > 0.0  # to where it was last seen
-        # still coming: closing, and its closest approach (constant velocities) within reach
-        vn2 = float(v_rel @ v_rel)
-        t_cpa = max(float(rho @ v_rel) / vn2, 0.0) if vn2 > 1e-9 else 0.0
-        coming = float(rho @ v_rel) > 0.0 and math.hypot(*(rho - v_rel * t_cpa)) < reach
+        # still coming: closing, within the LiDAR's range (a dropper 7 m off kept a vehicle 3 m above its route)
+        coming = float(rho @ v_rel) > 0.0 and math.hypot(*rho) < P.lidar_range_m
         if age > 2.0 * P.dyn_horizon_s or not (near or towards or coming):
             self._dodge = None
             return None
