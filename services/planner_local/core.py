@@ -136,11 +136,11 @@ class _LocalPlannerBase:
             return self._z_ref
         xy = np.asarray(inputs.position, dtype=float)[:2]
         z_dodge = d.z_target if d.z_target is not None else self._dodge_held(inputs, xy)
-        route_z = self.profile.ahead(self.path.progress, 0.0)
         # [decision] after a dodge, until the vehicle is back within the band of its route's height, what the
         # route passes over or under is judged at the vehicle's height too: sinking back from 5 m, a vehicle flew
         # into an overhang the route passes under (heights suite, seed 47)
-        returning = self._dodge_z is not None and abs(float(inputs.position[2]) - route_z) > FLIGHT_BAND_M
+        returning = self._dodge_z is not None and \
+            abs(float(inputs.position[2]) - self.profile.ahead(self.path.progress, 0.0)) > FLIGHT_BAND_M
         self._dodge_z = z_dodge if z_dodge is not None else (float(inputs.position[2]) if returning else None)
         if z_dodge is not None:  # over or under a mover (dynamic_avoidance.Climb), within the column
             self._kept_z = None
@@ -323,12 +323,13 @@ class _LocalPlannerBase:
         track, t0, z = self._dodge
         age = inputs.t_s - t0
         position, velocity = np.asarray(track.position, dtype=float)[:2], np.asarray(track.velocity, dtype=float)[:2]
+        v_own = np.asarray(inputs.velocity, dtype=float)[:2]
         rho = xy - (position + age * velocity)
-        v_rel = velocity - np.asarray(inputs.velocity, dtype=float)[:2]
+        v_rel = velocity - v_own
         reach = track.radius_m + P.danger_m + P.dyn_margin_m
         near = math.hypot(*rho) < reach or math.hypot(*(xy - position)) < reach
-        towards = math.hypot(*(xy - position)) < 2.0 * reach and \
-            float((position - xy) @ np.asarray(inputs.velocity, dtype=float)[:2]) > 0.0  # to where it was last seen
+        towards = math.hypot(*(xy - position)) < 2.0 * reach and float((position - xy) @ v_own) > 0.0  # to where it
+        # was last seen
         # still coming: closing, within the LiDAR's range (a dropper 7 m off kept a vehicle 3 m above its route)
         coming = float(rho @ v_rel) > 0.0 and math.hypot(*rho) < P.lidar_range_m
         if age > 2.0 * P.dyn_horizon_s or not (near or towards or coming):

@@ -115,31 +115,29 @@ class DynamicAvoidance:
         # [decision] in 3-D, judged over twice the horizon: fleeing along the line of a faster mover looked safe
         # for 3 s and was caught after them (the corridor), where passing over it stays clear
         horizon = 2.0 * P.dyn_horizon_s if vertical else P.dyn_horizon_s
-        level_unsafe: list = []
+        level_unsafe: list = []  # ((target, None), miss) of the step within c, then of the last step
         dodges_unsafe: list = []
         for limit in (P.c_deg, 90.0, None):
             targets, dist = self._arc(xy, v, track, grid, forward, limit, horizon)
             safe, unsafe = self._split(targets, dist.min(axis=1), self.safe_m(track))
             if limit == P.c_deg or limit is None:
-                level_unsafe = [(t, None) for t in unsafe]
+                level_unsafe = [((t, None), miss) for t, miss in unsafe]
+            level_safe = [(t, None) for t in safe]
+            dodging = vertical and climb.dodging
+            if level_safe and not dodging:
+                return level_safe + [item for item, _ in level_unsafe]
             dodges_safe: list = []
             if vertical and len(targets):
                 dodges_safe, dodges_unsafe = self._dodges(xy, v, targets, dist, track, climb, horizon)
             # [decision] a dodge under way goes on before the route's height is tried again: the two took turns
             # cycle by cycle, and the vehicle neither climbed nor fled
-            level_safe = [(t, None) for t in safe]
-            first, then = (dodges_safe, level_safe) if vertical and climb.dodging else (level_safe, dodges_safe)
-            if first or then:
-                return (first or then) + level_unsafe
+            if dodges_safe or level_safe:
+                return (dodges_safe or level_safe) + [item for item, _ in level_unsafe]
         # [decision] no heading is safe: the one that misses it most, wherever it points (back the way it came
         # among them). Within c only, a mover that starts across the route close ahead left the vehicle turning
         # along the mover's line (waitstart with a 1.3 s lead)
-        if not dodges_unsafe:
-            return level_unsafe
-        pool = [(float(self._distances(xy, t[None, :], track, v, horizon).min()), t, None) for t, _ in level_unsafe]
-        pool += [(miss, t, z) for (t, z), miss in dodges_unsafe]
-        pool.sort(key=lambda item: -item[0])
-        return [(t, z) for _, t, z in pool[:6]]
+        pool = sorted(level_unsafe + dodges_unsafe, key=lambda pair: -pair[1]) if dodges_unsafe else level_unsafe
+        return [item for item, _ in pool[:6]]
 
     def arc_targets(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray,
                     limit_deg: float | None) -> tuple[list, list]:
@@ -149,7 +147,8 @@ class DynamicAvoidance:
         Returns (safe, unsafe): safe ones in U_DO order, unsafe ones by decreasing predicted miss.
         """
         targets, dist = self._arc(xy, v, track, grid, forward, limit_deg)
-        return self._split(targets, dist.min(axis=1), self.safe_m(track))
+        safe, unsafe = self._split(targets, dist.min(axis=1), self.safe_m(track))
+        return safe, [t for t, _ in unsafe]
 
     def safe_m(self, track: Track) -> float:
         """The predicted miss (centre to centre) that makes a heading safe."""
@@ -158,10 +157,12 @@ class DynamicAvoidance:
     @staticmethod
     def _split(targets: np.ndarray, miss: np.ndarray, safe_m: float) -> tuple[list, list]:
         """[decision] the paper's order (least U_DO first) among the headings whose straight flight keeps
-        safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss."""
+        safe_m from the obstacle's constant-velocity prediction; then the others by predicted miss.
+
+        Returns (safe targets, [(target, miss)] unsafe)."""
         safe = list(targets[miss >= safe_m][:6])
         by_miss = np.argsort(-miss, kind="stable")
-        unsafe = [targets[k] for k in by_miss if miss[k] < safe_m][:6]
+        unsafe = [(targets[k], float(miss[k])) for k in by_miss if miss[k] < safe_m][:6]
         return safe, unsafe
 
     def _arc(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray,
@@ -222,7 +223,7 @@ class DynamicAvoidance:
                           vz - climb.vz_mps])
         heights = np.asarray(climb.heights, dtype=float)
         pts = np.column_stack([np.tile(targets, (len(heights), 1)), np.repeat(heights, len(targets))])
-        u = self.params.K_DO * field_of(pts - centre, v_rel, self.params.d_DO).reshape(len(heights), len(targets))
+        u = P.K_DO * field_of(pts - centre, v_rel, P.d_DO).reshape(len(heights), len(targets))
         safe_m = self.safe_m(track)
         order = np.argsort(u, axis=None, kind="stable")  # (h, k) flattened, least U_DO first
         items = [((targets[k], float(heights[h])), float(miss[h, k])) for h, k in zip(*np.unravel_index(order, u.shape))]

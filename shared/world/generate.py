@@ -931,16 +931,14 @@ def _vertical_escape_exists(t, vehicle, mover, radius_m: float, known_at: int, z
     speed0 = float(np.hypot(*v0))
     u = v0 / max(speed0, 1e-9)
     tau = t[k:] - t[k]
+    ramp = CLIMB_MPS / CLIMB_ACCEL_MPS2
+    along = np.where(tau < ramp, 0.5 * CLIMB_ACCEL_MPS2 * tau ** 2, 0.5 * CLIMB_MPS * ramp + CLIMB_MPS * (tau - ramp))
     for brake in (True, False):
         stop = np.minimum(tau, speed0 / ESCAPE_ACCEL_MPS2)  # braking, then standing
         run = speed0 * stop - 0.5 * ESCAPE_ACCEL_MPS2 * stop ** 2 if brake else speed0 * tau
         xy = vehicle[k] + run[:, None] * u
         for goal in (top, floor):
-            room = abs(goal - z0)
-            ramp = CLIMB_MPS / CLIMB_ACCEL_MPS2
-            along = np.where(tau < ramp, 0.5 * CLIMB_ACCEL_MPS2 * tau ** 2,
-                             0.5 * CLIMB_MPS * ramp + CLIMB_MPS * (tau - ramp))
-            z = z0 + math.copysign(1.0, goal - z0) * np.minimum(along, room)
+            z = z0 + math.copysign(1.0, goal - z0) * np.minimum(along, abs(goal - z0))
             if np.linalg.norm(np.column_stack([xy, z]) - mover[k:], axis=1).min() >= radius_m + 0.35:
                 return True
     return False
@@ -978,7 +976,7 @@ def corridor_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float 
     n_movers = int(rng.integers(1, 3))
     radius = float(round(rng.uniform(0.3, 0.5), 2))
     width = float(round(rng.uniform(1.5, 2 * radius + 1.1), 2))
-    movers, doors, used = [], [], []
+    movers, doors = [], []
     for j in range(n_movers):
         kind = str(rng.choice(CORRIDOR_KINDS))
         for _try in range(60):
@@ -998,7 +996,7 @@ def corridor_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float 
                 enter_s = (_arrival_s(door - start[0] - short, cruise_mps) if kind == "door" else
                            _arrival_s(door - start[0], cruise_mps) - float(rng.uniform(1.0, 3.0)))
                 end = [-2.0, yc] if kind == "door" else [door, yc]
-            if any(abs(door - d) < 3.0 for d in used) or enter_s < 1.0:
+            if any(abs(door - d) < 3.0 for d in doors) or enter_s < 1.0:
                 continue
             start_s = enter_s - abs(room_y - yc) / speed
             if start_s < 0.5:
@@ -1021,7 +1019,6 @@ def corridor_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float 
                            "motion": {"waypoints": waypoints, "speed": _r2(speed), "start_s": _r2(start_s),
                                       "loop": False}})
             doors.append(door)
-            used.append(door)
             break
     walls = []
     for k, side in enumerate((-1.0, 1.0)):
