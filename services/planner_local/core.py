@@ -82,6 +82,7 @@ class _LocalPlannerBase:
         self._kept_z: float | None = None  # the height it is kept at above its target so (the last cycle's)
         self._dodge_z: float | None = None  # the height a dodge of a mover flies to (the last cycle's; None: none)
         self._dodge: tuple | None = None  # (track, t, height) of the dodge under way, until the mover has passed
+        self._threat = None  # the track this cycle's Scenario 3 avoids (None: none)
         self.fence: FenceLayers | None = None  # the autopilot's geofence, a boundary like the world's bounds
 
     @property
@@ -256,7 +257,11 @@ class _LocalPlannerBase:
             rest = np.vstack([xy, last.local_path[k + 1:]])
             kept_limits: list = []
             kept = self._profile(rest, d, speed, inputs, kept_limits)
-            if kept and self._start_limit(kept, sent) > start + 1e-6:
+            # [decision] never the last path into a mover's way: kept while it braked for the conflict, the
+            # vehicle slowed in front of a head-on sphere, and it hit (movers seed 7 at 3 m/s)
+            threat = self._threat if d.mode == Mode.AVOID_DYNAMIC else None
+            if kept and self._start_limit(kept, sent) > start + 1e-6 and \
+                    (threat is None or self.dynamic.path_miss(rest, speed, threat) >= self.dynamic.safe_m(threat)):
                 d = Decision(Mode(last.mode), rest, Scenario(last.scenario), Case(last.case), last.local_target,
                              last.local_astar, "kept: the new path turns tighter than the vehicle can at its speed",
                              z_target=d.z_target)
@@ -468,6 +473,7 @@ class LocalPlanner(_LocalPlannerBase):
             if seen is not None:
                 self._dodge = (seen, inputs.t_s, self._dodge[2])
         threat, u_here = self.dynamic.threat(xy, v_meas, inputs.tracks)
+        self._threat = threat
         if threat is not None:
             forward = self.path.forward(xy, v_meas)
             climb = self._climb(inputs, xy, threat)

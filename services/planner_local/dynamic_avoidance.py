@@ -231,6 +231,21 @@ class DynamicAvoidance:
         unsafe = sorted(((item, m) for item, m in items if m < safe_m), key=lambda pair: -pair[1])
         return safe[:6], unsafe[:6]
 
+    def path_miss(self, path: np.ndarray, speed_mps: float, track: Track) -> float:
+        """The predicted miss (centre to centre, less the track's uncertainty) flying `path` on at speed_mps, then
+        standing at its end, while the track keeps its velocity, over dyn_horizon_s."""
+        P = self.params
+        t = _times(P.dyn_horizon_s)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+        along = np.minimum(t * max(speed_mps, 0.0), s[-1])
+        own = np.column_stack([np.interp(along, s, path[:, 0]), np.interp(along, s, path[:, 1])])
+        theirs = np.asarray(track.position, dtype=float)[:2] + t[:, None] * np.asarray(track.velocity, dtype=float)[:2]
+        dist = np.hypot(*(own - theirs).T)
+        sigma = track.std()
+        if sigma is not None:
+            dist -= sigma[0] + sigma[1] * t
+        return float(dist.min())
+
     def predicted_miss(self, xy, target, track: Track, v=None) -> float:
         """Closest distance (m) to the track's centre within dyn_horizon_s when turning towards `target` from
         velocity v within the vehicle's acceleration, while the obstacle keeps its velocity, less the track's

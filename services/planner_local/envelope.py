@@ -161,9 +161,21 @@ class SpeedEnvelope:
             ab = b - a
             u = np.clip(np.einsum("ij,ij->i", pts - a, ab) / max(float(ab[0] @ ab[0]), 1e-12), 0.0, 1.0)
             d = np.hypot(*(pts - a - u[:, None] * ab).T)
-            hit = np.nonzero(d < tr.radius_m + P.danger_m)[0]
-            if len(hit) and hit[0] == 0:
-                continue  # it may reach the vehicle where it is: stopping is no escape, the avoidance is
+            reach = tr.radius_m + P.danger_m
+            hit = np.nonzero(d < reach)[0]
+            if len(hit) and (hit[0] == 0 or _passes(pts[0], tr.position, vo, P.dyn_horizon_s, reach)):
+                # it may reach the vehicle where it is, now or within dyn_horizon_s: stopping is no escape, the
+                # avoidance is. [decision] Braking for the conflict ahead of a sphere overtaking from behind, the
+                # vehicle slowed in its way, and it hit (movers seed 35 at 3 m/s)
+                continue
             if len(hit) and (first is None or hit[0] < first):
                 first = int(hit[0])
         return first
+
+
+def _passes(p, position, velocity, horizon_s: float, reach_m: float) -> bool:
+    """Whether a mover at `position` flying at `velocity` comes within reach_m of the point p within horizon_s."""
+    a = np.asarray(position, dtype=float)[:2]
+    ab = horizon_s * np.asarray(velocity, dtype=float)[:2]
+    u = min(max(float((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0), 1.0)
+    return float(np.hypot(*(p - a - u * ab))) < reach_m

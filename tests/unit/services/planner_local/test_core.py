@@ -184,16 +184,19 @@ def test_a_vehicle_deep_in_a_danger_zone_finds_the_way_out_and_never_further_in(
     assert np.hypot(*(wps[-1] - target)) < 1e-9
 
 
+def _planner_at_3_mps(doc):
+    world = parse_world(doc)
+    known = KnownMap.build(world)
+    return world, LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m,
+                               parse_tree(["local.cruise_mps=3"]).local_params())
+
+
 def test_a_new_path_setting_off_across_the_vehicles_way_at_speed_waits_until_it_can_be_flown():
     """At 2.5 m/s east, a new route north is not taken at once (a 90 deg turn at 2.5 m/s swings the vehicle ~4 m
     wide at lateral_acc_mps2): the planner keeps the rest of the last path, which slows to its end, and turns onto
     the new route once the vehicle is slow enough to. The vehicle here flies its setpoints exactly."""
-    doc = {"name": "t", "bounds": {"min": [-1, -11], "max": [21, 11]}, "altitude": 3, "start": [0, 0, 3],
-           "goal": [20, 0, 3], "obstacles": []}
-    world = parse_world(doc)
-    known = KnownMap.build(world)
-    lp = LocalPlanner(known.grid, world.bounds_min, world.bounds_max, world.altitude_m,
-                      parse_tree(["local.cruise_mps=3"]).local_params())
+    world, lp = _planner_at_3_mps({"name": "t", "bounds": {"min": [-1, -11], "max": [21, 11]}, "altitude": 3,
+                                   "start": [0, 0, 3], "goal": [20, 0, 3], "obstacles": []})
     lp.set_global_path(np.array([[x, 0.0] for x in np.arange(0.0, 20.5, 0.5)]))
     t, xy, v = 0.0, np.array([5.0, 0.0]), np.array([2.5, 0.0])
     plan_ = lp.step(_inputs(world, t, xy, v))
@@ -211,3 +214,25 @@ def test_a_new_path_setting_off_across_the_vehicles_way_at_speed_waits_until_it_
     assert plan_.local_path[-1][1] > 1.0  # ... then the new route north is taken
     speed = float(np.hypot(*v))
     assert speed <= math.sqrt(lp.params.lateral_acc_mps2 * 1.0) + 0.1  # slow enough to turn 90 deg within ~1 m
+
+
+def test_a_path_into_a_movers_way_is_not_kept_over_its_avoidance():
+    """At 2.5 m/s east, a sphere comes head-on along the route. The avoidance's path sets off across the vehicle's
+    way, sharper than it can turn at its speed, but the rest of the last path leads into the sphere: it is not
+    kept, the avoidance is flown (kept, it braked in front of a head-on sphere: movers seed 7 at 3 m/s)."""
+    doc = {"name": "t", "bounds": {"min": [-1, -11], "max": [31, 11]}, "altitude": 3, "start": [0, 0, 3],
+           "goal": [30, 0, 3], "obstacles": [
+               {"id": "d0", "shape": "sphere", "radius": 0.3, "center": [11.0, 0.0, 3.0], "known": False,
+                "motion": {"waypoints": [[11.0, 0.0], [-10.0, 0.0]], "speed": 2.0, "start_s": 0.0}}]}
+    world, lp = _planner_at_3_mps(doc)
+    lp.set_global_path(np.array([[x, 0.0] for x in np.arange(0.0, 30.5, 0.5)]))
+    t, xy, v = 0.0, np.array([4.0, 0.0]), np.array([2.5, 0.0])
+    modes = []
+    for _ in range(8):
+        plan_ = lp.step(_inputs(world, t, xy, v))
+        modes.append((plan_.mode, plan_.reason))
+        sp = plan_.setpoint_at(t + 0.1)
+        t, xy, v = t + 0.1, sp.position[:2], sp.velocity[:2]
+    dodging = [reason for mode, reason in modes if mode == "AVOID_DYNAMIC"]
+    assert dodging, modes  # the sphere is avoided ...
+    assert not any(reason.startswith("kept") for _, reason in modes), modes  # ... not flown into on the old path

@@ -127,6 +127,23 @@ def test_a_moving_obstacle_crossing_ahead_ends_the_free_distance_where_it_will_b
     assert clear.free_m == pytest.approx(s[-1])
 
 
+def test_a_mover_overtaking_from_behind_sets_no_stop_in_its_way():
+    """Braking short of a conflict ahead is an escape only from a mover that will not reach where the vehicle
+    stands: one overtaking along the path from behind would run into the slowed vehicle (movers seed 35 at
+    3 m/s), so it bounds no speed here (Scenario 3 avoids it)."""
+    P, env = _envelope(OPEN)
+    path = np.column_stack([np.linspace(0, 4, 81), np.full(81, 2.0)])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    # a sphere 5 m behind, 0.3 m to the side, at 5 m/s (the vehicle's 3 m/s x 1.7): it catches up on the path
+    behind = Track("d", np.array([-5.0, 1.7]), np.array([5.0, 0.0]), 0.3)
+    fine = env.limit(path, s, np.zeros((0, 2)), np.array([0.0, 2.0]), (behind,), 0.0)
+    assert fine.limited_by != "moving obstacle" and fine.free_m == pytest.approx(s[-1])
+    # the same sphere crossing ahead from the side, which will not reach the vehicle's place, still bounds it
+    across = Track("d", np.array([2.0, 0.5]), np.array([0.0, 1.0]), 0.3)
+    assert env.limit(path, s, np.zeros((0, 2)), np.array([0.0, 2.0]), (across,), 0.0).limited_by == \
+        "moving obstacle"
+
+
 def test_the_planner_at_cruise_10_never_commands_more_than_it_can_stop_within():
     """A cycle of the planner itself, at a wish of 10 m/s in the open: the setpoint speed stays within the
     envelope and the vehicle-side guard's limit."""
