@@ -1,13 +1,18 @@
 """Moving obstacles the paper does not fly: one overtaking from behind, one that waits beside the route and then
 starts across it (the built-in worlds `overtake` and `waitstart`), and the movers suite's generator."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from agpf.bench.encounters import encounters, sector
 from agpf.mission.simulate import run_sim
+from services.settings import parse_tree
 from shared.world import generate as g
 from shared.world.model import load_world, parse_world
+
+DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 @pytest.mark.parametrize("name", ["overtake", "waitstart"])
@@ -20,6 +25,17 @@ def test_the_vehicle_gets_out_of_a_movers_way(name):
     (e,) = encounters(world, run.trajectory, 1.0)
     assert sector(e["bearing_deg"]) == {"overtake": "behind", "waitstart": "beside"}[name]
     assert not e["touched"]
+
+
+@pytest.mark.parametrize("name", ["movers35_3mps", "movers7_3mps"])
+def test_at_3_mps_the_vehicle_neither_brakes_nor_stays_in_a_movers_way(name):
+    """Two worlds of the movers suite at cruise 3 m/s (tests/data): in seed 35 a sphere overtakes at 4.4 m/s from
+    behind, and the envelope had braked the vehicle for its conflict ahead; in seed 7 a sphere comes head-on at
+    0.55 x, and the last path had been kept into its way while the avoidance's turn was too tight. Both hit."""
+    world = load_world(str(DATA / f"{name}.json"))
+    res = run_sim(world, "agpf", parse_tree(["local.cruise_mps=3"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert res["min_dynamic_distance_m"] > res["collision_threshold_m"]
 
 
 def test_the_movers_suite_has_every_kind_and_each_mover_a_way_out():
