@@ -246,16 +246,6 @@ class DynamicAvoidance:
             dist -= sigma[0] + sigma[1] * t
         return float(dist.min())
 
-    def predicted_miss(self, xy, target, track: Track, v=None) -> float:
-        """Closest distance (m) to the track's centre within dyn_horizon_s when turning towards `target` from
-        velocity v within the vehicle's acceleration, while the obstacle keeps its velocity, less the track's
-        uncertainty at that moment."""
-        return float(self.predicted_misses(xy, np.asarray(target, dtype=float)[None, :], track, v)[0])
-
-    def predicted_misses(self, xy, targets: np.ndarray, track: Track, v=None) -> np.ndarray:
-        """predicted_miss for each of (K, 2) targets."""
-        return self._distances(xy, targets, track, v).min(axis=1)
-
     def _distances(self, xy, targets: np.ndarray, track: Track, v=None, horizon_s: float | None = None) -> np.ndarray:
         """(K, T) the horizontal distance to the track's centre every 0.1 s of the horizon (dyn_horizon_s by
         default) flying to each of (K, 2) targets, less the track's uncertainty then (grown up to dyn_horizon_s).
