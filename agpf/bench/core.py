@@ -188,13 +188,13 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     from agpf.bench.encounters import encounters, summary as encounter_summary
     from agpf.mission.simulate import run_sim
     from services.settings import parse_tree
-    from shared.world.generate import SUITES, hindsight_route_m
+    from shared.world.generate import SUITES, TIMED_SUITES, VOLUME_SUITES, hindsight_route_m
     from shared.world.model import parse_world
 
     from agpf.mission.simulate import warm_up as warm_up_loop
     from shared.world.sight import out_of_view
 
-    if suite in ("3d", "heights", "terrain", "corridors") and not any(item.split("=")[0].strip() == "lidar.model"
+    if suite in VOLUME_SUITES and not any(item.split("=")[0].strip() == "lidar.model"
                                               for item in settings_list or []):
         settings_list = [*(settings_list or []), "lidar.model=vlp16"]  # a 3-D world wants a 3-D LiDAR
     settings = parse_tree(settings_list)
@@ -205,7 +205,7 @@ def bench_scenarios(n: int, seed: int, settings_list: list[str] | None = None, s
     started = said = time.monotonic()
     for i in range(n):
         # the movers are timed to meet the vehicle at its cruise
-        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in ("movers", "3d", "heights", "terrain", "corridors") \
+        doc = SUITES[suite](seed + i, cruise_mps=cruise) if suite in TIMED_SUITES \
             else SUITES[suite](seed + i)
         world = parse_world(doc)
         hindsight = hindsight_route_m(doc, volume.flies_volume(world))

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from agpf.cli.common import EXIT_OK, InputError, add_settings_args, emit
+from shared.world.generate import SUITES
 
 
 def cmd_bench(args) -> int:
@@ -144,7 +145,7 @@ def register(sub) -> None:
     add_settings_args(p)  # scenarios, speed, perception, fleet --fleet-suite: as for `agpf sim`
     p.add_argument("--results", metavar="DIR", help="also write the result, its table and a stamp (commit, machine, "
                    "date) to DIR/<bench>.json, and DIR/README.md from every result there (make bench: docs/results)")
-    p.add_argument("--suite", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain", "corridors"],
+    p.add_argument("--suite", choices=list(SUITES),
                    default="wide",
                    help="scenarios: the widened random suite (default), issue 3's classic one, blocked (the known "
                         "route closed by unknown walls and fences, another open), movers (1-3 moving obstacles "
@@ -154,7 +155,7 @@ def register(sub) -> None:
                         "terrain (a height field of hills and ridges, trees, boulders and masts on it, the goal on "
                         "the ground; lidar.model=vlp16 unless set), corridors (movers in a corridor too narrow to "
                         "pass them beside: only over or under; lidar.model=vlp16 unless set)")
-    p.add_argument("--kind", choices=["wide", "classic", "blocked", "movers", "3d", "heights", "terrain", "corridors"],
+    p.add_argument("--kind", choices=list(SUITES),
                    help="scenarios: the same as --suite (--kind blocked)")
     p.add_argument("--no-baseline", action="store_true",
                    help="scenarios: fly AGPF alone, not the APF baseline too (half the time)")

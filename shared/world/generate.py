@@ -1036,6 +1036,8 @@ def corridor_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float 
     return doc
 
 
-SUITES = {"classic": random_scenario_doc, "wide": wide_scenario_doc, "blocked": blocked_scenario_doc,
+SUITES = {"wide": wide_scenario_doc, "classic": random_scenario_doc, "blocked": blocked_scenario_doc,
           "movers": movers_scenario_doc, "3d": volume_scenario_doc, "heights": heights_scenario_doc,
           "terrain": terrain_scenario_doc, "corridors": corridor_scenario_doc}
+TIMED_SUITES = ("movers", "3d", "heights", "terrain", "corridors")  # their movers are timed to the vehicle's cruise
+VOLUME_SUITES = ("3d", "heights", "terrain", "corridors")  # flown with a 3-D LiDAR unless lidar.model is set
