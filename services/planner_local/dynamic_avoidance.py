@@ -240,11 +240,7 @@ class DynamicAvoidance:
         along = np.minimum(t * max(speed_mps, 0.0), s[-1])
         own = np.column_stack([np.interp(along, s, path[:, 0]), np.interp(along, s, path[:, 1])])
         theirs = np.asarray(track.position, dtype=float)[:2] + t[:, None] * np.asarray(track.velocity, dtype=float)[:2]
-        dist = np.hypot(*(own - theirs).T)
-        sigma = track.std()
-        if sigma is not None:
-            dist -= sigma[0] + sigma[1] * t
-        return float(dist.min())
+        return float(self._less_uncertainty(np.hypot(*(own - theirs).T), track, t).min())
 
     def _distances(self, xy, targets: np.ndarray, track: Track, v=None, horizon_s: float | None = None) -> np.ndarray:
         """(K, T) the horizontal distance to the track's centre every 0.1 s of the horizon (dyn_horizon_s by
@@ -273,11 +269,15 @@ class DynamicAvoidance:
         w = v0 - np.asarray(track.velocity, dtype=float)[:2]  # relative velocity before the change
         rx = r0[0] + w[:, 0:1] * t + dv[:, 0:1] * gain
         ry = r0[1] + w[:, 1:2] * t + dv[:, 1:2] * gain
-        dist = np.sqrt(rx * rx + ry * ry)
+        return self._less_uncertainty(np.sqrt(rx * rx + ry * ry), track, t)
+
+    def _less_uncertainty(self, dist: np.ndarray, track: Track, t: np.ndarray) -> np.ndarray:
+        """Distances to a track's predicted centre at times t ahead, less its 1-sigma position uncertainty and its
+        velocity's, grown with the time ahead up to dyn_horizon_s."""
         sigma = track.std()
-        if sigma is not None:
-            dist -= sigma[0] + sigma[1] * np.minimum(t, P.dyn_horizon_s)
-        return dist
+        if sigma is None:
+            return dist
+        return dist - (sigma[0] + sigma[1] * np.minimum(t, self.params.dyn_horizon_s))
 
     def evasion(self, xy, v, track: Track, grid: LocalGrid, forward: np.ndarray):
         """Last resort: straight towards the free point of least U_DO on the whole circle, stopping short of any
