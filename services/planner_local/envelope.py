@@ -156,14 +156,13 @@ class SpeedEnvelope:
             if math.hypot(*vo) < P.dyn_min_speed_mps:
                 continue
             t0 = s / max(P.cruise_mps, 0.1)
-            a = np.asarray(tr.position, dtype=float)[:2] + t0[:, None] * vo  # where it is when the vehicle
+            now = np.asarray(tr.position, dtype=float)[:2]
+            a = now + t0[:, None] * vo  # where it is when the vehicle
             b = a + t_d * vo  # arrives at the wished speed, and t_d later
-            ab = b - a
-            u = np.clip(np.einsum("ij,ij->i", pts - a, ab) / max(float(ab[0] @ ab[0]), 1e-12), 0.0, 1.0)
-            d = np.hypot(*(pts - a - u[:, None] * ab).T)
+            d = _to_segments(pts, a, b - a)
             reach = tr.radius_m + P.danger_m
             hit = np.nonzero(d < reach)[0]
-            if len(hit) and (hit[0] == 0 or _passes(pts[0], tr.position, vo, P.dyn_horizon_s, reach)):
+            if len(hit) and (hit[0] == 0 or _to_segments(pts[:1], now[None], P.dyn_horizon_s * vo[None])[0] < reach):
                 # it may reach the vehicle where it is, now or within dyn_horizon_s: stopping is no escape, the
                 # avoidance is. [decision] Braking for the conflict ahead of a sphere overtaking from behind, the
                 # vehicle slowed in its way, and it hit (movers seed 35 at 3 m/s)
@@ -173,9 +172,8 @@ class SpeedEnvelope:
         return first
 
 
-def _passes(p, position, velocity, horizon_s: float, reach_m: float) -> bool:
-    """Whether a mover at `position` flying at `velocity` comes within reach_m of the point p within horizon_s."""
-    a = np.asarray(position, dtype=float)[:2]
-    ab = horizon_s * np.asarray(velocity, dtype=float)[:2]
-    u = min(max(float((p - a) @ ab) / max(float(ab @ ab), 1e-12), 0.0), 1.0)
-    return float(np.hypot(*(p - a - u * ab))) < reach_m
+def _to_segments(pts: np.ndarray, a: np.ndarray, ab: np.ndarray) -> np.ndarray:
+    """The distance from each of (N, 2) points to its segment from a to a + ab ((N, 2) each), the segments all as
+    long as the first (a mover's constant velocity over a fixed time)."""
+    u = np.clip(np.einsum("ij,ij->i", pts - a, ab) / max(float(ab[0] @ ab[0]), 1e-12), 0.0, 1.0)
+    return np.hypot(*(pts - a - u[:, None] * ab).T)
