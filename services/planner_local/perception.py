@@ -337,6 +337,12 @@ class Perception:
         gated = d2 <= P.gate_chi2
         confirmed = np.array([tr.confirmed for tr in self.tracks], dtype=bool)
         shared = (gated & confirmed[:, None]).sum(axis=0) >= 2  # seen as one: update none of them
+        if self.tracks:  # [decision] also when two confirmed tracks' predicted centres lie in one cluster's disc:
+            # two crossing spheres made one cluster twice as wide, gated by the one track whose covariance let it
+            # in, and that track took the pair's centre (cross2: a velocity 0.6 m/s off, then an ID switch)
+            inside = np.hypot(*(Z[None, :, :] - X[:, None, :]).transpose(2, 0, 1)) < \
+                np.array([c.radius_m for c in measured])[None, :]
+            shared |= (inside & confirmed[:, None]).sum(axis=0) >= 2
         if len(self.tracks):
             cost = np.where(gated & ~shared[None, :], d2, 1e6)
             rows, cols = linear_sum_assignment(cost)

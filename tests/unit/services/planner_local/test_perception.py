@@ -91,6 +91,26 @@ def test_two_spheres_crossing_each_other_keep_their_ids():
     assert owner["a"] != owner["b"]
 
 
+@pytest.mark.parametrize("vantage", [(5.25, 3.0), (6.25, 2.0), (7.0, 2.5), (7.5, 2.0)])
+def test_two_spheres_seen_as_one_cluster_while_they_cross_keep_their_ids(vantage):
+    """cross2's spheres from where they merge into one cluster, twice as wide as either, while they cross: the
+    tracks coast through it (the pair's centre updated one of them, then its ID switched)."""
+    world = _world([_sphere("a", (4, 8), (12, 4), start_s=1.5), _sphere("b", (12, 8), (4, 4), start_s=1.5)],
+                   size=(16, 12))
+    owner = {}
+    for t, r in _fly(world, lambda t: vantage, 9.5):
+        centres = [o.center_at(t)[:2] for o in world.obstacles]
+        if np.hypot(*(centres[0] - centres[1])) < 1.0:  # while they overlap, which is which is not asked
+            continue
+        for tr in _moving(r):
+            k = int(np.argmin([np.hypot(*(c - tr.position)) for c in centres]))
+            if np.hypot(*(centres[k] - tr.position)) < 0.5:
+                owner.setdefault(world.obstacles[k].id, set()).add(tr.id)
+    assert set(owner) == {"a", "b"}
+    assert all(len(ids) == 1 for ids in owner.values()), owner
+    assert owner["a"] != owner["b"]
+
+
 def test_an_obstacle_behind_a_wall_or_out_of_the_scan_plane_is_not_known():
     hidden = _sphere("h", (10, 9), (10, 9.5), speed=0.1)  # behind the wall
     high = _sphere("z", (6, 4), (6, -2), r=0.3, z=3.5)  # 0.5 m above the scan plane: the LiDAR cannot see it
