@@ -53,6 +53,7 @@ class ReplanParams:
     retry_s: float = 0.5  # at most this often on changes of the observed map
     replan_engine: str = "dstar"  # dstar (D* Lite, incremental) or astar (from scratch each time)
     observed_margin_m: float = 0.3  # an observed obstacle's zone: the known map's inflate_m and this
+    replan_observed: bool = True  # replan on what the LiDAR observes (False: the paper's one global path)
 
     def validate(self) -> "ReplanParams":
         for f in ("replan_period_s", "replan_gain_m", "no_route_land_s", "retry_s", "observed_margin_m"):
@@ -259,7 +260,7 @@ class GlobalNode:
             why = "geofence changed"
         elif self._blocked is not None:
             why = f"route blocked: {self._blocked.get('reason', '')}"
-        elif self._changed and self.t - self._tried_t >= R.retry_s:
+        elif self._changed and R.replan_observed and self.t - self._tried_t >= R.retry_s:
             here = self._here()
             if self._no_route_since is not None:
                 why = "observed map changed"

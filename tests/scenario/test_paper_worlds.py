@@ -8,12 +8,24 @@ from services.settings import parse_tree
 from shared.world.model import load_world, parse_world
 
 
+# the paper's system: one global path, no replanning on what the LiDAR observes (the project's default replans
+# round the unknown cylinders as they are seen, so that planner_local meets fewer of them: map4's pair, Case 3)
+PAPERS = parse_tree(["global.replan_observed=false"])
+
+
 @pytest.fixture(scope="module")
 def runs():
     out = {}
     for name in ("map3", "map4", "dyn1", "dyn2"):
-        out[name] = run_sim(load_world(name), "agpf")
+        out[name] = run_sim(load_world(name), "agpf", PAPERS)
     return out
+
+
+@pytest.mark.parametrize("name", ["map3", "map4"])
+def test_with_replanning_the_vehicle_reaches_the_goal_without_collision(name):
+    res = run_sim(load_world(name), "agpf").result
+    assert res["reached_goal"] and not res["collided"] and res["replans"]
+    assert res["min_clearance_m"] > res["collision_threshold_m"]
 
 
 def _modes(run):
