@@ -373,7 +373,7 @@ def _replay_local(messages, world, vid, overrides) -> ReplayResult:
             i = int(np.searchsorted(stamps, t + 1e-12, side="right")) - 1
             payload = None
             if i >= 0:  # as the node makes it, the hold where the vehicle is included (its state at t)
-                payload, _ = safe_setpoint(cycles[i][1], t, world, lambda: state_at(t)["position"], cycles[i][2])
+                payload, _ = safe_setpoint(cycles[i][1], t, world, state_at(t), cycles[i][2])
             result.comparisons.append(Comparison(_suffix(SETPOINT), t, rec.msg.get("seq"), rec.msg, payload,
                                                  rec.log_ns))
         result.segments += 1

@@ -277,7 +277,8 @@ class _LocalPlannerBase:
             u_do=u_here, reason=d.reason, stop_at_end=d.stop_at_end,
             speed_limit_mps=float(min(limits[0].v[0], P.cruise_mps)) if limits else None,
             limited_by=limits[0].limited_by if limits else "", z_target_m=z_target,
-            climb_mps=climb, sink_mps=sink, _profile=profile)
+            climb_mps=climb, sink_mps=sink, closing_per_s=P.closing_per_s, closing_mps2=P.closing_mps2,
+            _profile=profile)
         return self.last_plan
 
     def _start_limit(self, profile: tuple, v: np.ndarray) -> float:

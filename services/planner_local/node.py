@@ -37,6 +37,7 @@ from services.planner_local.core import PlannerInputs, local_planner
 from services.planner_local.heights import TrackHeights
 from services.planner_local.hold import WAY_BLOCKED
 from services.planner_local.params import LOCAL, flown_params
+from services.planner_local.plan import FRESH_STATE_S
 from services.planner_local.perception import PERCEPTION, Perception, PerceptionResult
 from services.planner_local.vertical import Vertical
 from services.planner_local.local_grid import FenceLayers
@@ -90,18 +91,19 @@ def global_path_id(msg: dict) -> tuple:
     return tuple(msg["goal"]), len(msg["path"]), tuple(msg["path"][0]), msg.get("length_m")
 
 
-def safe_setpoint(plan, t: float, world, here, fence: Fence | None = None) -> tuple[dict, bool]:
-    """The plan's setpoint at t, and whether it was replaced: a hold where the vehicle is (`here()`: its newest
-    state's position at t) should it ever be non-finite, off the map or beyond the geofence. `agpf replay`
-    computes it the same."""
-    sp = plan.setpoint_at(t)
+def safe_setpoint(plan, t: float, world, state: dict, fence: Fence | None = None) -> tuple[dict, bool]:
+    """The plan's setpoint at t, closing the vehicle's velocity error (`state`: its newest vehicle/state at t,
+    when at most FRESH_STATE_S old), and whether it was replaced: a hold where the vehicle is should it ever be
+    non-finite, off the map or beyond the geofence. `agpf replay` computes it the same."""
+    fresh = t - state["stamp"] <= FRESH_STATE_S + 1e-9
+    sp = plan.setpoint_at(t, state["velocity"] if fresh else None)
     p = np.asarray(sp.position, dtype=float)
     parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
     lo, hi = world.bounds_min, world.bounds_max
     if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] \
             and (fence is None or fence.allows(*p)):
         return m.setpoint_payload(t, 0, sp, plan.mode), False
-    position = np.array(here(), dtype=float)
+    position = np.array(state["position"], dtype=float)
     position[:2] = np.clip(position[:2], lo, hi)
     return m.setpoint_payload(t, 0, Setpoint(position, np.zeros(3)), "HOLD"), True
 
@@ -328,8 +330,8 @@ class LocalNode:
 
     def _safe_setpoint(self, t: float) -> dict:
         """The plan's setpoint at t (`safe_setpoint`); counted when it had to be replaced by a hold."""
-        payload, held = safe_setpoint(self.plan, t, self.world,
-                                      lambda: self._newest(self._states, t, strict=False)[0]["position"], self.fence)
+        payload, held = safe_setpoint(self.plan, t, self.world, self._newest(self._states, t, strict=False)[0],
+                                      self.fence)
         self.unsafe_setpoints += held
         return payload
 

@@ -77,6 +77,8 @@ class LocalParams:
     stale_brake_mps2: float = 2.0  # deceleration of a HOLD on stale input (the planner is blind)
     lateral_acc_mps2: float = 1.5  # centripetal acceleration allowed in turns (half PX4's MPC_ACC_HOR, 3 m/s^2)
     accel_mps2: float = 1.5  # the setpoint speeds up from the vehicle's speed at most this fast (half MPC_ACC_HOR)
+    closing_per_s: float = 1.0  # the setpoint's acceleration adds this x (setpoint velocity - measured velocity)
+    closing_mps2: float = 3.0  # ... at most this much (MPC_ACC_HOR); closing_per_s = 0: PX4's velocity loop alone
     # the safety envelope (envelope.py): what the vehicle can stop within bounds its speed, whatever cruise_mps says
     vehicle_radius_m: float = VEHICLE_RADIUS_M  # the vehicle's body (the collision threshold)
     envelope_brake_mps2: float = 2.0  # braking the envelope counts on (2/3 of MPC_ACC_HOR); also ahead of turns

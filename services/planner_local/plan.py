@@ -19,6 +19,7 @@ from shared.world.geometry import resample_polyline
 
 EMPTY = np.zeros((0, 2))
 Z_SETTLE_S = 1.0  # a height setpoint's feed-forward takes this long for what is left (1 / MPC_Z_P)
+FRESH_STATE_S = 0.1  # a vehicle state older than this (a planning period) is no measure of its velocity now
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,8 @@ class LocalPlan:
     z_target_m: float | None = None  # 3-D flight: the height the setpoint climbs or sinks to from altitude_m
     climb_mps: float = 1.0  # ... at most this fast up
     sink_mps: float = 1.0  # ... and down
+    closing_per_s: float = 0.0  # the setpoint's acceleration closes the vehicle's velocity error at this rate
+    closing_mps2: float = 0.0  # ... with at most this much (LocalParams.closing_*)
     _profile: tuple = field(default=(), repr=False, compare=False)
 
     def height_at(self, t_s: float) -> tuple[float, float]:
@@ -88,10 +91,15 @@ class LocalPlan:
         left = abs(dz) - rate * tau
         return self.altitude_m + math.copysign(rate * tau, dz), math.copysign(min(rate, left / Z_SETTLE_S), dz)
 
-    def setpoint_at(self, t_s: float) -> Setpoint:
+    def setpoint_at(self, t_s: float, velocity=None) -> Setpoint:
         """The setpoint at time t: the point reached along the local path at cruise speed since t_plan,
         slowing at brake_mps2 into the goal (and, for a HOLD, to a stop at the path's end), with velocity and
-        acceleration feed-forward."""
+        acceleration feed-forward; given the vehicle's measured `velocity`, the acceleration also closes the
+        vehicle's velocity error (`closing`)."""
+        sp = self._setpoint(t_s)
+        return sp if velocity is None else closing(sp, velocity, self.closing_per_s, self.closing_mps2)
+
+    def _setpoint(self, t_s: float) -> Setpoint:
         z, vz = self.height_at(t_s)
         path = self.local_path
         if self.mode == "GOAL_REACHED" or len(path) < 2:
@@ -121,6 +129,25 @@ class LocalPlan:
             x = min(x + max(float(np.interp(x, s, v_limit)), 0.05) * h, length)
             t += h
         return x
+
+
+def closing(sp: Setpoint, velocity, per_s: float, max_mps2: float) -> Setpoint:
+    """The setpoint with per_s (v_sp - v) added to its horizontal acceleration feed-forward, at most max_mps2:
+    the vehicle's velocity error closes at PX4's MPC_XY_VEL_P_ACC + per_s (1.8 + 1 /s), not 1.8 alone.
+
+    [decision] PX4's velocity loop alone (tau 0.55 s) left the vehicle 0.4-0.9 m/s faster than a setpoint that
+    slowed or turned for an obstacle, flying on at it: at 3 m/s, 13 of the widened suite's 18 collisions (seeds
+    0-199) were such grazes, 0.28-0.30 m from an obstacle. The feed-forward is what PX4's offboard setpoints
+    carry; the error it closes is measured at every vehicle tick."""
+    if sp.velocity is None or per_s <= 0.0:
+        return sp
+    error = (np.asarray(sp.velocity, dtype=float) - np.asarray(velocity, dtype=float))[:2] * per_s
+    norm = math.hypot(*error)
+    if norm > max_mps2:
+        error *= max_mps2 / norm
+    acc = np.zeros(3) if sp.acceleration is None else np.array(sp.acceleration, dtype=float)
+    acc[:2] += error
+    return Setpoint(sp.position, sp.velocity, acc, sp.yaw_rad)
 
 
 def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy, stop_at_end: bool,

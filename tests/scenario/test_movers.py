@@ -38,6 +38,17 @@ def test_at_3_mps_the_vehicle_neither_brakes_nor_stays_in_a_movers_way(name):
     assert res["min_dynamic_distance_m"] > res["collision_threshold_m"]
 
 
+@pytest.mark.parametrize("name", ["wide7_3mps", "wide8_3mps"])
+def test_at_3_mps_the_vehicle_flies_its_setpoints_closely_enough_to_clear_static_obstacles(name):
+    """Two worlds of the widened suite at cruise 3 m/s (tests/data, no movers): the vehicle flew on at 0.4-0.9
+    m/s faster than setpoints that slowed and turned for an obstacle, and grazed it (0.29 m, 0.28 m) until the
+    setpoints closed its velocity error (local.closing_per_s)."""
+    world = load_world(str(DATA / f"{name}.json"))
+    res = run_sim(world, "agpf", parse_tree(["local.cruise_mps=3"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert res["min_clearance_m"] > res["collision_threshold_m"] + 0.05
+
+
 def test_the_movers_suite_has_every_kind_and_each_mover_a_way_out():
     kinds, counts = set(), []
     for seed in range(30):

@@ -236,3 +236,25 @@ def test_a_path_into_a_movers_way_is_not_kept_over_its_avoidance():
     dodging = [reason for mode, reason in modes if mode == "AVOID_DYNAMIC"]
     assert dodging, modes  # the sphere is avoided ...
     assert not any(reason.startswith("kept") for _, reason in modes), modes  # ... not flown into on the old path
+
+
+def test_the_setpoint_closes_the_vehicles_velocity_error_within_its_limit():
+    """local.closing_per_s: the acceleration feed-forward gains closing_per_s x (setpoint velocity - measured
+    velocity), at most closing_mps2; without a measured velocity (a stale state) the setpoint is the path's."""
+    doc = {"name": "t", "bounds": {"min": [-1, -1], "max": [11, 5]}, "altitude": 3, "start": [0, 2, 3],
+           "goal": [10, 2, 3], "obstacles": []}
+    world, lp = _planner_on(doc)
+    p = lp.step(_inputs(world, 0.0, (0.0, 2.0), v=(1.0, 0.0)))
+    path_sp = p.setpoint_at(0.05)
+    slow = p.setpoint_at(0.05, np.array([0.8, 0.1, 0.0]))  # 0.2 m/s behind and 0.1 m/s aside of the setpoint
+    error = np.asarray(path_sp.velocity[:2]) - [0.8, 0.1]
+    assert np.allclose(slow.acceleration[:2], np.asarray(path_sp.acceleration[:2]) + error)  # closing_per_s 1
+    assert np.allclose(slow.position, path_sp.position) and np.allclose(slow.velocity, path_sp.velocity)
+    fast = p.setpoint_at(0.05, np.array([6.0, 0.0, 0.0]))  # far faster than sent: at most closing_mps2 (3)
+    assert np.hypot(*(np.asarray(fast.acceleration[:2]) - path_sp.acceleration[:2])) == pytest.approx(3.0)
+    assert fast.acceleration[0] < -2.5  # braking
+    from services.planner_local.node import safe_setpoint
+    state = {"stamp": 0.05, "position": [0.0, 2.0, 3.0], "velocity": [0.8, 0.1, 0.0]}
+    assert safe_setpoint(p, 0.05, world, state)[0]["acceleration"][:2] == pytest.approx(list(slow.acceleration[:2]))
+    stale = dict(state, stamp=-0.5)  # no measure of the velocity now: the path's setpoint
+    assert safe_setpoint(p, 0.05, world, stale)[0]["acceleration"][:2] == pytest.approx(list(path_sp.acceleration[:2]))
