@@ -148,6 +148,15 @@ def _having(name: str) -> str:
 SETTINGS_ENV = "AGPF_SET"  # a deployment's settings, space-separated, for every service (compose.yaml)
 
 
+def route_margin_m(items: list[str]) -> float:
+    """What planner_global adds to its inflation (`items`: the settings it reads): planner_local's margins grow with
+    the speed it flies (envelope.speed_margin_m), and a route through a gap wider than global.inflate_m only left
+    the local planner no way along it (movers seed 20 at 3 m/s: 45 s between AVOID_STATIC and RETURN)."""
+    from services.planner_local.envelope import speed_margin_m
+
+    return speed_margin_m(parse_tree(items).local_params())
+
+
 def service_settings(name: str, args) -> Settings:
     """A service's settings: its `--set` items must all be read by it (one that is not would do nothing);
     AGPF_SET's (shared by every service of a deployment) and the settings file's are checked as a tree, and

@@ -113,5 +113,7 @@ class LidarParams:
 
 
 LIDAR = Component("lidar", "sensor_sim", (LidarParams,), "the simulated LiDAR (paper Table 3) and its noise",
-                  # R_L of the local planner (Table 3), and what sets how far it surely sees (LidarParams.sight_m)
-                  field_readers=tuple((f, ("planner_local",)) for f in ("range_m", "model", "min_obstacle_m")))
+                  # R_L of the local planner (Table 3), and what sets how far it surely sees (LidarParams.sight_m),
+                  # hence the speed it flies at: planner_global's margin at that speed too
+                  field_readers=tuple((f, ("planner_local", "planner_global"))
+                                      for f in ("range_m", "model", "min_obstacle_m")))

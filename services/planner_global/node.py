@@ -22,6 +22,7 @@ rejected (GOAL_REJECTED), and a new or changed fence replans at once (trigger "g
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -92,6 +93,10 @@ class GlobalNode:
     def __init__(self, world, settings: list[str] | None = None, world_doc: dict | None = None):
         self.settings = list(settings or [])
         self.params, self.replan, volume = global_params(self.settings)
+        from services.settings import route_margin_m  # the tree (it imports this module)
+
+        self.speed_margin_m = route_margin_m(self.settings)  # the route keeps planner_local's margin at its speed
+        self.params = dataclasses.replace(self.params, inflate_m=self.params.inflate_m + self.speed_margin_m)
         self.world = world
         self.world_doc = world_doc
         self.known = KnownMap.build(world, self.params)

@@ -68,6 +68,12 @@ def max_open_speed(P: LocalParams) -> float:
     return float(v_stop(P.sight_m - P.danger_m - SCAN_LAG_M, P.envelope_brake_mps2, delay_s(P)))
 
 
+def speed_margin_m(P: LocalParams) -> float:
+    """What danger_m and inflate_m grow by at the speed the vehicle will fly (speed_scaled): speed_margin_s per
+    m/s above 1 m/s. planner_global's inflation grows by as much (services/settings.py `route_margin_m`)."""
+    return P.speed_margin_s * max(min(P.cruise_mps, max_open_speed(P)) - 1.0, 0.0)
+
+
 def speed_scaled(P: LocalParams) -> LocalParams:
     """The coefficients at the speed the vehicle will fly: the wish, limited by the envelope in open space.
 
@@ -78,7 +84,7 @@ def speed_scaled(P: LocalParams) -> LocalParams:
     Scenario 2 target's distance past the obstacle keep the same time ahead as at 1 m/s.
     """
     v = min(P.cruise_mps, max_open_speed(P))
-    extra = P.speed_margin_s * max(v - 1.0, 0.0)
+    extra = speed_margin_m(P)
     length = min(stopping_distance(v, P.envelope_brake_mps2, delay_s(P)), P.sight_m - P.danger_m - extra)
     return dataclasses.replace(
         P, cruise_mps=v, brake_mps2=max(P.brake_mps2, min(P.envelope_brake_mps2, P.brake_mps2 * v)),

@@ -177,6 +177,11 @@ def flown_params(local: LocalParams, run: LocalRunParams, lidar: LidarParams,
 
 # [decision] R_L and the body are not the planner's to set: R_L is the LiDAR's range (lidar.range_m), the body
 # the world's vehicle (VEHICLE_RADIUS_M), the period 1 / plan_rate_hz
+# planner_global reads what sets the speed planner_local flies at and its margin there (envelope.speed_margin_m):
+# its route keeps as far from the known obstacles as planner_local's grid does
+ROUTE_MARGIN_FIELDS = ("cruise_mps", "speed_margin_s", "danger_m", "envelope_brake_mps2", "loop_delay_s",
+                       "plan_rate_hz")
 LOCAL = Component("local", "planner_local", (LocalParams, LocalRunParams),
                   "the local AGPF planner (paper Table 4) and its cycle",
+                  field_readers=tuple((f, ("planner_global",)) for f in ROUTE_MARGIN_FIELDS),
                   hidden=frozenset({"plan_period_s", "lidar_range_m", "sight_m", "vehicle_radius_m"}))

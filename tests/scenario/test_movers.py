@@ -49,6 +49,16 @@ def test_at_3_mps_the_vehicle_flies_its_setpoints_closely_enough_to_clear_static
     assert res["min_clearance_m"] > res["collision_threshold_m"] + 0.05
 
 
+def test_at_3_mps_the_route_avoids_a_gap_planner_local_cannot_fly():
+    """Movers seed 20 at 3 m/s (tests/data): the route went between a cylinder and a box at global.inflate_m, a gap
+    planner_local's margins at 3 m/s close; it went between AVOID_STATIC and RETURN in front of it for 45 s, to the
+    time limit. The route now keeps the local planner's margin at its speed."""
+    world = load_world(str(DATA / "movers20_3mps.json"))
+    res = run_sim(world, "agpf", parse_tree(["local.cruise_mps=3"])).result
+    assert res["reached_goal"] and not res["collided"], res["reason"]
+    assert res["sim_time_s"] < 30.0  # the straight way is 19 m: no dithering in front of the gap
+
+
 def test_the_movers_suite_has_every_kind_and_each_mover_a_way_out():
     kinds, counts = set(), []
     for seed in range(30):

@@ -45,7 +45,7 @@ def test_one_name_reaches_every_service_that_reads_it():
     tree = parse_tree(["lidar.range_m=4", "local.K_V=0.4", "sim.seed=3", "noise=realistic", "global.K_A=15"])
     assert tree.read_by("planner_local") == ["lidar.range_m=4", "local.K_V=0.4"]
     assert "lidar.range_m=4" in tree.read_by("sensor_sim") and "sim.seed=3" in tree.read_by("sensor_sim")
-    assert tree.read_by("planner_global") == ["global.K_A=15"]
+    assert tree.read_by("planner_global") == ["lidar.range_m=4", "global.K_A=15"]  # R_L: the speed flown
     assert tree.get("lidar").seed == 3 and tree.get("state").seed == 3  # sim.seed seeds every noise
     assert tree.get("lidar").noise_std_m == 0.03  # the profile's value
     assert parse_tree(["lidar.seed=9", "sim.seed=3"]).get("lidar").seed == 9  # its own seed wins
@@ -104,7 +104,7 @@ def test_agpf_settings_prints_the_tree_and_its_markdown():
     assert code == 0 and {r["name"] for r in result["settings"]} == {r["name"] for r in tree_rows()}
     out = subprocess.run([sys.executable, "-m", "agpf", "settings", "--markdown"], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout
-    assert all(f"## `{c}`" in out for c in COMPONENTS) and "| `lidar.range_m` | `5.0` | m | planner_local |" in out
+    assert all(f"## `{c}`" in out for c in COMPONENTS) and "| `lidar.range_m` | `5.0` | m | planner_local, planner_global |" in out
     generated = ROOT / "docs" / "settings.md"
     assert generated.read_text() == out, "docs/settings.md is stale: agpf settings --markdown > docs/settings.md"
 

@@ -2,6 +2,7 @@
 and says so when no route is left (then lands, as PX4 does)."""
 
 import numpy as np
+import pytest
 
 from services.planner_global.node import EVENT, PATH, GlobalNode
 from shared.planning.grid import rasterize
@@ -204,3 +205,18 @@ def test_whatever_the_fence_a_plan_never_enters_what_it_forbids():
             elif key == PATH:  # no route: said, with the reason
                 assert any(e.get("kind") == "NO_ROUTE" for k, e in outs if k == EVENT)
     check()
+
+
+def test_at_speed_the_route_keeps_the_margin_planner_local_flies_with():
+    """Two known posts 1.85 m apart (a 1.25 m gap) across the straight way: at 1 m/s the route goes between them
+    (inflate_m 0.5 leaves 0.25 m); at 3 m/s planner_local's margins are 0.1 m wider (local.speed_margin_s), which
+    closes the gap on its grid, and the route goes round instead of through a gap it could not fly."""
+    posts = [{"id": f"p{k}", "shape": "cylinder", "center": [6.0, y, 3.0], "radius": 0.3, "height": 6.0,
+              "known": True} for k, y in enumerate((4.075, 5.925))]
+    world = parse_world({"name": "gap", "bounds": {"min": [0, 0], "max": [12, 10]}, "altitude": 3.0,
+                         "start": [1, 5, 3], "goal": [11, 5, 3], "obstacles": posts})
+    slow, fast = (started(world, settings)[1] for settings in (None, ["local.cruise_mps=3"]))
+    between = lambda path: abs(float(np.asarray(path["path"])[np.argmin(np.abs(np.asarray(path["path"])[:, 0] - 6.0)), 1]) - 5.0) < 0.3
+    assert between(slow) and not between(fast)
+    assert GlobalNode(world, ["local.cruise_mps=3"]).params.inflate_m == pytest.approx(0.6)
+    assert GlobalNode(world, ["local.cruise_mps=10"]).params.inflate_m == pytest.approx(0.5 + 0.05 * (3.19 - 1), abs=0.01)
