@@ -17,8 +17,8 @@ from shared.errors import ParameterError
 from shared.noise import expand_noise
 from shared.planning.params import replace_from_strings
 
-UNITS = (("_mps2", "m/s^2"), ("_mps", "m/s"), ("_per_s", "1/s"), ("_deg", "deg"), ("_hz", "Hz"), ("_ms", "ms"), ("_s", "s"),
-         ("_m", "m"))
+UNITS = (("_mps2", "m/s^2"), ("_mps", "m/s"), ("_per_s", "1/s"), ("_deg", "deg"), ("_hz", "Hz"), ("_ms", "ms"),
+         ("_s", "s"), ("_m", "m"))
 
 
 def unit_of(name: str) -> str:

@@ -95,8 +95,8 @@ class GlobalNode:
         self.params, self.replan, volume = global_params(self.settings)
         from services.settings import route_margin_m  # the tree (it imports this module)
 
-        self.speed_margin_m = route_margin_m(self.settings)  # the route keeps planner_local's margin at its speed
-        self.params = dataclasses.replace(self.params, inflate_m=self.params.inflate_m + self.speed_margin_m)
+        # the route keeps planner_local's margin at the speed it flies
+        self.params = dataclasses.replace(self.params, inflate_m=self.params.inflate_m + route_margin_m(self.settings))
         self.world = world
         self.world_doc = world_doc
         self.known = KnownMap.build(world, self.params)

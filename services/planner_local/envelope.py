@@ -68,10 +68,15 @@ def max_open_speed(P: LocalParams) -> float:
     return float(v_stop(P.sight_m - P.danger_m - SCAN_LAG_M, P.envelope_brake_mps2, delay_s(P)))
 
 
+def flown_speed(P: LocalParams) -> float:
+    """The speed the vehicle will fly: the wish (cruise_mps), limited by the envelope in open space."""
+    return min(P.cruise_mps, max_open_speed(P))
+
+
 def speed_margin_m(P: LocalParams) -> float:
     """What danger_m and inflate_m grow by at the speed the vehicle will fly (speed_scaled): speed_margin_s per
     m/s above 1 m/s. planner_global's inflation grows by as much (services/settings.py `route_margin_m`)."""
-    return P.speed_margin_s * max(min(P.cruise_mps, max_open_speed(P)) - 1.0, 0.0)
+    return P.speed_margin_s * max(flown_speed(P) - 1.0, 0.0)
 
 
 def speed_scaled(P: LocalParams) -> LocalParams:
@@ -83,7 +88,7 @@ def speed_scaled(P: LocalParams) -> LocalParams:
     (danger_m, inflate_m) grow by speed_margin_s per m/s above 1 m/s; the dynamic-avoidance arc d_m and the
     Scenario 2 target's distance past the obstacle keep the same time ahead as at 1 m/s.
     """
-    v = min(P.cruise_mps, max_open_speed(P))
+    v = flown_speed(P)
     extra = speed_margin_m(P)
     length = min(stopping_distance(v, P.envelope_brake_mps2, delay_s(P)), P.sight_m - P.danger_m - extra)
     return dataclasses.replace(

@@ -340,8 +340,7 @@ class Perception:
         if self.tracks:  # [decision] also when two confirmed tracks' predicted centres lie in one cluster's disc:
             # two crossing spheres made one cluster twice as wide, gated by the one track whose covariance let it
             # in, and that track took the pair's centre (cross2: a velocity 0.6 m/s off, then an ID switch)
-            inside = np.hypot(*(Z[None, :, :] - X[:, None, :]).transpose(2, 0, 1)) < \
-                np.array([c.radius_m for c in measured])[None, :]
+            inside = np.linalg.norm(Z[None, :, :] - X[:, None, :], axis=2) < np.array([c.radius_m for c in measured])
             shared |= (inside & confirmed[:, None]).sum(axis=0) >= 2
         if len(self.tracks):
             cost = np.where(gated & ~shared[None, :], d2, 1e6)

@@ -104,7 +104,8 @@ def test_agpf_settings_prints_the_tree_and_its_markdown():
     assert code == 0 and {r["name"] for r in result["settings"]} == {r["name"] for r in tree_rows()}
     out = subprocess.run([sys.executable, "-m", "agpf", "settings", "--markdown"], capture_output=True, text=True,
                          cwd=ROOT, check=True).stdout
-    assert all(f"## `{c}`" in out for c in COMPONENTS) and "| `lidar.range_m` | `5.0` | m | planner_local, planner_global |" in out
+    assert all(f"## `{c}`" in out for c in COMPONENTS)
+    assert "| `lidar.range_m` | `5.0` | m | planner_local, planner_global |" in out
     generated = ROOT / "docs" / "settings.md"
     assert generated.read_text() == out, "docs/settings.md is stale: agpf settings --markdown > docs/settings.md"
 

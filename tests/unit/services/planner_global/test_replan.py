@@ -19,10 +19,10 @@ def observed_msg(world, ids, stamp=1.0, seq=0, full=False):
             "added": np.column_stack([ix, iy]).tolist(), "removed": []}
 
 
-def y_at_the_block(path) -> float:
-    """Where the path passes the block's middle (x = 10): y < 3 is the south corridor, y > 9 the north one."""
+def y_at_the_block(path, x: float = 10.0) -> float:
+    """Where the path passes the block's middle (x = 10; or x): y < 3 is the south corridor, y > 9 the north one."""
     p = np.asarray(path["path"])
-    return float(p[np.argmin(np.abs(p[:, 0] - 10.0)), 1])
+    return float(p[np.argmin(np.abs(p[:, 0] - x)), 1])
 
 
 def started(world, settings=None):
@@ -216,7 +216,7 @@ def test_at_speed_the_route_keeps_the_margin_planner_local_flies_with():
     world = parse_world({"name": "gap", "bounds": {"min": [0, 0], "max": [12, 10]}, "altitude": 3.0,
                          "start": [1, 5, 3], "goal": [11, 5, 3], "obstacles": posts})
     slow, fast = (started(world, settings)[1] for settings in (None, ["local.cruise_mps=3"]))
-    between = lambda path: abs(float(np.asarray(path["path"])[np.argmin(np.abs(np.asarray(path["path"])[:, 0] - 6.0)), 1]) - 5.0) < 0.3
-    assert between(slow) and not between(fast)
+    assert abs(y_at_the_block(slow, 6.0) - 5.0) < 0.3 and not abs(y_at_the_block(fast, 6.0) - 5.0) < 0.3
     assert GlobalNode(world, ["local.cruise_mps=3"]).params.inflate_m == pytest.approx(0.6)
-    assert GlobalNode(world, ["local.cruise_mps=10"]).params.inflate_m == pytest.approx(0.5 + 0.05 * (3.19 - 1), abs=0.01)
+    capped = GlobalNode(world, ["local.cruise_mps=10"]).params.inflate_m  # the envelope's 3.19 m/s in the open
+    assert capped == pytest.approx(0.5 + 0.05 * (3.19 - 1), abs=0.01)
