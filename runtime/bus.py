@@ -24,7 +24,7 @@ from collections import Counter, deque
 from pathlib import Path
 from typing import Callable
 
-from shared.messages import MessageError, decode, encode_parsed, encoding_of, is_cdr, type_of_key
+from shared.messages import MessageError, decode, encode_parsed, encoding_of, is_cdr, json_bytes, type_of_key
 
 log = logging.getLogger("agpf.bus")
 
@@ -123,10 +123,10 @@ class Publisher:
             return None
         old, parsed, body = self._last
         if body is None:
-            body = json.dumps({k: v for k, v in parsed.items() if k not in self.HEADER}, separators=(",", ":"))
+            body = json_bytes({k: v for k, v in parsed.items() if k not in self.HEADER})
             self._last = (old, parsed, body)
-        head = json.dumps({"stamp": stamp, "seq": self.seq}, separators=(",", ":"))
-        data = (head[:-1] + ("," + body[1:] if body != "{}" else "}")).encode()
+        head = json_bytes({"stamp": stamp, "seq": self.seq})
+        data = head[:-1] + (b"," + body[1:] if body != b"{}" else b"}")
         return data, {**parsed, "stamp": stamp, "seq": self.seq}
 
 

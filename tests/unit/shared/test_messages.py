@@ -99,6 +99,17 @@ def test_encode_refuses_nan_and_wrong_shapes():
         m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "position": [0, 3]})
 
 
+def test_encode_refuses_nan_where_null_is_allowed_and_keeps_a_real_null():
+    """msgspec writes NaN as null: a NaN yaw (null means "keep the yaw") or one in an array must still be
+    refused, and a null that the producer meant must still pass."""
+    for bad in ({"yaw_rad": float("nan")}, {"yaw_rad": None, "velocity": np.array([0.0, np.inf, 0.0])},
+                {"yaw_rad": None, "position": [0.0, 1.0, float("-nan")]}):
+        with pytest.raises(m.MessageError, match="finite"):
+            m.encode("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], **bad})
+    data, parsed = m.encode_parsed("agpf.Setpoint", {**SAMPLES["agpf.Setpoint"], "yaw_rad": None})
+    assert parsed["yaw_rad"] is None and b'"yaw_rad":null' in data
+
+
 def test_encode_writes_numpy_values_as_json_and_validates_what_a_receiver_parses():
     payload = {**SAMPLES["agpf.Setpoint"], "position": np.array([1.5, 2.0, 3.0]), "seq": np.int64(4),
                "yaw_rad": np.float32(0.5)}
