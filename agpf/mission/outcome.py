@@ -136,6 +136,7 @@ class MissionOutcome:
         self._limited_by = ""
         self.flight_span: list[float] = []  # world time of the first and the latest state in the flight
         self.global_path: np.ndarray | None = None
+        self._path_list: list | None = None  # the plan/global path list last judged (on_global)
         self.global_route: np.ndarray | None = None  # the first global path with its heights (a 3-D flight: (N, 3))
         self.astar_path: np.ndarray | None = None
         self.global_length: float | None = None
@@ -239,6 +240,9 @@ class MissionOutcome:
         if not msg["success"] or len(msg["path"]) < 2:
             return
         with self.lock:
+            if msg["path"] is self._path_list:
+                return  # a republish of the same route (in one process it shares the payload's lists)
+            self._path_list = msg["path"]
             route = np.array(msg["path"], dtype=float)
             path = route[:, :2]  # a 3-D flight's path is judged in the plane (its heights kept to draw them)
             if self.global_path is not None and not np.array_equal(path, self.global_path):

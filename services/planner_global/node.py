@@ -112,6 +112,7 @@ class GlobalNode:
         self.timeline = Timeline()
         self.state = None
         self.latest_path = None
+        self._route_cache: tuple = (None, None)  # (plan/global payload, its path as an array)
         self.goal_msg = None
         self._observed = None  # the last world/observed message applied
         self._changed = False  # the observed map changed since the last (re)plan
@@ -269,7 +270,7 @@ class GlobalNode:
             here = self._here()
             if self._no_route_since is not None:
                 why = "observed map changed"
-            elif last["success"] and self._crosses(np.asarray(last["path"], dtype=float), here):
+            elif last["success"] and self._crosses(self._route_array(last), here):
                 why = "observed obstacle on the route"
             elif self.t - self._planned_t >= R.replan_period_s:
                 why = "periodic"
@@ -311,6 +312,12 @@ class GlobalNode:
         self._planned_t = self.t
         self.latest_path = self._payload(result, goal, inputs, why)
         return [(PATH, self.latest_path)]
+
+    def _route_array(self, path_msg: dict) -> np.ndarray:
+        """The route of a plan/global payload as an array, made once per payload (replan_if_due asks each tick)."""
+        if self._route_cache[0] is not path_msg:
+            self._route_cache = (path_msg, np.asarray(path_msg["path"], dtype=float))
+        return self._route_cache[1]
 
     def _crosses(self, path: np.ndarray, here: np.ndarray) -> bool:
         """Whether an observed obstacle's zone meets the rest of the route (beyond its own reach from here)."""

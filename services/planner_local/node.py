@@ -100,7 +100,7 @@ def safe_setpoint(plan, t: float, world, state: dict, fence: Fence | None = None
     p = np.asarray(sp.position, dtype=float)
     parts = [p] + [np.asarray(v, dtype=float) for v in (sp.velocity, sp.acceleration) if v is not None]
     lo, hi = world.bounds_min, world.bounds_max
-    if all(np.all(np.isfinite(v)) for v in parts) and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] \
+    if np.isfinite(np.concatenate(parts)).all() and lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1] \
             and (fence is None or fence.allows(*p)):
         return m.setpoint_payload(t, 0, sp, plan.mode), False
     position = np.array(state["position"], dtype=float)

@@ -169,7 +169,8 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
     half = max(2, int(round(0.15 * cruise_mps / spacing_m)))
     if len(pts) > 2 * half + 1 and half > 2:
         kernel = np.ones(2 * half + 1) / (2 * half + 1)
-        padded = np.pad(pts, ((half, half), (0, 0)), mode="reflect", reflect_type="odd")
+        # np.pad's odd reflection, written out (np.pad costs 26 us here, this 6 us: the same values)
+        padded = np.concatenate([2.0 * pts[0] - pts[half:0:-1], pts, 2.0 * pts[-1] - pts[-2:-half - 2:-1]])
         smooth = np.column_stack([np.convolve(padded[:, k], kernel, mode="valid") for k in (0, 1)])
         smooth[0] = pts[0]
         step = np.hypot(*np.diff(smooth, axis=0).T)
@@ -183,8 +184,8 @@ def path_profile(path: np.ndarray, cruise_mps: float, brake_mps2: float, goal_xy
     if len(pts) >= 5:
         heading = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
         curvature = np.gradient(heading, s, edge_order=1)
-        curvature = np.convolve(np.pad(curvature, half, mode="edge"), np.ones(2 * half + 1) / (2 * half + 1),
-                                mode="valid")
+        edged = np.concatenate([np.full(half, curvature[0]), curvature, np.full(half, curvature[-1])])
+        curvature = np.convolve(edged, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
     else:
         curvature = np.zeros(len(pts))
     v_limit = np.full(len(pts), float(cruise_mps))

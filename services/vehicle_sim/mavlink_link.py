@@ -113,8 +113,8 @@ class UdpMavlink:
 
 
 class MemoryMavlink:
-    """UdpMavlink's interface without a socket: MAVLink 2 packets (packed and parsed as on the wire) handed to
-    a peer in the same process. `agpf sim` links the companion and the internal autopilot with a pair."""
+    """UdpMavlink's interface without a socket: MAVLink 2 packets (packed as on the wire, decoded with their
+    checksums checked) handed to a peer in the same process. `agpf sim` links the companion and the internal autopilot with a pair."""
 
     def __init__(self, system_id: int = 1, component_id: int = 1):
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -137,12 +137,11 @@ class MemoryMavlink:
     def receive(self) -> list:
         data, self.inbox = self.inbox, []
         out = []
-        for packet in data:
-            for msg in self.mav.parse_buffer(packet) or []:
-                if msg.get_type() == "BAD_DATA":
-                    self.bad_packets += 1
-                else:
-                    out.append(msg)
+        for packet in data:  # each a whole packet, as send packed it: decoded without the byte parser's framing
+            try:
+                out.append(self.mav.decode(bytearray(packet)))
+            except mavlink.MAVError:
+                self.bad_packets += 1
         return out
 
     def wait(self, timeout_s: float) -> bool:
