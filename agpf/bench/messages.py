@@ -3,7 +3,8 @@
 For each message (a real 360-beam scan, a real local plan, and a 16 x 1 800-point cloud of the 3-D LiDAR to come),
 each encoding is timed for what a publisher pays (encode, with today's validation where the encoding has it) and
 what a receiver pays (decode and validate: shape, sizes, finite numbers), and its size is given:
-- `json`: today's (json + fastjsonschema; shared/messages.py encodes, validates what a receiver parses, decodes);
+- `json`: today's (msgspec's JSON + fastjsonschema; shared/messages.py encodes, validates what a receiver parses,
+  decodes; before 2026-12-25 the json module wrote and parsed it);
 - `msgspec-msgpack`, `msgspec-json`: msgspec's typed Structs (the decoder checks every field's type);
 - `cdr`: OMG CDR little-endian (XCDR1 layout, as ROS 2 sends it), the arrays as raw float32 blocks: for the scan
   the bus's own codec (shared/messages.py, what the services send since the runtime issue), for the cloud a
