@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared import messages as m
 from shared.types import Setpoint, Track
@@ -213,3 +215,33 @@ def test_a_signalling_nan_in_a_cdr_array_is_refused_by_name_not_raised_as_a_warn
     data[-4:] = bytes([0x01, 0x00, 0x81, 0x7F])  # the last range: a signalling NaN
     with pytest.raises(m.MessageError, match="ranges: numbers must be finite"):
         m.decode("agpf.Scan", bytes(data))
+
+
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-2 ** 63, 2 ** 63 - 1) | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=4),
+    max_leaves=20)
+
+
+def _has_non_finite(value) -> bool:
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, dict):
+        return any(_has_non_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return any(_has_non_finite(v) for v in value)
+    return False
+
+
+@settings(max_examples=400, deadline=None)
+@given(_JSON_VALUES)
+def test_json_bytes_parse_to_what_the_json_module_parses_and_refuse_exactly_the_non_finite(value):
+    """msgspec writes the messages' JSON: what a receiver parses from it is what json.dumps gave (every float
+    to the bit, -0.0 included), and it refuses a payload if and only if it holds NaN or infinity."""
+    if _has_non_finite(value):
+        with pytest.raises(ValueError):
+            m.json_bytes(value)
+        return
+    ours = json.loads(m.json_bytes(value))
+    theirs = json.loads(json.dumps(value, allow_nan=False))
+    assert json.dumps(ours) == json.dumps(theirs)  # repr of every float: equal bits, -0.0 kept
