@@ -223,8 +223,12 @@ KEYS: dict[str, str] = {
     "agpf/{vid}/event": "agpf.Event",
 }
 
-# compiled validators: ~25x faster than interpreting the schema, which matters at 50 Hz of scans and setpoints
-_VALIDATORS = {name: fastjsonschema.compile(schema) for name, schema in SCHEMAS.items()}
+@functools.lru_cache(maxsize=None)
+def _validator(name: str):
+    """A type's compiled validator (~25x faster than interpreting the schema, which matters at 50 Hz of scans
+    and setpoints), compiled when the type is first checked: all of them at import cost every process and
+    command 0.1 s."""
+    return fastjsonschema.compile(SCHEMAS[name])
 
 
 class MessageError(AgpfError):
@@ -258,10 +262,10 @@ def too_big(name: str | None, data: bytes | str) -> bool:
 
 
 def _check_schema(name: str, payload: Any) -> None:
-    if name not in _VALIDATORS:
+    if name not in SCHEMAS:
         raise MessageError(f"unknown message type {name!r}")
     try:
-        _VALIDATORS[name](payload)
+        _validator(name)(payload)
     except fastjsonschema.JsonSchemaException as exc:
         raise MessageError(f"{name}: {str(exc.message)[:200]}") from None
 
