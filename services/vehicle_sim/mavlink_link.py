@@ -114,7 +114,8 @@ class UdpMavlink:
 
 class MemoryMavlink:
     """UdpMavlink's interface without a socket: MAVLink 2 packets (packed as on the wire, decoded with their
-    checksums checked) handed to a peer in the same process. `agpf sim` links the companion and the internal autopilot with a pair."""
+    checksums checked) handed to a peer in the same process. `agpf sim` links the companion and the internal
+    autopilot with a pair."""
 
     def __init__(self, system_id: int = 1, component_id: int = 1):
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)

@@ -223,22 +223,12 @@ _JSON_VALUES = st.recursive(
     max_leaves=20)
 
 
-def _has_non_finite(value) -> bool:
-    if isinstance(value, float):
-        return not math.isfinite(value)
-    if isinstance(value, dict):
-        return any(_has_non_finite(v) for v in value.values())
-    if isinstance(value, list):
-        return any(_has_non_finite(v) for v in value)
-    return False
-
-
 @settings(max_examples=400, deadline=None)
 @given(_JSON_VALUES)
 def test_json_bytes_parse_to_what_the_json_module_parses_and_refuse_exactly_the_non_finite(value):
     """msgspec writes the messages' JSON: what a receiver parses from it is what json.dumps gave (every float
     to the bit, -0.0 included), and it refuses a payload if and only if it holds NaN or infinity."""
-    if _has_non_finite(value):
+    if not m._all_finite(value):
         with pytest.raises(ValueError):
             m.json_bytes(value)
         return
