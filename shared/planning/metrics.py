@@ -64,4 +64,5 @@ def latency_summary(samples, scale: float = 1.0) -> dict:
     a = scale * np.asarray(list(samples), dtype=float)
     if a.size == 0:
         return {"p50": None, "p99": None, "max": None}
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+    p50, p99 = map(float, np.percentile(a, [50, 99]))
+    return {"p50": p50, "p99": p99, "max": float(a.max())}
