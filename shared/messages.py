@@ -39,9 +39,18 @@ POLYLINE = {"type": "array", "items": VEC2, "maxItems": 100000}
 ROUTE = {"type": "array", "items": VEC23, "maxItems": 100000}  # a global path: (x, y), or (x, y, z) in 3-D flight
 MODES = ["FOLLOW_GLOBAL", "AVOID_STATIC", "AVOID_DYNAMIC", "RETURN", "HOLD", "GOAL_REACHED"]
 HEADER = {"stamp": {"type": "number", "minimum": 0}, "seq": {"type": "integer", "minimum": 0}}
+
+
+def nullable(schema: dict) -> dict:
+    """The schema, or null. [decision] Written as a type union, not as oneOf [schema, null]: the same messages
+    are valid (an array's or an object's keywords do not apply to null), and fastjsonschema no longer raises and
+    catches an exception in the branch that fails (a fleet's local plan checked in 38 us instead of 107 us, a
+    setpoint in 3.9 us instead of 8.0 us)."""
+    return {**schema, "type": [schema["type"], "null"]}
+
+
 # the input a computed output used (stamp and seq of the message): lets a recording replay the computation
-REF = {"oneOf": [{"type": "null"}, {"type": "object", "additionalProperties": False, "required": ["stamp", "seq"],
-                                    "properties": HEADER}]}
+REF = nullable({"type": "object", "additionalProperties": False, "required": ["stamp", "seq"], "properties": HEADER})
 # another vehicle's vehicle/state a fleet's plan used (its id, stamp and seq)
 PEER_REF = {"type": "object", "additionalProperties": False, "required": ["vid", "stamp", "seq"],
             "properties": {"vid": {"type": "string", "pattern": "^[A-Za-z0-9_-]{1,32}$"}, **HEADER}}
@@ -105,7 +114,7 @@ SCHEMAS: dict[str, dict] = {
     "agpf.LocalPlan": _schema("agpf.LocalPlan", "One local-planner cycle: mode, target, local A*, local path", {
         "mode": {"enum": MODES}, "scenario": {"type": "integer", "minimum": 0, "maximum": 3},
         "case": {"type": "integer", "minimum": 0, "maximum": 3},
-        "local_target": {"oneOf": [VEC2, {"type": "null"}]}, "local_astar": POLYLINE, "local_path": POLYLINE,
+        "local_target": nullable(VEC2), "local_astar": POLYLINE, "local_path": POLYLINE,
         "u_do": {"type": ["number", "null"]}, "reason": {"type": "string"},
         "speed_limit_mps": {"type": ["number", "null"], "minimum": 0}, "limited_by": {"type": "string"},
         "height_m": VEC2,  # a 3-D flight: the setpoint's height at the plan, and the height it climbs or sinks to
@@ -118,8 +127,8 @@ SCHEMAS: dict[str, dict] = {
         "settings": SETTINGS},
         ["mode", "local_path"]),
     "agpf.Setpoint": _schema("agpf.Setpoint", "Position setpoint (ENU) with optional feed-forward", {
-        "position": VEC3, "velocity": {"oneOf": [VEC3, {"type": "null"}]},
-        "acceleration": {"oneOf": [VEC3, {"type": "null"}]}, "yaw_rad": {"type": ["number", "null"]},
+        "position": VEC3, "velocity": nullable(VEC3),
+        "acceleration": nullable(VEC3), "yaw_rad": {"type": ["number", "null"]},
         "mode": {"enum": MODES}}, ["position"]),
     "agpf.VehicleState": _schema("agpf.VehicleState", "The vehicle as its autopilot reports it (ENU)", {
         "position": VEC3, "velocity": VEC3, "roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"},

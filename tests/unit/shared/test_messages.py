@@ -112,6 +112,22 @@ def test_encode_refuses_nan_where_null_is_allowed_and_keeps_a_real_null():
     assert parsed["yaw_rad"] is None and b'"yaw_rad":null' in data
 
 
+@pytest.mark.parametrize("name, field, good, bad", [
+    ("agpf.Setpoint", "velocity", [[0.0, 1.0, 0.0], None], [[0.0, 1.0], [0.0, "1", 0.0], "fast", {}]),
+    ("agpf.LocalPlan", "local_target", [[1.0, 2.0], None], [[1.0], [1.0, 2.0, 3.0], [True, 2.0], 0.0]),
+    ("agpf.LocalPlan", "inputs", [{"scan": None}, {"scan": {"stamp": 1.0, "seq": 2}}],
+     [{"scan": {"stamp": 1.0}}, {"scan": {"stamp": 1.0, "seq": 2, "x": 0}}, {"scan": {"stamp": -1.0, "seq": 2}},
+      {"scan": [1.0, 2]}, {"scan": "none"}]),
+])
+def test_a_field_that_may_be_null_takes_null_or_its_type_and_nothing_else(name, field, good, bad):
+    """The nullable fields (a type union in the schema, messages.nullable) accept what oneOf [type, null] did."""
+    for value in good:
+        m.validate(name, {**SAMPLES[name], field: value})
+    for value in bad:
+        with pytest.raises(m.MessageError):
+            m.validate(name, {**SAMPLES[name], field: value})
+
+
 def test_encode_writes_numpy_values_as_json_and_validates_what_a_receiver_parses():
     payload = {**SAMPLES["agpf.Setpoint"], "position": np.array([1.5, 2.0, 3.0]), "seq": np.int64(4),
                "yaw_rad": np.float32(0.5)}
