@@ -17,8 +17,10 @@ A node (services/*/node.py) declares
 Two executors run the same declarations:
 - `SimExecutor`: one process, the in-memory bus, simulated time. Each message is handled when it is published
   and the triggers it is due for run at once: deterministic (`agpf sim`).
-- `LiveExecutor`: Zenoh. Callbacks only queue; one worker thread per node handles the queue in order of arrival,
-  the batched inputs and peers at each trigger, then the triggers (the service shells).
+- `LiveExecutor`: Zenoh. Callbacks only queue; a worker thread handles each node's queue in order of arrival,
+  the batched inputs and peers at each trigger, then the triggers (the service shells). Every node of a process
+  shares one `Worker` (rclpy's single-threaded executor with several nodes): its Python holds the GIL anyway, and
+  a thread per vehicle only added switches between them.
 `agpf replay` feeds a node the inputs each recorded output names, through the same handlers.
 """
 
@@ -94,9 +96,10 @@ class LiveExecutor:
     QUEUED = 256  # unbatched messages waiting for the worker (a flood: the oldest go, and are counted)
 
     def __init__(self, bus, node, key, stop: threading.Event, reject=None, own_vid: str | None = None,
-                 peers: bool = False, lock=None, on_output=None, on_tick=None):
+                 peers: bool = False, lock=None, on_output=None, on_tick=None, worker: "Worker | None" = None):
         """`on_output(template, payload)`: called for each message published (a log line); `on_tick(t)`: after a
-        trigger input of stamp t was taken (the shell's sim time)."""
+        trigger input of stamp t was taken (the shell's sim time); `worker`: the thread that serves it, shared with
+        the process's other nodes (None: a worker of its own)."""
         self.bus, self.node, self.key, self.stop = bus, node, key, stop
         self.reject = reject or (lambda k, why: None)
         self.lock = lock or threading.Lock()
@@ -113,15 +116,19 @@ class LiveExecutor:
             expr, method = node.PEERS
             self.peers = (bus.subscribe_latest(expr, capacity=256), getattr(node, method), own_vid)
         self._queue: deque = deque(maxlen=self.QUEUED)
-        self._wake = threading.Condition()
+        self.worker = worker or Worker(stop, name=f"node-{type(node).__name__}")
+        self._wake = self.worker.wake
         for name, k in keys.items():
             if name not in self.rings:
                 bus.subscribe(k, self._enqueue(name))
-        self.thread = threading.Thread(target=self._work, name=f"node-{type(node).__name__}", daemon=True)
 
     def start(self) -> "LiveExecutor":
-        self.thread.start()
+        self.worker.serve(self)
         return self
+
+    @property
+    def thread(self) -> threading.Thread:
+        return self.worker.thread
 
     def _enqueue(self, name):
         def on_message(k, msg):
@@ -142,37 +149,39 @@ class LiveExecutor:
             if self.on_output is not None:
                 self.on_output(template, payload)
 
-    def _work(self) -> None:
-        while not self.stop.is_set():
-            with self._wake:
-                self._wake.wait_for(lambda: self._queue or self.stop.is_set(), timeout=0.2)
-                items = list(self._queue)
-                self._queue.clear()
-            newest = {name: i for i, (name, _, _) in enumerate(items) if name in self.newest}
-            items = [item for i, item in enumerate(items) if item[0] not in self.newest or newest[item[0]] == i]
-            # every message is handled, but only the newest of the trigger inputs triggers: a slow node skips ticks,
-            # it never queues them up
-            last = {name: i for i, (name, _, _) in enumerate(items) if self.schedule.is_tick(name)}
-            for i, (name, k, msg) in enumerate(items):
-                tick = last.get(name) == i
-                try:
-                    with self.lock:
-                        why, out = _answer(self.handlers[name], msg)
-                        if why is None and tick:
-                            out += self._batched()
-                            out += self.schedule.run(name, msg["stamp"])
-                except Exception as exc:  # a node's bug on one message: counted and logged, the node lives on
-                    log.exception("%s: handling %s failed", type(self.node).__name__, k)
-                    self.reject(k, f"the node failed on it: {type(exc).__name__}: {str(exc)[:120]}")
-                    continue
-                if why is not None:
-                    self.reject(k, why)
-                    continue
-                if tick and self.on_tick is not None:
-                    self.on_tick(msg["stamp"])
-                self.publish(out)
-                if tick:
-                    self._then()
+    def _take(self) -> list:
+        """The messages waiting (the worker holds `_wake`)."""
+        items = list(self._queue)
+        self._queue.clear()
+        return items
+
+    def _handle(self, items: list) -> None:
+        """One batch of this node's messages, in order of arrival."""
+        newest = {name: i for i, (name, _, _) in enumerate(items) if name in self.newest}
+        items = [item for i, item in enumerate(items) if item[0] not in self.newest or newest[item[0]] == i]
+        # every message is handled, but only the newest of the trigger inputs triggers: a slow node skips ticks,
+        # it never queues them up
+        last = {name: i for i, (name, _, _) in enumerate(items) if self.schedule.is_tick(name)}
+        for i, (name, k, msg) in enumerate(items):
+            tick = last.get(name) == i
+            try:
+                with self.lock:
+                    why, out = _answer(self.handlers[name], msg)
+                    if why is None and tick:
+                        out += self._batched()
+                        out += self.schedule.run(name, msg["stamp"])
+            except Exception as exc:  # a node's bug on one message: counted and logged, the node lives on
+                log.exception("%s: handling %s failed", type(self.node).__name__, k)
+                self.reject(k, f"the node failed on it: {type(exc).__name__}: {str(exc)[:120]}")
+                continue
+            if why is not None:
+                self.reject(k, why)
+                continue
+            if tick and self.on_tick is not None:
+                self.on_tick(msg["stamp"])
+            self.publish(out)
+            if tick:
+                self._then()
 
     def _then(self) -> None:
         """The triggers' `then` work, after their messages went out (a failure: logged, the node lives on)."""
@@ -199,3 +208,37 @@ class LiveExecutor:
                 if vid_of(k) != own:
                     feed(vid_of(k), msg)
         return out
+
+
+class Worker:
+    """The thread that serves one or more LiveExecutors: it waits for any of their queues, then handles each
+    node's batch in turn. It ends when `stop` is set."""
+
+    def __init__(self, stop: threading.Event, name: str = "node-worker"):
+        self.stop = stop
+        self.wake = threading.Condition()
+        self.executors: list[LiveExecutor] = []
+        self.thread = threading.Thread(target=self._work, name=name, daemon=True)
+
+    def serve(self, executor: LiveExecutor) -> None:
+        with self.wake:
+            self.executors.append(executor)
+            if self.thread.ident is None:
+                self.thread.start()
+            self.wake.notify()
+
+    def _waiting(self) -> bool:
+        return self.stop.is_set() or any(e._queue for e in self.executors)
+
+    def _work(self) -> None:
+        while not self.stop.is_set():
+            with self.wake:
+                self.wake.wait_for(self._waiting, timeout=0.2)
+                batches = [(e, e._take()) for e in self.executors if e._queue]
+            for executor, items in batches:
+                if executor.stop.is_set():
+                    continue
+                try:
+                    executor._handle(items)
+                except Exception:  # a publish that failed: this node's batch is lost, the other nodes are served
+                    log.exception("%s: a batch failed", type(executor.node).__name__)

@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass
 
 from runtime.bus import DEFAULT_ENDPOINT, ZenohBus, zenoh_config
-from runtime.executor import LiveExecutor, SimExecutor
+from runtime.executor import LiveExecutor, SimExecutor, Worker
 from shared.errors import InputError
 from shared.world.model import World, load_world
 
@@ -49,6 +49,7 @@ class ServiceContext:
     health: object = None  # the liveliness tokens, once declared
     t: float = 0.0  # the service's sim time (the latest tick it accepted): the stamp of its own events
     vids: list[str] = None  # every vehicle this process serves (vid is the first)
+    worker: Worker = None  # the thread that runs every node of this process (run_node)
 
     def key(self, template: str) -> str:
         return template.format(vid=self.vid)
@@ -71,7 +72,7 @@ class ServiceContext:
         outputs; `peers`: hear the other vehicles of a fleet (the node's PEERS); refused inputs are counted, and
         each trigger's stamp becomes the service's sim time."""
         return LiveExecutor(self.bus, node, self.key, self.stop, self.reject, self.vid, peers, lock, on_output,
-                            on_tick=lambda t: setattr(self, "t", t)).start()
+                            on_tick=lambda t: setattr(self, "t", t), worker=self.worker).start()
 
     def wait(self) -> None:
         """Until the service is stopped. With a timeout: SIGTERM may land on a Zenoh thread, and a wait without
@@ -159,7 +160,8 @@ def run_service(name: str, argv, main, description: str = "", extra_args=None, f
         threading.Thread(target=_exit_with_parent, args=(stop, int(parent)), name="parent", daemon=True).start()
     conf = zenoh_config("client", connect=[args.connect], config_file=args.zenoh_config)
     bus = ZenohBus(conf)
-    ctx = ServiceContext(name, world.for_vehicle(vids[0]), vids[0], args.rate, settings, bus, stop, args, vids=vids)
+    ctx = ServiceContext(name, world.for_vehicle(vids[0]), vids[0], args.rate, settings, bus, stop, args, vids=vids,
+                         worker=Worker(stop, name=f"{name}-nodes"))
     reporter = threading.Thread(target=_report_rejections, args=(ctx,), name="rejections", daemon=True)
     try:
         if fleet_main or len(vids) == 1:

@@ -161,3 +161,39 @@ def test_then_work_runs_after_the_ticks_messages_are_published_in_both_executors
     sim = _kinds_in_order(lambda bus, node, stop: SimExecutor(bus).serve(node, key) and None)
     live = _kinds_in_order(lambda bus, node, stop: LiveExecutor(bus, node, key, stop).start())
     assert sim == expected and live == expected
+
+
+def test_one_worker_serves_every_vehicle_of_a_process_and_a_failing_one_does_not_stop_the_others():
+    """A fleet's service runs all its nodes on one thread (runtime.executor.Worker): each vehicle's ticks still
+    run, on that thread, and a node whose output cannot be published loses its batch, not the others' service."""
+    from runtime.executor import Worker
+
+    class Broken(Ticker):
+        def tick(self, t):
+            super().tick(t)
+            return [(EVENT, {"stamp": -1.0, "source": "test", "kind": "TICK"})]  # refused by the schema
+
+        def beat(self, t):
+            return [(EVENT, {"stamp": -1.0, "source": "test", "kind": "BEAT"})]
+
+    bus = MemoryBus(keep_log=False)
+    stop = threading.Event()
+    worker = Worker(stop, name="test-nodes")
+    nodes = {"uav0": Ticker(), "uav1": Broken(), "uav2": Ticker()}
+    threads = {}
+    for vid, node in nodes.items():
+        node.tick = (lambda f: lambda t: threads.setdefault(threading.current_thread().name, 0) or f(t))(node.tick)
+        LiveExecutor(bus, node, lambda t, v=vid: t.format(vid=v), stop, own_vid=vid, worker=worker).start()
+    events = []
+    bus.subscribe("agpf/*/event", lambda k, msg: events.append((k.split("/")[1], msg["kind"])))
+    try:
+        clock = bus.publisher(CLOCK)
+        for k in range(5):
+            clock.put({"stamp": k / 10})
+            assert _until(lambda: all(len(n.ticks) == k + 1 for n in nodes.values()))
+        assert _until(lambda: len(events) == 12)  # 5 TICKs and a BEAT each
+        assert sorted({vid for vid, _ in events}) == ["uav0", "uav2"]  # uav1's ticks ran; its messages are refused
+        assert list(threads) == ["test-nodes"]  # every node's tick on the one worker thread
+    finally:
+        stop.set()
+        worker.thread.join(5)
