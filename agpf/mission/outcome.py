@@ -49,7 +49,10 @@ def distance_to_polyline(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
     a, ab = poly[:-1], poly[1:] - poly[:-1]
     L2 = np.maximum(np.sum(ab**2, axis=1), 1e-18)
     out = np.full(len(points), np.inf)
-    if len(points) == 0:
+    if len(points) <= 4:  # the cross-track error of each state: one point, on every segment
+        for k, p in enumerate(points):
+            t = np.clip(np.sum((p - a) * ab, axis=1) / L2, 0.0, 1.0)
+            out[k] = np.min(np.hypot(*(a + t[:, None] * ab - p).T))
         return out
     from scipy.spatial import cKDTree
 

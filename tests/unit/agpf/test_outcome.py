@@ -32,7 +32,8 @@ def test_distance_to_polyline_is_the_nearest_segment_exactly(shape):
             poly[min(3, m - 1)] = poly[min(2, m - 1)]
         points = np.vstack([rng.uniform(-5.0, 30.0, (int(rng.integers(1, 900)), 2)),
                             poly[rng.integers(0, m, 50)] + rng.normal(0.0, 0.2, (50, 2))])
-        assert np.array_equal(distance_to_polyline(points, poly), every_segment(points, poly))
+        for some in (points[:1], points[:3], points):  # a state's cross-track error, a flight's offsets
+            assert np.array_equal(distance_to_polyline(some, poly), every_segment(some, poly))
 
 
 def test_distance_to_a_single_vertex_and_of_no_points():
