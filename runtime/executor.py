@@ -111,12 +111,13 @@ class LiveExecutor:
         self.handlers = {name: getattr(node, method) for _, (name, method) in node.INPUTS.items()}
         keys = {name: key(template) for template, (name, _) in node.INPUTS.items()}
         self.rings = {name: bus.subscribe_latest(keys[name], size, dedupe=True) for name, size in batched.items()}
+        self.worker = worker or Worker(stop, name=f"node-{type(node).__name__}")
         self.peers = None
         if peers and getattr(node, "PEERS", None):
             expr, method = node.PEERS
-            self.peers = (bus.subscribe_latest(expr, capacity=256), getattr(node, method), own_vid)
+            feed = self.worker.peer_feed(bus, expr)
+            self.peers = (feed, feed.reader(), getattr(node, method), own_vid)
         self._queue: deque = deque(maxlen=self.QUEUED)
-        self.worker = worker or Worker(stop, name=f"node-{type(node).__name__}")
         self._wake = self.worker.wake
         for name, k in keys.items():
             if name not in self.rings:
@@ -203,11 +204,38 @@ class LiveExecutor:
                     self.reject(k, why)
                 out += answer
         if self.peers is not None:
-            ring, feed, own = self.peers
-            for k, msg in ring.drain():
+            feed, waiting, handle, own = self.peers
+            feed.pull()
+            while waiting:
+                k, msg = waiting.popleft()
                 if vid_of(k) != own:
-                    feed(vid_of(k), msg)
+                    handle(vid_of(k), msg)
         return out
+
+
+class PeerFeed:
+    """A fleet's key expression (every vehicle's state or truth) for the nodes of one worker: one subscription,
+    each sample decoded and checked once and handed to every node that reads it (read-only, as the in-memory bus
+    shares a message), each node's newest `capacity` kept until it takes them.
+
+    [decision] Each node had its own ring and decoded every sample itself: N vehicles in a process decoded N x N
+    states (sensor_sim at 16 vehicles: 7,700 vehicle states a second, most of its CPU)."""
+
+    def __init__(self, bus, expr: str, capacity: int = 256):
+        self.ring = bus.subscribe_latest(expr, capacity=capacity)
+        self.capacity = capacity
+        self.readers: list[deque] = []
+
+    def reader(self) -> deque:
+        waiting: deque = deque(maxlen=self.capacity)
+        self.readers.append(waiting)
+        return waiting
+
+    def pull(self) -> None:
+        """What arrived since the last pull (by any node), to every reader."""
+        for item in self.ring.drain():
+            for waiting in self.readers:
+                waiting.append(item)
 
 
 class Worker:
@@ -218,7 +246,16 @@ class Worker:
         self.stop = stop
         self.wake = threading.Condition()
         self.executors: list[LiveExecutor] = []
+        self.feeds: dict[tuple[int, str], PeerFeed] = {}
         self.thread = threading.Thread(target=self._work, name=name, daemon=True)
+
+    def peer_feed(self, bus, expr: str) -> PeerFeed:
+        """The feed of `expr` this worker's nodes share (made by the first that asks)."""
+        with self.wake:
+            feed = self.feeds.get((id(bus), expr))
+            if feed is None:
+                feed = self.feeds[(id(bus), expr)] = PeerFeed(bus, expr)
+            return feed
 
     def serve(self, executor: LiveExecutor) -> None:
         with self.wake:

@@ -197,3 +197,37 @@ def test_one_worker_serves_every_vehicle_of_a_process_and_a_failing_one_does_not
     finally:
         stop.set()
         worker.thread.join(5)
+
+
+def test_the_nodes_of_one_worker_hear_every_other_vehicle_from_one_decoded_copy():
+    """A fleet's states reach each node of a process but its own (PEERS), decoded once for all of them."""
+    from runtime.executor import Worker
+    from tests.samples import SAMPLES
+
+    class Listener(Ticker):
+        PEERS = ("agpf/*/vehicle/state", "on_peer")
+
+        def __init__(self):
+            super().__init__()
+            self.heard = []
+
+        def on_peer(self, vid, msg):
+            self.heard.append((vid, msg))
+
+    bus = MemoryBus(keep_log=False)
+    stop = threading.Event()
+    worker = Worker(stop, name="test-nodes")
+    nodes = {vid: Listener() for vid in ("uav0", "uav1")}
+    for vid, node in nodes.items():
+        LiveExecutor(bus, node, lambda t, v=vid: t.format(vid=v), stop, own_vid=vid, peers=True, worker=worker).start()
+    try:
+        for vid in ("uav0", "uav1", "uav2"):
+            bus.publisher(f"agpf/{vid}/vehicle/state").put({**SAMPLES["agpf.VehicleState"], "stamp": 1.0})
+        bus.publisher(CLOCK).put({"stamp": 1.0})
+        assert _until(lambda: all(len(n.ticks) == 1 for n in nodes.values()))
+        assert [vid for vid, _ in nodes["uav0"].heard] == ["uav1", "uav2"]
+        assert [vid for vid, _ in nodes["uav1"].heard] == ["uav0", "uav2"]
+        assert nodes["uav0"].heard[1][1] is nodes["uav1"].heard[1][1]  # uav2's state: one copy for both
+    finally:
+        stop.set()
+        worker.thread.join(5)
