@@ -402,6 +402,8 @@ class _Tops:
         self.tops = np.array([o.z_range[1] for o in self.obstacles])
 
     def at(self, x: float, y: float, z: float) -> float:
+        if not len(self.obstacles):
+            return 0.0  # an open world (a fleet's circle): the ground
         near = np.nonzero((np.hypot(self.centres[:, 0] - x, self.centres[:, 1] - y) <= self.reach)
                           & (self.tops <= z + GROUND_STEP_M) & (self.tops > 0.0))[0]
         ground = 0.0
