@@ -19,10 +19,13 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 import threading
 from collections import Counter, deque
 from pathlib import Path
 from typing import Callable
+
+import msgspec
 
 from shared.messages import MessageError, decode, encode_parsed, encoding_of, is_cdr, json_bytes, type_of_key
 
@@ -130,10 +133,56 @@ class Publisher:
         return data, {**parsed, "stamp": stamp, "seq": self.seq}
 
 
+class _Republished:
+    """The last large JSON message of each key, so that a republish of it (planner_global's route once a second:
+    the same body after a new stamp and seq, `Publisher._repeat`) is taken without parsing and checking 65 kB
+    again (1.6 ms; agpf up hears 16 a second from a 16-vehicle fleet). Only the new header is parsed and checked
+    (stamp a number >= 0, seq an integer >= 0); a body that differs by one byte is decoded in full. Receivers share
+    the body's values, read-only, as the in-memory bus's receivers share a message."""
+
+    MIN_BYTES = 8192
+    HEAD = re.compile(rb'\{"stamp":(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?),"seq":(0|[1-9][0-9]*),')
+
+    def __init__(self):
+        self._last: dict[str, tuple[bytes, dict]] = {}  # key -> (body bytes, the message they were part of)
+
+    def _head(self, data: bytes):
+        if len(data) < self.MIN_BYTES:
+            return None
+        head = self.HEAD.match(data)
+        if head is None:
+            return None
+        try:
+            stamp = _NUMBER.decode(head.group(1))
+        except msgspec.DecodeError:  # 1e999
+            return None
+        return (head.end(), stamp, int(head.group(2))) if 0 <= stamp < math.inf else None
+
+    def get(self, key: str, data: bytes) -> dict | None:
+        """The message, if these bytes republish the last one of this key with a valid header; else None."""
+        last = self._last.get(key)
+        if last is None or len(data) < self.MIN_BYTES:
+            return None
+        head = self._head(data)
+        if head is None or memoryview(data)[head[0]:] != last[0]:
+            return None
+        return {**last[1], "stamp": head[1], "seq": head[2]}
+
+    def keep(self, key: str, data: bytes, msg: dict) -> None:
+        """Remember a message decoded in full, when its bytes begin with the header it was parsed to have."""
+        head = self._head(data)
+        if head is not None and msg.get("stamp") == head[1] and msg.get("seq") == head[2]:
+            self._last[key] = (bytes(data[head[0]:]), msg)
+
+
+_NUMBER = msgspec.json.Decoder()  # a JSON number as the full parse reads it (12 an int, 12.0 a float)
+
+
 class _BusBase:
     def __init__(self):
         self.rejected = _Rejections()
         self.closing = False
+        self._republished = _Republished()
 
     def _decode(self, key: str, data: bytes, name: str | None) -> dict | None:
         """The valid message, or None after counting the rejection."""
@@ -141,11 +190,16 @@ class _BusBase:
         if name is None:
             self.rejected.reject(key, "no message type for this key")
             return None
+        msg = self._republished.get(key, data)
+        if msg is not None:
+            return msg
         try:
-            return decode(name, data)
+            msg = decode(name, data)
         except MessageError as exc:
             self.rejected.reject(key, str(exc))
             return None
+        self._republished.keep(key, data, msg)
+        return msg
 
     def _deliver(self, key: str, data: bytes, handler: Handler, name: str | None) -> None:
         if self.closing:

@@ -141,3 +141,41 @@ def test_a_republished_payload_reads_as_a_full_encode_of_it():
     assert got[2]["reason"] == "changed" and got[2]["seq"] == 2
     with pytest.raises(m.MessageError):  # a bad stamp is still refused
         pub.put({**first, "stamp": float("nan")})
+
+
+def test_a_large_republish_is_received_as_its_full_decode_and_a_changed_or_bad_one_is_checked_again(monkeypatch):
+    """A receiver takes a route republished unchanged (the same body bytes, a new header) without parsing it
+    again (runtime.bus._Republished): the message is what a full decode gives; a new header is still checked and
+    a body that changed is decoded and checked in full."""
+    import runtime.bus as bus_module
+    from shared import messages as m
+    from tests.samples import SAMPLES
+
+    route = {k: v for k, v in SAMPLES["agpf.GlobalPath"].items() if k != "seq"}  # as planner_global puts it
+    route["path"] = [[0.01 * k, 0.5] for k in range(1000)]  # 13 kB
+    publisher_bus = MemoryBus()
+    pub = publisher_bus.publisher("agpf/uav0/plan/global")
+    for stamp in (1.0, 2.0, 3.0):
+        pub.put({**route, "stamp": stamp})
+    (_, first), (_, second), (_, third) = publisher_bus.log
+    assert len(second) >= bus_module._Republished.MIN_BYTES and second[second.index(b'"seq"'):][:9] == b'"seq":1,"'
+
+    full_decodes = []
+    real_decode = bus_module.decode
+    monkeypatch.setattr(bus_module, "decode", lambda name, data: full_decodes.append(len(data)) or real_decode(name, data))
+    receiver = MemoryBus()
+    got = []
+    receiver.subscribe("agpf/uav0/plan/global", lambda k, msg: got.append(msg))
+    for data in (first, second, third):
+        receiver.put_raw("agpf/uav0/plan/global", data)
+    assert got == [m.decode("agpf.GlobalPath", d) for d in (first, second, third)]
+    assert [g["stamp"] for g in got] == [1.0, 2.0, 3.0] and [g["seq"] for g in got] == [0, 1, 2]
+    assert len(full_decodes) == 2  # the first message and the first republish; the second republish is known
+
+    bad_head = third.replace(b'{"stamp":3.0,', b'{"stamp":-3.0,', 1)
+    changed = third.replace(b'[0.01,0.5]', b'[0.01,"x"]', 1)
+    grown = third.replace(b'"seq":2,', b'"seq":3,', 1).replace(b'[0.01,0.5]', b'[0.02,0.5]', 1)
+    for data in (bad_head, changed, grown):
+        receiver.put_raw("agpf/uav0/plan/global", data)
+    assert len(got) == 4 and got[3] == m.decode("agpf.GlobalPath", grown) and got[3]["path"][1] == [0.02, 0.5]
+    assert sum(receiver.rejected.snapshot()[0].values()) == 2  # the negative stamp and the string in the path
