@@ -134,17 +134,19 @@ class Publisher:
 
 
 class _Republished:
-    """The last large JSON message of each key, so that a republish of it (planner_global's route once a second:
-    the same body after a new stamp and seq, `Publisher._repeat`) is taken without parsing and checking 65 kB
-    again (1.6 ms; agpf up hears 16 a second from a 16-vehicle fleet). Only the new header is parsed and checked
-    (stamp a number >= 0, seq an integer >= 0); a body that differs by one byte is decoded in full. Receivers share
-    the body's values, read-only, as the in-memory bus's receivers share a message."""
+    """The last message of each key, so that the same bytes heard again in this process (a second subscriber of
+    the key: agpf up's outcome and a watcher) are not decoded twice, and so that a large JSON message republished
+    with a new header only (planner_global's route once a second: the same body after a new stamp and seq,
+    `Publisher._repeat`) is taken without parsing and checking 65 kB again (1.6 ms; agpf up hears 16 a second
+    from a 16-vehicle fleet). Of a republish only the new header is parsed and checked (stamp a number >= 0, seq
+    an integer >= 0); a body that differs by one byte is decoded in full. Receivers share the values, read-only,
+    as the in-memory bus's receivers share a message."""
 
-    MIN_BYTES = 8192
+    MIN_BYTES = 8192  # smaller messages: only the same bytes again are known
     HEAD = re.compile(rb'\{"stamp":(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?),"seq":(0|[1-9][0-9]*),')
 
     def __init__(self):
-        self._last: dict[str, tuple[bytes, dict]] = {}  # key -> (body bytes, the message they were part of)
+        self._last: dict[str, tuple[bytes, dict, int | None]] = {}  # key -> (bytes, message, where the body begins)
 
     def _head(self, data: bytes):
         if len(data) < self.MIN_BYTES:
@@ -159,20 +161,25 @@ class _Republished:
         return (head.end(), stamp, int(head.group(2))) if 0 <= stamp < math.inf else None
 
     def get(self, key: str, data: bytes) -> dict | None:
-        """The message, if these bytes republish the last one of this key with a valid header; else None."""
+        """The message, if these bytes are the last of this key or republish it with a valid header; else None."""
         last = self._last.get(key)
-        if last is None or len(data) < self.MIN_BYTES:
+        if last is None:
+            return None
+        if last[0] == data:
+            return last[1]
+        if last[2] is None or len(data) < self.MIN_BYTES:
             return None
         head = self._head(data)
-        if head is None or memoryview(data)[head[0]:] != last[0]:
+        if head is None or memoryview(data)[head[0]:] != memoryview(last[0])[last[2]:]:
             return None
         return {**last[1], "stamp": head[1], "seq": head[2]}
 
     def keep(self, key: str, data: bytes, msg: dict) -> None:
-        """Remember a message decoded in full, when its bytes begin with the header it was parsed to have."""
+        """Remember a message decoded in full (a large one's body, when its bytes begin with the header it was
+        parsed to have)."""
         head = self._head(data)
-        if head is not None and msg.get("stamp") == head[1] and msg.get("seq") == head[2]:
-            self._last[key] = (bytes(data[head[0]:]), msg)
+        body = head[0] if head is not None and msg.get("stamp") == head[1] and msg.get("seq") == head[2] else None
+        self._last[key] = (bytes(data), msg, body)
 
 
 _NUMBER = msgspec.json.Decoder()  # a JSON number as the full parse reads it (12 an int, 12.0 a float)

@@ -164,11 +164,12 @@ def test_a_large_republish_is_received_as_its_full_decode_and_a_changed_or_bad_o
     real_decode = bus_module.decode
     monkeypatch.setattr(bus_module, "decode", lambda name, data: full_decodes.append(len(data)) or real_decode(name, data))
     receiver = MemoryBus()
-    got = []
+    got, also = [], []
     receiver.subscribe("agpf/uav0/plan/global", lambda k, msg: got.append(msg))
+    receiver.subscribe("agpf/uav0/plan/global", lambda k, msg: also.append(msg))  # a second subscriber: no decode
     for data in (first, second, third):
         receiver.put_raw("agpf/uav0/plan/global", data)
-    assert got == [m.decode("agpf.GlobalPath", d) for d in (first, second, third)]
+    assert got == also == [m.decode("agpf.GlobalPath", d) for d in (first, second, third)]
     assert [g["stamp"] for g in got] == [1.0, 2.0, 3.0] and [g["seq"] for g in got] == [0, 1, 2]
     assert len(full_decodes) == 2  # the first message and the first republish; the second republish is known
 
@@ -177,5 +178,12 @@ def test_a_large_republish_is_received_as_its_full_decode_and_a_changed_or_bad_o
     grown = third.replace(b'"seq":2,', b'"seq":3,', 1).replace(b'[0.01,0.5]', b'[0.02,0.5]', 1)
     for data in (bad_head, changed, grown):
         receiver.put_raw("agpf/uav0/plan/global", data)
+    # a small message: the same bytes to two subscribers, one decode
+    receiver.subscribe("agpf/uav0/vehicle/state", lambda k, msg: got.append(msg))
+    receiver.subscribe("agpf/uav0/vehicle/state", lambda k, msg: also.append(msg))
+    decodes = len(full_decodes)
+    receiver.put_raw("agpf/uav0/vehicle/state", m.encode("agpf.VehicleState", {**SAMPLES["agpf.VehicleState"]}))
+    assert len(full_decodes) == decodes + 1 and got[-1] is also[-1] and got[-1]["position"]
+    del got[-1]
     assert len(got) == 4 and got[3] == m.decode("agpf.GlobalPath", grown) and got[3]["path"][1] == [0.02, 0.5]
-    assert sum(receiver.rejected.snapshot()[0].values()) == 2  # the negative stamp and the string in the path
+    assert sum(receiver.rejected.snapshot()[0].values()) == 2 * 2  # the negative stamp, the string: per subscriber
