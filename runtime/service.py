@@ -5,7 +5,8 @@
 
 `--vid uav0,uav1,...` (a fleet world's vehicles, or `all`): one process serves each of them on one Zenoh
 session. A service's `main(ctx)` runs once per vehicle, in a thread of its own, with that vehicle's context
-(`ctx.vid`, `ctx.world` = the world as that vehicle sees it); a service that serves its vehicles together
+(`ctx.vid`, `ctx.world` = the world as that vehicle sees it), and the nodes it runs (`ctx.run_node`) all share
+the process's one worker thread (runtime.executor.Worker); a service that serves its vehicles together
 (vehicle_sim: one clock) says so with `fleet_main` and gets every vehicle in `ctx.vids`.
 
 A service runs until SIGTERM or SIGINT, then undeclares everything and exits
