@@ -404,6 +404,12 @@ REACT_S = 0.3  # a scan and a cycle to see and answer
 # movers were timed to meet a vehicle that was not there yet and the escape check judged from the wrong place)
 SET_OFF_S = 0.1
 SPEED_UP_MPS2 = 2.0
+ESCAPE_SPEED_X = 1.5  # the escape's speed: up to this x cruise ...
+# ... and never above what the speed envelope lets the vehicle fly in open space with the default LiDAR (R_L 5 m:
+# services/planner_local/envelope.py max_open_speed, 3.19 m/s; tests tie the two). [decision] At 3 m/s cruise the
+# check allowed 4.5 m/s, a speed the vehicle cannot fly and stop within what it sees: 19 of seeds 0-199 held a
+# mover that only such an escape cleared.
+ESCAPE_MAX_MPS = 3.19
 
 
 def _along_route_m(t, cruise_mps: float):
@@ -444,7 +450,8 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
 
     The vehicle flies its route as _vehicle_on_route expects (as the internal quad does). It first sees the mover
     within LIDAR_RANGE_M and acts REACT_S later (REACT_S after the mover starts, if it waits till then); from there a point mass accelerating at ESCAPE_ACCEL_MPS2 in one
-    of 16 directions (braking and sidestepping among them), up to 1.5 x cruise, must keep the mover's radius +
+    of 16 directions (braking and sidestepping among them), up to ESCAPE_SPEED_X x cruise and ESCAPE_MAX_MPS, must
+    keep the mover's radius +
     0.35 m from its centre for horizon_s, and 0.3 m from every static obstacle. Before it acts, the route itself
     must not bring the two within touching distance."""
     t, vehicle = _vehicle_on_route(route, s, cruise_mps, horizon_s, dt)
@@ -463,7 +470,7 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
     v0 = (vehicle[min(k + 1, len(t) - 1)] - vehicle[k]) / dt
     tau = np.arange(0.0, horizon_s, dt)
     theirs = _mover_at(t[k] + tau, p0, p1, speed_mps, start_s)
-    vmax = 1.5 * cruise_mps
+    vmax = min(ESCAPE_SPEED_X * cruise_mps, ESCAPE_MAX_MPS)
     for angle in np.linspace(0.0, 2 * np.pi, 16, endpoint=False):
         a = ESCAPE_ACCEL_MPS2 * np.array([np.cos(angle), np.sin(angle)])
         pos, vel, path = q0.copy(), v0.copy(), np.empty((len(tau), 2))
@@ -505,7 +512,7 @@ def movers_scenario_doc(seed: int, cruise_mps: float = 1.0, altitude_m: float = 
     - A feasible escape, checked: each mover flies through no static obstacle (0.3 m kept), waits and stops 3 m
       clear of start and goal, and `_escape_exists` finds a way out of its path for a point mass that reacts
       0.3 s after first seeing it at 5 m (or after it starts) and accelerates at 1 m/s^2 (braking,
-      sidestepping or speeding up);
+      sidestepping or speeding up, to 1.5 x cruise, at most the envelope's 3.19 m/s);
       a `stop` mover leaves a way round (AGPF plans through the true map with it standing there).
     Deterministic in `seed`.
     """

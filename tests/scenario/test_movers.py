@@ -90,6 +90,23 @@ def test_the_generators_escape_check_refuses_a_mover_there_is_no_escape_from():
     assert g._escape_exists(route, s, 1.0, [10.0, 3.5], [10.0, -4.0], 1.0, 8.3, 0.4, [])  # 2 s before: it can
 
 
+def test_the_escape_check_allows_no_speed_the_envelope_forbids(monkeypatch):
+    """At 3 m/s cruise the escape may speed up to the envelope's open-space speed, not to 1.5 x cruise: an
+    overtaker at 4 m/s in a corridor is outrun at 4.5 m/s, which the vehicle cannot fly (the world is redrawn)."""
+    from services.planner_local.envelope import max_open_speed
+    from services.planner_local.params import LocalParams
+
+    assert max_open_speed(LocalParams()) - 0.01 <= g.ESCAPE_MAX_MPS <= max_open_speed(LocalParams())
+    route = np.column_stack([np.linspace(0.0, 120.0, 1201), np.full(1201, 2.0)])
+    s = np.linspace(0.0, 120.0, 1201)
+    walls = [{"shape": "box", "center": [60.0, 0.9, 3.0], "size": [300.0, 0.6, 6.0]},
+             {"shape": "box", "center": [60.0, 3.1, 3.0], "size": [300.0, 0.6, 6.0]}]
+    overtaker = ([-30.0, 2.0], [200.0, 2.0], 4.0, 0.0, 0.4, walls)
+    assert not g._escape_exists(route, s, 3.0, *overtaker)
+    monkeypatch.setattr(g, "ESCAPE_MAX_MPS", 10.0)
+    assert g._escape_exists(route, s, 3.0, *overtaker)  # only a speed above the envelope's gets away
+
+
 def test_an_encounter_that_ends_the_flight_in_a_collision_is_reported_touched():
     """The record is 10 Hz and a collided flight ends at the collision, between two samples: that last moment
     counts (movers seed 33 at 3 m/s: closest 0.023 m at the sample before, touched at the end)."""
