@@ -252,7 +252,8 @@ class MissionOutcome:
             d_s = self.clearance.static.point(p)
             d_m = self.clearance.moving(p, wt) if self.clearance.has_moving else math.inf
             self.min_static, self.min_dynamic = min(self.min_static, d_s), min(self.min_dynamic, d_m)
-            if min(d_s, d_m) < self.radius_m and not self.collided:
+            hit = min(d_s, d_m) < self.radius_m and not self.collided
+            if hit:
                 self.collided, self.collision_t = True, wt
             if self.mission_t0 is None or t < self.mission_t0 or self.landing:
                 return  # the flight: from the mission's start at altitude to the landing
@@ -263,7 +264,9 @@ class MissionOutcome:
             self.flight_span = [self.flight_span[0] if self.flight_span else wt, wt]
             speed = float(np.hypot(*msg["velocity"][:2]))
             self.max_speed = max(self.max_speed, speed)
-            if not self.trajectory or wt - self.trajectory[-1][0] >= self.record_period - 1e-9:
+            # the moment of a collision is recorded whenever it falls: the flight ends there, and the encounters
+            # report (agpf/bench/encounters.py) measured the contact from the sample before it (0.11 m away)
+            if not self.trajectory or hit or wt - self.trajectory[-1][0] >= self.record_period - 1e-9:
                 self.trajectory.append((wt, *p))
                 self.distances.append((wt, d_s, d_m, speed))
             if self._local_path is not None and len(self._local_path) >= 2 \

@@ -130,3 +130,15 @@ def test_an_encounter_is_measured_whatever_the_flights_last_time():
     xy = np.tile([world.start[0], world.start[1]], (len(t), 1)) + np.outer(t, [1.0, 0.0])
     rows = encounters(world, np.column_stack([t, xy, np.full(len(t), world.altitude_m)]), 1.0)
     assert rows and all(np.isfinite(r["min_gap_m"]) for r in rows)
+
+
+def test_a_flight_that_collides_between_two_records_is_reported_touched_by_the_mover_that_hit_it():
+    """The movers suite's seed 15 at 3 m/s (tests/data, a failure left): a sphere overtaking at 2 x touches the
+    vehicle 64 ms after a 10 Hz record. The collision's moment is recorded, so the encounters report names the
+    mover that touched it (it had said 0.11 m, untouched, from the record before)."""
+    world = load_world(str(DATA / "movers15_3mps.json"))
+    run = run_sim(world, "agpf", parse_tree(["local.cruise_mps=3"]))
+    assert run.result["collided"], "seed 15 now lands: freeze another world whose collision falls between records"
+    assert run.trajectory[-1, 0] == pytest.approx(run.result["collision_t_s"])
+    touched = [e for e in encounters(world, run.trajectory, 3.0) if e["touched"]]
+    assert [(e["kind"], sector(e["bearing_deg"])) for e in touched] == [("overtake", "behind")]
