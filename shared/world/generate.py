@@ -449,11 +449,11 @@ def _escape_exists(route, s, cruise_mps: float, p0, p1, speed_mps: float, start_
     """Whether the vehicle can keep out of a mover's way (the generator's check of a feasible escape).
 
     The vehicle flies its route as _vehicle_on_route expects (as the internal quad does). It first sees the mover
-    within LIDAR_RANGE_M and acts REACT_S later (REACT_S after the mover starts, if it waits till then); from there a point mass accelerating at ESCAPE_ACCEL_MPS2 in one
-    of 16 directions (braking and sidestepping among them), up to ESCAPE_SPEED_X x cruise and ESCAPE_MAX_MPS, must
-    keep the mover's radius +
-    0.35 m from its centre for horizon_s, and 0.3 m from every static obstacle. Before it acts, the route itself
-    must not bring the two within touching distance."""
+    within LIDAR_RANGE_M and acts REACT_S later (REACT_S after the mover starts, if it waits till then); from there
+    a point mass accelerating at ESCAPE_ACCEL_MPS2 in one of 16 directions (braking and sidestepping among them), up
+    to ESCAPE_SPEED_X x cruise and at most ESCAPE_MAX_MPS, must keep the mover's radius + 0.35 m from its centre for
+    horizon_s, and 0.3 m from every static obstacle. Before it acts, the route itself must not bring the two within
+    touching distance."""
     t, vehicle = _vehicle_on_route(route, s, cruise_mps, horizon_s, dt)
     mover = _mover_at(t, p0, p1, speed_mps, start_s)
     gap = np.hypot(*(vehicle - mover).T)
